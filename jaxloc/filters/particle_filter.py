@@ -1,0 +1,342 @@
+"""The particle filter as an ``(init, step)`` pair, and ``run`` over a sequence with ``lax.scan``.
+
+One step of sequential importance resampling (Dellaert et al. 1999; Prob. Rob. table 8.2):
+
+1. predict: ``x_i ~ p(x | x_i, u)`` (the motion model);
+2. weight: ``log w_i += log p(z | x_i, world)`` (the sensor model);
+   the log-evidence increment is ``log sum_i w_i p(z | x_i)`` with the previous
+   weights normalised, so the sum of increments estimates ``log p(z_1:T | u_1:T)``;
+3. estimate: weighted mean and covariance of the weighted set (before resampling);
+4. resample when ``ESS = 1 / sum w_i^2`` drops below ``ess_threshold * N_live``
+   (``ess_threshold = 1`` resamples every step), optionally injecting free-space
+   particles (augmented MCL) and adapting the live count (KLD sampling).
+
+A step whose log-weights all become ``-inf`` (no particle explains the
+measurement) keeps the predicted particles with their previous weights and is
+flagged ``degenerate`` in ``info``; its evidence increment is ``-inf``.
+
+Example:
+    >>> pf = particle_filter(OdometryMotionModel.create(), LikelihoodFieldModel.create())
+    >>> state = pf.init(jax.random.key(0), initial_particles)          # [N, 3]
+    >>> state, info = pf.step(key, state, odometry_increment, scan, grid)
+    >>> final, infos, _ = run(pf, key, state, increments, scans, grid)  # infos stacked over T
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
+
+from jaxloc.filters import resampling as resampling_lib
+from jaxloc.filters.estimates import weighted_covariance, weighted_mean
+from jaxloc.filters.kld import KLDSampling
+from jaxloc.filters.recovery import AugmentedMCL, RecoveryState
+
+__all__ = [
+    "ChunkedRun",
+    "ParticleFilter",
+    "ParticleFilterInfo",
+    "ParticleFilterState",
+    "particle_filter",
+    "run",
+    "run_chunked",
+]
+
+
+class ParticleFilterState(NamedTuple):
+    """What the recursion needs: particles, normalised log-weights, the running
+    log-evidence and the augmented-MCL averages."""
+
+    particles: Float[Array, "N D"]
+    log_weights: Float[Array, "N"]
+    log_evidence: Float[Array, ""]
+    recovery: RecoveryState
+
+
+class ParticleFilterInfo(NamedTuple):
+    """Per-step diagnostics (``lax.scan`` stacks them over time)."""
+
+    ess: Float[Array, ""]
+    log_evidence_increment: Float[Array, ""]
+    resampled: Bool[Array, ""]
+    ancestors: Int[Array, "N"]
+    degenerate: Bool[Array, ""]
+    num_live: Int[Array, ""]
+    num_injected: Int[Array, ""]
+    mean: Float[Array, "D"]
+    covariance: Float[Array, "D D"]
+
+
+class ChunkedRun(NamedTuple):
+    state: ParticleFilterState
+    infos: ParticleFilterInfo
+    snapshots: list
+    compile_time_s: float
+    wall_time_s: float
+
+
+class ParticleFilter(NamedTuple):
+    init: Callable[..., ParticleFilterState]
+    step: Callable[..., tuple[ParticleFilterState, ParticleFilterInfo]]
+
+
+def _pose_estimator(particles, log_weights):
+    return weighted_mean(particles, log_weights), weighted_covariance(particles, log_weights)
+
+
+def _normalise(log_weights):
+    log_weights = jnp.where(jnp.isnan(log_weights), -jnp.inf, log_weights)
+    total = jax.nn.logsumexp(log_weights)
+    return log_weights - total, total
+
+
+def particle_filter(
+    motion_model: Any,
+    sensor_model: Any,
+    resampler: str | Callable = "systematic",
+    ess_threshold: float = 0.5,
+    recovery: AugmentedMCL | None = None,
+    kld: KLDSampling | None = None,
+    estimator: Callable | None = None,
+) -> ParticleFilter:
+    """Build a particle filter.
+
+    Args:
+        motion_model: has ``sample(key, particles [N, D], control) -> [N, D]``.
+        sensor_model: has ``log_likelihood(observation, particles [N, D], world) -> [N]``.
+        resampler: a name of :data:`jaxloc.filters.resampling.RESAMPLERS` or a function
+            ``(key, log_weights [N], num_samples) -> ancestors [num_samples]``.
+        ess_threshold: resample when ``ESS < ess_threshold * N_live``; in ``(0, 1]``.
+        recovery: augmented-MCL injection of free-space particles (needs SE(2)
+            particles and a world its sampler understands).
+        kld: adapt the number of live particles by KLD sampling (fixed maximum ``N``).
+        estimator: ``(particles, log_weights) -> (mean [D], covariance [D, D])``;
+            defaults to the SE(2) weighted mean with circular heading.
+
+    Returns:
+        ``ParticleFilter(init, step)`` of pure functions.
+    """
+    if isinstance(resampler, str):
+        resampler = resampling_lib.get_resampler(resampler)
+    if not callable(resampler):
+        raise ValueError(f"resampler must be a name or a function, got {resampler!r}")
+    if not 0.0 < float(ess_threshold) <= 1.0:
+        raise ValueError(f"ess_threshold must be in (0, 1], got {ess_threshold}")
+    estimator = estimator or _pose_estimator
+
+    def init(
+        key: PRNGKeyArray,
+        particles: Float[Array, "N D"],
+        log_weights: Float[Array, "N"] | None = None,
+    ) -> ParticleFilterState:
+        """Initial state from particles (uniform weights unless given). ``key`` is unused
+        and kept for the ``init(key, ...)`` convention."""
+        del key
+        particles = jnp.asarray(particles)
+        if particles.ndim != 2 or particles.shape[0] < 1:
+            raise ValueError(f"particles must be [N, D] with N >= 1, got shape {particles.shape}")
+        n = particles.shape[0]
+        if log_weights is None:
+            log_weights = jnp.full((n,), -jnp.log(n), particles.dtype)
+        log_weights, _ = _normalise(jnp.asarray(log_weights, particles.dtype))
+        return ParticleFilterState(
+            particles, log_weights, jnp.zeros((), particles.dtype), RecoveryState.initial()
+        )
+
+    def step(
+        key: PRNGKeyArray,
+        state: ParticleFilterState,
+        control: Any,
+        observation: Any,
+        world: Any = None,
+    ) -> tuple[ParticleFilterState, ParticleFilterInfo]:
+        """One predict-weight-resample step; see the module docstring."""
+        key_motion, key_resample, key_inject, key_order = jax.random.split(key, 4)
+        n = state.particles.shape[0]
+        index = jnp.arange(n)
+
+        particles = motion_model.sample(key_motion, state.particles, control)
+        log_likelihood = sensor_model.log_likelihood(observation, particles, world)
+        log_likelihood = jnp.where(jnp.isnan(log_likelihood), -jnp.inf, log_likelihood)
+        log_weights, increment = _normalise(state.log_weights + log_likelihood)
+        degenerate = ~jnp.isfinite(increment)
+        log_weights = jnp.where(degenerate, state.log_weights, log_weights)
+
+        live = jnp.isfinite(log_weights)
+        num_live = jnp.sum(live).astype(jnp.int32)
+        ess = resampling_lib.effective_sample_size(log_weights)
+        mean, covariance = estimator(particles, log_weights)
+
+        recovery_state = state.recovery
+        if recovery is not None:
+            recovery_state = recovery.update(recovery_state, increment)
+
+        do_resample = (ess < ess_threshold * num_live) & ~degenerate
+        ancestors = resampler(key_resample, log_weights, n)
+        new_particles = particles[ancestors]
+        num_injected = jnp.zeros((), jnp.int32)
+        if recovery is not None:
+            key_coin, key_pose = jax.random.split(key_inject)
+            probability = recovery.injection_probability(recovery_state)
+            inject = jax.random.uniform(key_coin, (n,)) < probability
+            fresh = recovery.sample(key_pose, world, n).astype(particles.dtype)
+            new_particles = jnp.where(inject[:, None], fresh, new_particles)
+            num_injected = jnp.where(do_resample, jnp.sum(inject), 0).astype(jnp.int32)
+        if kld is not None:
+            # A random order makes every prefix of the resampled set a fair sample.
+            order = jax.random.permutation(key_order, n)
+            new_particles = new_particles[order]
+            ancestors = ancestors[order]
+            new_live = kld.live_count(new_particles)
+            new_log_weights = jnp.where(index < new_live, -jnp.log(new_live), -jnp.inf)
+        else:
+            new_live = jnp.asarray(n, jnp.int32)
+            new_log_weights = jnp.full((n,), -jnp.log(n), log_weights.dtype)
+
+        particles = jnp.where(do_resample, new_particles, particles)
+        log_weights = jnp.where(do_resample, new_log_weights.astype(log_weights.dtype), log_weights)
+        ancestors = jnp.where(do_resample, ancestors, index).astype(jnp.int32)
+        num_live = jnp.where(do_resample, new_live, num_live).astype(jnp.int32)
+
+        new_state = ParticleFilterState(
+            particles, log_weights, state.log_evidence + increment, recovery_state
+        )
+        info = ParticleFilterInfo(
+            ess=ess,
+            log_evidence_increment=increment,
+            resampled=do_resample,
+            ancestors=ancestors,
+            degenerate=degenerate,
+            num_live=num_live,
+            num_injected=num_injected,
+            mean=mean,
+            covariance=covariance,
+        )
+        return new_state, info
+
+    return ParticleFilter(init, step)
+
+
+def run(
+    pf: ParticleFilter,
+    key: PRNGKeyArray,
+    state: ParticleFilterState,
+    controls: Any,
+    observations: Any,
+    world: Any = None,
+    valid: Bool[Array, "T"] | None = None,
+    return_states: bool = False,
+):
+    """Run ``pf.step`` over ``T`` steps with ``lax.scan``.
+
+    Args:
+        controls, observations: pytrees with a leading time axis ``T``.
+        valid: optional ``[T]`` mask; a step with ``valid=False`` leaves the state
+            unchanged (used to pad the last chunk in :func:`run_chunked`).
+        return_states: also stack the state after every step.
+
+    Returns:
+        ``(final_state, infos, states)``; ``infos`` fields have a leading ``T`` axis;
+        ``states`` is ``None`` unless ``return_states``.
+    """
+    num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
+    keys = jax.random.split(key, num_steps)
+    if valid is None:
+        valid = jnp.ones((num_steps,), bool)
+
+    def body(carry, inputs):
+        step_key, control, observation, is_valid = inputs
+        new_state, info = pf.step(step_key, carry, control, observation, world)
+        new_state = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(is_valid, new, old), new_state, carry
+        )
+        return new_state, (info, new_state if return_states else None)
+
+    final_state, (infos, states) = jax.lax.scan(body, state, (keys, controls, observations, valid))
+    return final_state, infos, states
+
+
+def run_chunked(
+    pf: ParticleFilter,
+    key: PRNGKeyArray,
+    state: ParticleFilterState,
+    controls: Any,
+    observations: Any,
+    world: Any = None,
+    chunk_size: int = 100,
+    progress: bool = True,
+    description: str = "filter",
+    snapshot_every: int = 0,
+):
+    """:func:`run` in jitted chunks of ``chunk_size`` steps with a progress bar.
+
+    Compiles once, ahead of time (the last chunk is padded and masked), and
+    returns a :class:`ChunkedRun`: the final state, ``infos`` as NumPy arrays with
+    a leading ``T`` axis, ``(step, particles, log_weights)`` snapshots taken at
+    chunk ends every ``snapshot_every`` steps (0: none), the compile time and the
+    wall time of the run after compilation (seconds).
+    """
+    import numpy as np
+    from tqdm.auto import tqdm
+
+    num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    chunk_size = min(chunk_size, num_steps)
+    num_chunks = -(-num_steps // chunk_size)
+    padded = num_chunks * chunk_size
+
+    def pad(x):
+        x = jnp.asarray(x)
+        widths = [(0, padded - num_steps)] + [(0, 0)] * (x.ndim - 1)
+        return jnp.pad(x, widths, mode="edge")
+
+    controls = jax.tree_util.tree_map(pad, controls)
+    observations = jax.tree_util.tree_map(pad, observations)
+    valid = jnp.arange(padded) < num_steps
+
+    def run_chunk(chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid):
+        return run(
+            pf, chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid
+        )[:2]
+
+    def window(c):
+        part = slice(c * chunk_size, (c + 1) * chunk_size)
+        return (
+            jax.tree_util.tree_map(lambda x: x[part], controls),
+            jax.tree_util.tree_map(lambda x: x[part], observations),
+            valid[part],
+        )
+
+    keys = jax.random.split(key, num_chunks)
+    start = time.perf_counter()
+    first_controls, first_observations, first_valid = window(0)
+    compiled = (
+        jax.jit(run_chunk)
+        .lower(keys[0], state, first_controls, first_observations, world, first_valid)
+        .compile()
+    )
+    compile_time = time.perf_counter() - start
+
+    chunks = []
+    snapshots = []
+    bar = tqdm(total=num_steps, desc=description, disable=not progress, leave=False)
+    start = time.perf_counter()
+    for c in range(num_chunks):
+        chunk_controls, chunk_observations, chunk_valid = window(c)
+        state, infos = compiled(keys[c], state, chunk_controls, chunk_observations, world, chunk_valid)
+        chunks.append(jax.tree_util.tree_map(np.asarray, infos))
+        done = min((c + 1) * chunk_size, num_steps)
+        if snapshot_every and (c == 0 or done // snapshot_every > (done - chunk_size) // snapshot_every):
+            snapshots.append((done, np.asarray(state.particles), np.asarray(state.log_weights)))
+        bar.update(done - c * chunk_size)
+    jax.block_until_ready(state)
+    wall_time = time.perf_counter() - start
+    bar.close()
+    infos = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:num_steps], *chunks)
+    return ChunkedRun(state, infos, snapshots, compile_time, wall_time)

@@ -1,0 +1,509 @@
+"""Resampling schemes: ancestor indices drawn from unnormalised log-weights in O(N).
+
+Every resampler has the signature ``resampler(key, log_weights, num_samples) ->
+ancestors``: ``log_weights`` is ``[N]`` (unnormalised, entries may be ``-inf``),
+``num_samples`` (``M``) is a static Python int, and ``ancestors`` is ``int32
+[M]`` with values in ``[0, N)``, in non-decreasing order (residual: the
+deterministic copies, then the residual draws). A particle
+whose log-weight is ``-inf`` is never chosen; if every entry is ``-inf`` the
+weights are taken as uniform. All four schemes are unbiased, ``E[count_i] = M
+w_i``, and differ in the variance of the offspring counts (Douc & Cappe,
+"Comparison of resampling schemes for particle filtering", ISPA 2005; Hol,
+Schon & Gustafsson, NSSPW 2006):
+
+============  =====================================================  ===================
+scheme        points ``u_j`` in ``[0, 1)``, ``j = 0..M-1``           offspring count
+============  =====================================================  ===================
+multinomial   sorted i.i.d. uniforms                                 ``Multinomial(M, w)``
+stratified    ``(j + U_j) / M``, ``U_j`` i.i.d. uniform              in ``[floor(M w) - 1, ceil(M w) + 1]``
+systematic    ``(j + U) / M``, one uniform ``U``                     ``floor(M w)`` or ``ceil(M w)``
+residual      ``floor(M w_i)`` copies, then multinomial on the rest  at least ``floor(M w)``
+============  =====================================================  ===================
+
+Ancestor ``j`` is the particle whose cumulative-weight interval holds the
+point: ``a_j = #{i : C_i <= u_j}`` with ``C_i = w_0 + ... + w_i``, i.e.
+``searchsorted(C, u, side="right")``.
+
+How it is O(N) (no sort, no binary search over ``N``):
+
+1. *Exact fixed-point weights.* ``w_i`` is rounded to an integer number of units
+   ``q_i = round(2^29 w_i)`` and the cumulative weights ``Q_i = q_0 + ... + q_i``
+   are an integer prefix sum. Integer addition is associative, so the parallel
+   prefix sum XLA uses is exact: ``Q`` is non-decreasing, a zero-weight particle
+   has ``Q_i = Q_{i-1}`` exactly (so it owns an empty interval and can never be
+   drawn), and the last entry is the exact total ``T``. A float32 cumulative sum
+   has none of these guarantees (rounding depends on the summation tree), and
+   its resolution near 1 is ``2^-24``, 32 times coarser than these units.
+   Particles with normalised weight below ``2^-30`` get no units and are never
+   drawn.
+2. *Count of points below each boundary.* For each particle ``i`` the number of
+   points below its upper boundary, ``s_i = #{j : u_j < Q_i / T}``, has a
+   closed form for systematic and stratified points, computed exactly in
+   integer arithmetic from ``M Q_i = n_i T + r_i`` (``n_i = floor(M Q_i / T)``):
+   systematic ``s_i = n_i + [r_i > U T]``, stratified
+   ``s_i = n_i + [U_{n_i} T < r_i]``. For sorted multinomial points, ``s_i``
+   is found inside the point's stratum (expected ``O(1)`` points each).
+3. *Repeat.* ``a_j = #{i : s_i <= j}``: a scatter-add of ones at ``s_i``
+   followed by a prefix sum over ``M``.
+
+The cost is a few passes over ``N`` and ``M``; there is no data-dependent shape,
+so every resampler works under ``jit`` and ``vmap``. Ancestors are integers and
+carry no gradient (differentiable resamplers live elsewhere).
+
+Limits, checked when tracing: ``N <= 2^26`` and ``M <= 2^23`` (the integer
+arithmetic stays exact within int32).
+
+Example:
+    >>> import jax, jax.numpy as jnp
+    >>> log_weights = jnp.log(jnp.array([0.1, 0.6, 0.0, 0.3]))
+    >>> systematic(jax.random.key(0), log_weights, 10).tolist()  # doctest: +SKIP
+    [0, 1, 1, 1, 1, 1, 1, 3, 3, 3]
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jaxtyping import Array, Float, Int32, PRNGKeyArray, Scalar
+
+__all__ = [
+    "RESAMPLERS",
+    "Resampler",
+    "effective_sample_size",
+    "get_resampler",
+    "multinomial",
+    "normalize_log_weights",
+    "offspring_counts",
+    "residual",
+    "stratified",
+    "systematic",
+]
+
+Resampler = Callable[[PRNGKeyArray, Float[Array, "N"], int], Int32[Array, "M"]]
+
+# Fixed-point resolution of the weights: 2^29 units in total. The bounds keep every
+# intermediate of ``_scaled_divmod`` inside int32: T <= 2^29 + N/2 and |error| <= 2T.
+_UNITS_TOTAL = 2**29
+_MAX_PARTICLES = 2**26
+_MAX_SAMPLES = 2**23
+
+
+# --------------------------------------------------------------------------- weights
+
+
+def normalize_log_weights(
+    log_weights: Float[Array, "N"],
+) -> tuple[Float[Array, "N"], Float[Scalar, ""]]:
+    """Normalise log-weights: ``log w_i - logsumexp(log w)`` and the normaliser.
+
+    Args:
+        log_weights: ``[N]`` unnormalised log-weights; entries may be ``-inf``.
+
+    Returns:
+        ``(normalized_log_weights [N], log_normalizer [])``. If every entry is
+        ``-inf`` (a degenerate step) the weights are reset to uniform, ``-log N``,
+        and ``log_normalizer`` is ``-inf``; no NaN in values or gradients.
+
+    Example:
+        >>> normalize_log_weights(jnp.log(jnp.array([1.0, 3.0])))[0]  # log [0.25, 0.75]
+        Array([-1.3862944 , -0.28768206], dtype=float32)
+    """
+    log_weights = jnp.asarray(log_weights)
+    num_particles = log_weights.shape[-1]
+    log_normalizer = jax.nn.logsumexp(log_weights)
+    degenerate = ~jnp.isfinite(log_normalizer)
+    # Double where: the discarded branch must not produce NaN gradients either.
+    safe_inputs = jnp.where(degenerate, jnp.zeros_like(log_weights), log_weights)
+    safe_normalizer = jax.nn.logsumexp(safe_inputs)
+    uniform = jnp.full_like(log_weights, -math.log(num_particles))
+    normalized = jnp.where(degenerate, uniform, safe_inputs - safe_normalizer)
+    return normalized, jnp.where(degenerate, -jnp.inf, log_normalizer)
+
+
+def effective_sample_size(log_weights: Float[Array, "N"]) -> Float[Scalar, ""]:
+    """Kish's effective sample size ``1 / sum_i w_i^2`` of the normalised weights.
+
+    Computed in log space as ``exp(2 logsumexp(log w) - logsumexp(2 log w))``, so
+    unnormalised log-weights of any magnitude work. Ranges over ``[1, N]``; returns
+    ``0`` when every log-weight is ``-inf`` (no particle carries weight).
+
+    Example:
+        >>> effective_sample_size(jnp.zeros(100))  # uniform weights
+        Array(100., dtype=float32)
+    """
+    log_weights = jnp.asarray(log_weights)
+    top = jnp.max(log_weights)
+    degenerate = ~jnp.isfinite(top)
+    shifted = log_weights - jnp.where(degenerate, 0.0, top)
+    safe = jnp.where(degenerate, jnp.zeros_like(shifted), shifted)
+    log_ess = 2.0 * jax.nn.logsumexp(safe) - jax.nn.logsumexp(2.0 * safe)
+    return jnp.where(degenerate, 0.0, jnp.exp(log_ess))
+
+
+def offspring_counts(ancestors: Int32[Array, "M"], num_particles: int) -> Int32[Array, "N"]:
+    """Number of times each particle appears in ``ancestors``: ``[N]``, sums to ``M``.
+
+    Example:
+        >>> offspring_counts(jnp.array([0, 0, 2]), 4).tolist()
+        [2, 0, 1, 0]
+    """
+    return jnp.zeros(num_particles, jnp.int32).at[ancestors].add(1, mode="drop")
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _check_sizes(log_weights: Array, num_samples: int) -> int:
+    """Validate the static sizes at trace time; return ``num_samples`` as an int."""
+    try:
+        num_samples = operator.index(num_samples)
+    except TypeError as error:
+        raise ValueError(
+            "num_samples must be a static Python int (mark it static under jit, e.g. "
+            f"jax.jit(f, static_argnums=2)); got {type(num_samples).__name__}"
+        ) from error
+    if not 1 <= num_samples <= _MAX_SAMPLES:
+        raise ValueError(f"num_samples must be in [1, {_MAX_SAMPLES}], got {num_samples}")
+    if log_weights.ndim != 1:
+        raise ValueError(
+            f"log_weights must have shape [N] (vmap for batches), got {log_weights.shape}"
+        )
+    if not 1 <= log_weights.shape[0] <= _MAX_PARTICLES:
+        raise ValueError(
+            f"log_weights must hold 1 to {_MAX_PARTICLES} particles, got {log_weights.shape[0]}"
+        )
+    return num_samples
+
+
+def _prefix_sum(values: Array) -> Array:
+    """Inclusive prefix sum; exact for integers (any summation order)."""
+    return lax.associative_scan(lax.add, values)
+
+
+def _units_from_nonnegative(values: Float[Array, "N"]) -> Int32[Array, "N"]:
+    """Round non-negative weights to fixed-point units summing to about ``2^29``.
+
+    All-zero input is treated as uniform.
+    """
+    total = jnp.sum(values)
+    values = jnp.where(total > 0, values, jnp.ones_like(values))
+    scale = _UNITS_TOTAL / jnp.where(total > 0, total, values.shape[0])
+    return jnp.round(values * scale).astype(jnp.int32)
+
+
+def _fixed_point_weights(log_weights: Float[Array, "N"]) -> Int32[Array, "N"]:
+    """Units ``q_i = round(2^29 w_i)`` of the normalised weights; ``-inf`` gives 0.
+
+    The heaviest particle always gets ``>= 2^29 / N >= 8`` units, so the total is
+    positive; an all ``-inf`` input gives uniform units.
+    """
+    log_weights = lax.stop_gradient(jnp.asarray(log_weights))
+    top = jnp.max(log_weights)
+    degenerate = ~jnp.isfinite(top)
+    shifted = jnp.where(degenerate, jnp.zeros_like(log_weights), log_weights - top)
+    return _units_from_nonnegative(jnp.exp(shifted))
+
+
+def _scaled_divmod(
+    cumulative: Int32[Array, "N"], num_samples: int, total: Int32[Scalar, ""]
+) -> tuple[Int32[Array, "N"], Int32[Array, "N"]]:
+    """Exact ``(n, r)`` with ``M Q = n T + r``, ``0 <= r < T``, in 32-bit integers.
+
+    ``M Q`` overflows int32, so ``n`` is first estimated in float32 (error at most
+    2 for ``M <= 2^23``) and then corrected twice using the remainder computed
+    modulo ``2^32``: its true value lies in ``[-2T, 3T)``, inside int32.
+    """
+    ratio = cumulative.astype(jnp.float32) / total.astype(jnp.float32)
+    estimate = jnp.clip(jnp.floor(num_samples * ratio), 0, num_samples).astype(jnp.int32)
+    wrapped = jnp.uint32(num_samples) * cumulative.astype(jnp.uint32) - estimate.astype(
+        jnp.uint32
+    ) * total.astype(jnp.uint32)
+    remainder = lax.bitcast_convert_type(wrapped, jnp.int32)
+    quotient = estimate
+    for _ in range(2):
+        step = (remainder >= total).astype(jnp.int32) - (remainder < 0).astype(jnp.int32)
+        quotient = quotient + step
+        remainder = remainder - step * total
+    return quotient, remainder
+
+
+def _ancestors_from_points_below(
+    points_below: Int32[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """``a_j = #{i : s_i <= j}`` for non-decreasing ``s`` in ``[0, M]`` with ``s_{N-1} = M``.
+
+    Particle ``i`` receives the ``s_i - s_{i-1}`` slots ``[s_{i-1}, s_i)``: a
+    scatter-add of ones at ``s_i`` then a prefix sum ("repeat" with a static size).
+    """
+    num_particles = points_below.shape[0]
+    boundaries = jnp.zeros(num_samples, jnp.int32).at[points_below].add(
+        1, mode="drop", indices_are_sorted=True
+    )
+    return jnp.minimum(_prefix_sum(boundaries), num_particles - 1)
+
+
+def _uniform_to_units(uniform: Array, total: Int32[Scalar, ""]) -> Int32[Array, "..."]:
+    """Map uniforms in ``[0, 1)`` to integers in ``[0, T)`` (monotone)."""
+    scaled = jnp.floor(uniform.astype(jnp.float32) * total.astype(jnp.float32))
+    # Clip in integers: float32(T - 1) may round up to T.
+    return jnp.clip(scaled.astype(jnp.int32), 0, total - 1)
+
+
+def _points_below_sorted(
+    cumulative: Int32[Array, "N"], points: Int32[Array, "M"], total: Int32[Scalar, ""]
+) -> Int32[Array, "N"]:
+    """``s_i = #{j : p_j < Q_i}`` for sorted integer points ``p`` in ``[0, T)``.
+
+    Points and boundaries are bucketed by the same monotone map ``b(x) = floor(M x /
+    T)``; everything in a lower (higher) bucket is below (above) ``Q_i``, so only
+    the points in ``Q_i``'s own bucket are compared, by a binary search whose
+    length is ``log2`` of the fullest bucket (for uniform points: about 4 steps
+    for ``M = 10^6``). Exact for any sorted ``p``.
+    """
+    num_samples = points.shape[0]
+    scale = num_samples / total.astype(jnp.float32)
+
+    def bucket(x):
+        return jnp.clip(jnp.floor(x.astype(jnp.float32) * scale), 0, num_samples - 1).astype(
+            jnp.int32
+        )
+
+    occupancy = jnp.zeros(num_samples, jnp.int32).at[bucket(points)].add(
+        1, indices_are_sorted=True
+    )
+    bucket_end = _prefix_sum(occupancy)
+    own = bucket(cumulative)
+    high = bucket_end[own]
+    low = high - occupancy[own]
+
+    def not_done(bounds):
+        low, high = bounds
+        return jnp.any(low < high)
+
+    def halve(bounds):
+        low, high = bounds
+        active = low < high
+        middle = (low + high) // 2
+        below = points[jnp.minimum(middle, num_samples - 1)] < cumulative
+        low = jnp.where(active & below, middle + 1, low)
+        high = jnp.where(active & ~below, middle, high)
+        return low, high
+
+    low, _ = lax.while_loop(not_done, halve, (low, high))
+    return low
+
+
+def _sorted_uniforms(
+    key: PRNGKeyArray, num_samples: int, num_valid: Int32[Scalar, ""] | None = None
+) -> Float[Array, "M"]:
+    """Sorted i.i.d. uniforms in O(M): ``u_j = (E_0 + ... + E_j) / (E_0 + ... + E_R)``.
+
+    The order statistics of ``R`` uniforms are the partial sums of ``R + 1``
+    standard exponentials divided by their total (Devroye 1986, ch. V.2). ``R =
+    num_valid`` (default ``M``) may be traced: the first ``R`` entries are then the
+    sorted sample and the rest are ``>= 1``. The partial sums are taken in exact
+    fixed point, so the output is sorted whatever the summation order.
+    """
+    exponentials = jax.random.exponential(key, (num_samples + 1,), jnp.float32)
+    partial_sums = _prefix_sum(_units_from_nonnegative(exponentials))
+    normalizer = partial_sums[-1] if num_valid is None else partial_sums[num_valid]
+    return partial_sums[:-1].astype(jnp.float32) / normalizer.astype(jnp.float32)
+
+
+# --------------------------------------------------------------------------- schemes
+
+
+def _systematic_from_uniform(
+    uniform: Float[Scalar, ""], log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Systematic ancestors for the points ``u_j = (j + U) / M`` (``U`` given)."""
+    num_samples = _check_sizes(jnp.asarray(log_weights), num_samples)
+    cumulative = _prefix_sum(_fixed_point_weights(log_weights))
+    total = cumulative[-1]
+    quotient, remainder = _scaled_divmod(cumulative, num_samples, total)
+    # Points j T + V against boundary M Q_i = n_i T + r_i: n_i + [r_i > V] lie below.
+    offset = _uniform_to_units(jnp.asarray(uniform), total)
+    points_below = jnp.minimum(quotient + (remainder > offset), num_samples)
+    return _ancestors_from_points_below(points_below, num_samples)
+
+
+def _stratified_from_uniform(
+    uniforms: Float[Array, "M"], log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Stratified ancestors for the points ``u_j = (j + U_j) / M`` (``U`` given)."""
+    num_samples = _check_sizes(jnp.asarray(log_weights), num_samples)
+    cumulative = _prefix_sum(_fixed_point_weights(log_weights))
+    total = cumulative[-1]
+    quotient, remainder = _scaled_divmod(cumulative, num_samples, total)
+    # Strata below n_i lie below the boundary, strata above lie above; stratum n_i
+    # lies below iff its offset V_{n_i} < r_i.
+    offsets = _uniform_to_units(jnp.asarray(uniforms), total)
+    in_range = quotient < num_samples
+    own = offsets[jnp.minimum(quotient, num_samples - 1)]
+    points_below = quotient + (in_range & (own < remainder))
+    return _ancestors_from_points_below(points_below, num_samples)
+
+
+def _multinomial_from_sorted_uniforms(
+    sorted_uniforms: Float[Array, "M"], log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Ancestors ``searchsorted(C, u, "right")`` for sorted uniforms ``u`` (given)."""
+    num_samples = _check_sizes(jnp.asarray(log_weights), num_samples)
+    return _multinomial_from_units(
+        sorted_uniforms, _fixed_point_weights(log_weights), num_samples
+    )
+
+
+def _multinomial_from_units(
+    sorted_uniforms: Float[Array, "M"], units: Int32[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    cumulative = _prefix_sum(units)
+    total = cumulative[-1]
+    points = _uniform_to_units(sorted_uniforms, total)
+    points_below = _points_below_sorted(cumulative, points, total)
+    return _ancestors_from_points_below(points_below, num_samples)
+
+
+def multinomial(
+    key: PRNGKeyArray, log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Multinomial resampling: ``M`` i.i.d. draws from ``Categorical(w)``, in O(N + M).
+
+    ``a_j = searchsorted(C, u_(j), "right")`` for the sorted uniforms
+    ``u_(0) <= ... <= u_(M-1)``, generated in O(M) from exponential spacings and
+    merged with the cumulative weights ``C`` bucket by bucket (expected O(1) work
+    per particle). Offspring counts are ``Multinomial(M, w)``: ``Var = M w (1 - w)``.
+
+    Args:
+        key: a PRNG key.
+        log_weights: ``[N]`` unnormalised log-weights; ``-inf`` is never drawn.
+        num_samples: ``M``, a static Python int.
+
+    Returns:
+        ``int32 [M]`` ancestor indices in ``[0, N)``, non-decreasing.
+
+    Example:
+        >>> ancestors = multinomial(jax.random.key(0), jnp.zeros(5), 8)
+        >>> ancestors.shape, ancestors.dtype
+        ((8,), dtype('int32'))
+    """
+    log_weights = jnp.asarray(log_weights)
+    num_samples = _check_sizes(log_weights, num_samples)
+    return _multinomial_from_sorted_uniforms(
+        _sorted_uniforms(key, num_samples), log_weights, num_samples
+    )
+
+
+def stratified(
+    key: PRNGKeyArray, log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Stratified resampling (Kitagawa 1996): one uniform point per stratum, in O(N + M).
+
+    Points ``u_j = (j + U_j) / M``, ``U_j ~ U[0, 1)`` i.i.d.; ``a_j =
+    searchsorted(C, u_j, "right")``. A particle covering ``L = M w_i`` strata gets
+    between the number of strata its interval contains and the number it touches,
+    so ``floor(L) - 1 <= count <= ceil(L) + 1``; ``Var(count) = sum_j p_j (1 -
+    p_j)`` with ``p_j`` the share of stratum ``j`` covered, at most the
+    multinomial ``M w (1 - w)``.
+
+    Args, returns: as :func:`multinomial`.
+
+    Example:
+        >>> stratified(jax.random.key(0), jnp.log(jnp.array([0.5, 0.5])), 4).tolist()
+        [0, 0, 1, 1]
+    """
+    log_weights = jnp.asarray(log_weights)
+    num_samples = _check_sizes(log_weights, num_samples)
+    uniforms = jax.random.uniform(key, (num_samples,), jnp.float32)
+    return _stratified_from_uniform(uniforms, log_weights, num_samples)
+
+
+def systematic(
+    key: PRNGKeyArray, log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Systematic (low-variance) resampling: one uniform for all strata, in O(N + M).
+
+    Points ``u_j = (j + U) / M``, ``U ~ U[0, 1)``; ``a_j = searchsorted(C, u_j,
+    "right")`` (Prob. Rob. table 4.4, "low variance sampler"). Every particle gets
+    ``floor(M w_i)`` or ``ceil(M w_i)`` copies, the latter with probability
+    ``frac(M w_i)``.
+
+    Args, returns: as :func:`multinomial`.
+
+    Example:
+        >>> systematic(jax.random.key(0), jnp.log(jnp.array([0.25, 0.75])), 4).tolist()
+        [0, 1, 1, 1]
+    """
+    log_weights = jnp.asarray(log_weights)
+    num_samples = _check_sizes(log_weights, num_samples)
+    uniform = jax.random.uniform(key, (), jnp.float32)
+    return _systematic_from_uniform(uniform, log_weights, num_samples)
+
+
+def residual(
+    key: PRNGKeyArray, log_weights: Float[Array, "N"], num_samples: int
+) -> Int32[Array, "M"]:
+    """Residual resampling (Liu & Chen 1998) with a multinomial residual, in O(N + M).
+
+    Particle ``i`` first gets ``n_i = floor(M w_i)`` copies (computed exactly from
+    the fixed-point weights); the remaining ``R = M - sum_i n_i`` slots are filled
+    by multinomial draws from the residual weights ``M w_i - n_i`` (normalised).
+    With static shapes, ``M`` residual draws are made and the first ``R`` used.
+    Offspring: ``n_i + Binomial(R, (M w_i - n_i) / R)``, so at least ``floor(M w_i)``.
+
+    Output order: the deterministic copies (by particle) followed by the residual
+    draws (sorted); neither part nor the whole is guaranteed sorted.
+
+    Args, returns: as :func:`multinomial` (ancestors not sorted).
+
+    Example:
+        >>> residual(jax.random.key(0), jnp.log(jnp.array([0.25, 0.75])), 4).tolist()
+        [0, 1, 1, 1]
+    """
+    log_weights = jnp.asarray(log_weights)
+    num_samples = _check_sizes(log_weights, num_samples)
+    units = _fixed_point_weights(log_weights)
+    cumulative_units = _prefix_sum(units)
+    total = cumulative_units[-1]
+    copies, remainder = _scaled_divmod(units, num_samples, total)
+    copy_ends = _prefix_sum(copies)
+    num_copies = copy_ends[-1]
+    deterministic = _ancestors_from_points_below(copy_ends, num_samples)
+    # Residual weights M w_i - n_i are remainder / T; renormalised to fresh units.
+    residual_units = _units_from_nonnegative(remainder.astype(jnp.float32))
+    num_residual = num_samples - num_copies
+    uniforms = _sorted_uniforms(key, num_samples, num_residual)
+    drawn = _multinomial_from_units(uniforms, residual_units, num_samples)
+    slot = jnp.arange(num_samples, dtype=jnp.int32)
+    from_residual = drawn[jnp.clip(slot - num_copies, 0, num_samples - 1)]
+    return jnp.where(slot < num_copies, deterministic, from_residual)
+
+
+RESAMPLERS: dict[str, Resampler] = {
+    "multinomial": multinomial,
+    "systematic": systematic,
+    "stratified": stratified,
+    "residual": residual,
+}
+
+
+def get_resampler(name: str) -> Resampler:
+    """The resampler called ``name`` in :data:`RESAMPLERS`.
+
+    Raises:
+        ValueError: for an unknown name; the message lists the known ones.
+
+    Example:
+        >>> get_resampler("systematic") is systematic
+        True
+    """
+    try:
+        return RESAMPLERS[name]
+    except (KeyError, TypeError):
+        known = ", ".join(sorted(RESAMPLERS))
+        raise ValueError(f"unknown resampler {name!r}; known resamplers: {known}") from None

@@ -1,0 +1,164 @@
+"""SE(2) geometry on plain ``[..., 3]`` arrays ``(x, y, theta)``.
+
+Poses broadcast like NumPy arrays: every function works on a single pose
+``[3]`` or any batch ``[..., 3]``. Angles are radians; ``theta`` is not
+required to be wrapped on input, outputs of group operations are wrapped to
+``[-pi, pi)``.
+
+All functions have finite gradients everywhere, including at the angle wrap
+(``wrap_angle`` has derivative 1) and at degenerate weighted means (the
+"double where" trick, as in jaxlie).
+
+Example:
+    >>> import jax.numpy as jnp
+    >>> a = jnp.array([1.0, 0.0, jnp.pi / 2])
+    >>> b = jnp.array([1.0, 0.0, 0.0])
+    >>> compose(a, b)  # one metre forward after turning left
+    Array([1.       , 1.       , 1.5707964], dtype=float32)
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+__all__ = [
+    "wrap_angle",
+    "compose",
+    "inverse",
+    "relative_pose",
+    "transform_points",
+    "circular_mean",
+    "weighted_pose_mean",
+    "weighted_pose_covariance",
+    "angle_difference",
+]
+
+
+def wrap_angle(angle: Float[Array, "..."]) -> Float[Array, "..."]:
+    """Wrap angles to ``[-pi, pi]`` as ``atan2(sin a, cos a)``; d/da = 1 everywhere."""
+    angle = jnp.asarray(angle)
+    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
+
+
+def angle_difference(a: Float[Array, "..."], b: Float[Array, "..."]) -> Float[Array, "..."]:
+    """Signed smallest difference ``wrap(a - b)``."""
+    return wrap_angle(jnp.asarray(a) - jnp.asarray(b))
+
+
+def compose(a: Float[Array, "... 3"], b: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """Group product ``a (+) b``: pose ``b`` expressed in frame ``a``, mapped to the world.
+
+    x = x_a + cos(t_a) x_b - sin(t_a) y_b,  y = y_a + sin(t_a) x_b + cos(t_a) y_b,
+    t = wrap(t_a + t_b).
+    """
+    a = jnp.asarray(a)
+    b = jnp.asarray(b)
+    c, s = jnp.cos(a[..., 2]), jnp.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    return jnp.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def inverse(a: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """Group inverse: ``compose(a, inverse(a)) == 0``."""
+    a = jnp.asarray(a)
+    c, s = jnp.cos(a[..., 2]), jnp.sin(a[..., 2])
+    x = -(c * a[..., 0] + s * a[..., 1])
+    y = -(-s * a[..., 0] + c * a[..., 1])
+    return jnp.stack([x, y, wrap_angle(-a[..., 2])], axis=-1)
+
+
+def relative_pose(a: Float[Array, "... 3"], b: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """Pose of ``b`` in the frame of ``a``: ``inverse(a) (+) b``.
+
+    This is the odometry increment between consecutive odometry poses.
+    """
+    a = jnp.asarray(a)
+    b = jnp.asarray(b)
+    c, s = jnp.cos(a[..., 2]), jnp.sin(a[..., 2])
+    dx = b[..., 0] - a[..., 0]
+    dy = b[..., 1] - a[..., 1]
+    return jnp.stack(
+        [c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])], axis=-1
+    )
+
+
+def transform_points(
+    pose: Float[Array, "... 3"], points: Float[Array, "... P 2"]
+) -> Float[Array, "... P 2"]:
+    """Map points ``[..., P, 2]`` from the frame ``pose`` to the world frame."""
+    pose = jnp.asarray(pose)
+    points = jnp.asarray(points)
+    c = jnp.cos(pose[..., 2])[..., None]
+    s = jnp.sin(pose[..., 2])[..., None]
+    x = pose[..., 0][..., None] + c * points[..., 0] - s * points[..., 1]
+    y = pose[..., 1][..., None] + s * points[..., 0] + c * points[..., 1]
+    return jnp.stack([x, y], axis=-1)
+
+
+def _safe_atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]:
+    """atan2 with a finite gradient at (0, 0), where it returns 0."""
+    degenerate = (jnp.abs(x) + jnp.abs(y)) < 1e-30
+    x_safe = jnp.where(degenerate, 1.0, x)
+    y_safe = jnp.where(degenerate, 0.0, y)
+    return jnp.where(degenerate, 0.0, jnp.arctan2(y_safe, x_safe))
+
+
+def circular_mean(
+    angles: Float[Array, "... N"],
+    weights: Float[Array, "... N"] | None = None,
+    axis: int = -1,
+) -> Float[Array, "..."]:
+    """Weighted circular mean ``atan2(sum w sin a, sum w cos a)``.
+
+    Weights need not be normalised. Returns 0 (with a finite gradient) when the
+    resultant vector vanishes, e.g. for two opposite angles.
+    """
+    angles = jnp.asarray(angles)
+    if weights is None:
+        weights = jnp.ones_like(angles)
+    s = jnp.sum(weights * jnp.sin(angles), axis=axis)
+    c = jnp.sum(weights * jnp.cos(angles), axis=axis)
+    return _safe_atan2(s, c)
+
+
+def _normalised(weights: Float[Array, "N"] | None, n: int, dtype) -> Float[Array, "N"]:
+    if weights is None:
+        return jnp.full((n,), 1.0 / n, dtype=dtype)
+    weights = jnp.asarray(weights, dtype=dtype)
+    return weights / jnp.maximum(jnp.sum(weights), jnp.finfo(dtype).tiny)
+
+
+def weighted_pose_mean(
+    poses: Float[Array, "N 3"], weights: Float[Array, "N"] | None = None
+) -> Float[Array, "3"]:
+    """Weighted mean pose: arithmetic mean of (x, y), circular mean of theta.
+
+    ``weights`` are linear (not log) and need not sum to one.
+    """
+    poses = jnp.asarray(poses)
+    w = _normalised(weights, poses.shape[0], poses.dtype)
+    xy = jnp.sum(w[:, None] * poses[:, :2], axis=0)
+    theta = circular_mean(poses[:, 2], w)
+    return jnp.concatenate([xy, theta[None]])
+
+
+def weighted_pose_covariance(
+    poses: Float[Array, "N 3"],
+    weights: Float[Array, "N"] | None = None,
+    mean: Float[Array, "3"] | None = None,
+) -> Float[Array, "3 3"]:
+    """Weighted covariance of poses about ``mean``, heading residuals wrapped.
+
+    Sigma = sum_i w_i r_i r_i^T with r_i = (x_i - x, y_i - y, wrap(t_i - t)).
+    This is the (biased, weights-normalised) estimator used by particle filters.
+    """
+    poses = jnp.asarray(poses)
+    w = _normalised(weights, poses.shape[0], poses.dtype)
+    if mean is None:
+        mean = weighted_pose_mean(poses, w)
+    residual = jnp.concatenate(
+        [poses[:, :2] - mean[None, :2], angle_difference(poses[:, 2], mean[2])[:, None]], axis=1
+    )
+    return jnp.einsum("n,ni,nj->ij", w, residual, residual)

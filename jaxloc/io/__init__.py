@@ -1,0 +1,58 @@
+"""Boundary loaders and writers: CARMEN logs, the Wean Hall map and logs, TUM trajectories.
+
+These run outside ``jit`` and return NumPy arrays (float32 for data, float64 for
+timestamps); every loader takes an explicit path (the shared datasets live in
+``../shared/data`` relative to the project root, see :func:`default_data_root`) and
+raises ``ValueError`` naming the file and line on malformed input.
+
+Example:
+    >>> from jaxloc import io
+    >>> log_path, map_path = io.carmen_paths("intel", io.default_data_root())  # doctest: +SKIP
+    >>> log = io.load_carmen(log_path)  # doctest: +SKIP
+    >>> io.write_tum("odometry.tum", log.timestamps, log.odometry)  # doctest: +SKIP
+"""
+
+from jaxloc.io.carmen import (
+    CARMEN_DATASETS,
+    CarmenLog,
+    carmen_beam_angles,
+    carmen_paths,
+    chain_increments,
+    default_data_root,
+    honest_increments,
+    load_carmen,
+    relative_poses,
+)
+from jaxloc.io.tum import quaternion_to_yaw, read_tum, write_tum, yaw_to_quaternion
+from jaxloc.io.wean import (
+    WEAN_NO_RETURN_CM,
+    WeanLog,
+    WeanMap,
+    load_wean_log,
+    load_wean_map,
+    wean_beam_angles,
+    wean_to_ros_data,
+)
+
+__all__ = [
+    "CARMEN_DATASETS",
+    "CarmenLog",
+    "carmen_beam_angles",
+    "carmen_paths",
+    "chain_increments",
+    "default_data_root",
+    "honest_increments",
+    "load_carmen",
+    "relative_poses",
+    "read_tum",
+    "write_tum",
+    "yaw_to_quaternion",
+    "quaternion_to_yaw",
+    "WEAN_NO_RETURN_CM",
+    "WeanLog",
+    "WeanMap",
+    "load_wean_log",
+    "load_wean_map",
+    "wean_beam_angles",
+    "wean_to_ros_data",
+]

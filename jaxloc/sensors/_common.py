@@ -1,0 +1,54 @@
+"""Pieces shared by the laser sensor models (readable-to-unconstrained parameters)."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from jaxloc import geometry
+
+
+def check_positive(name: str, value) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be a positive number, got {value}")
+    return value
+
+
+def mixture_logits(name: str, weights, components: tuple[str, ...]) -> jnp.ndarray:
+    """Validate mixture weights (non-negative, sum to 1 within 1e-3) and return logits.
+
+    Zero weights become a large negative logit (-30): the component is off but
+    its gradient stays finite.
+    """
+    values = [float(w) for w in weights]
+    if len(values) != len(components):
+        raise ValueError(
+            f"{name}: expected {len(components)} mixture weights ({', '.join(components)}), "
+            f"got {len(values)}"
+        )
+    if any((not math.isfinite(w)) or w < 0.0 for w in values):
+        raise ValueError(f"{name}: mixture weights must be non-negative, got {values}")
+    total = sum(values)
+    if abs(total - 1.0) > 1e-3:
+        raise ValueError(
+            f"{name}: mixture weights ({', '.join(components)}) must sum to 1, got {values} "
+            f"(sum {total:.4f})"
+        )
+    return jnp.asarray([math.log(w) if w > 0 else -30.0 for w in values], dtype=jnp.float32)
+
+
+def laser_poses(poses: Float[Array, "N 3"], laser_pose: tuple[float, float, float]):
+    """Poses of the laser for robot poses ``[N, 3]`` (a fixed mounting offset)."""
+    if laser_pose == (0.0, 0.0, 0.0):
+        return poses
+    return geometry.compose(poses, jnp.asarray(laser_pose, dtype=poses.dtype))
+
+
+def check_laser_pose(laser_pose) -> tuple[float, float, float]:
+    values = tuple(float(v) for v in laser_pose)
+    if len(values) != 3:
+        raise ValueError(f"laser_pose: expected (x, y, theta), got {laser_pose}")
+    return values

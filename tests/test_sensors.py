@@ -1,0 +1,172 @@
+"""Laser sensor models against independent references (quadrature, a NumPy likelihood field)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import integrate, ndimage
+
+from jaxloc import maps
+from jaxloc.sensors import BeamModel, LikelihoodFieldModel, select_beams
+
+RES = 0.1
+
+
+@pytest.fixture(scope="module")
+def room():
+    data = np.zeros((60, 80), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[20:30, 40:45] = 100
+    return maps.OccupancyGrid.create(data, RES, origin=(-1.0, -2.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def beam_model():
+    return BeamModel.create(
+        z_hit=0.7, z_short=0.15, z_max=0.05, z_rand=0.1, sigma_hit=0.15, lambda_short=0.5, max_range=8.0
+    )
+
+
+@pytest.mark.parametrize("z_star", [0.3, 2.0, 5.0, 7.9])
+def test_beam_density_integrates_to_one(beam_model, z_star):
+    density = lambda z: float(jnp.exp(beam_model.beam_log_density(jnp.float32(z), jnp.float32(z_star))))
+    z_max = beam_model.max_range
+    breaks = [z_star, z_max - 5 * beam_model.max_width]
+    total, _ = integrate.quad(density, 0.0, z_max, points=breaks, limit=400)
+    assert abs(total - 1.0) < 2e-3
+
+
+def test_beam_components_match_textbook_formulas(beam_model):
+    z, z_star = 1.2, 2.5
+    log_c = np.asarray(beam_model.component_log_densities(jnp.float32(z), jnp.float32(z_star)))
+    s, lam, zm = 0.15, 0.5, 8.0
+    eta = 0.5 * (math.erf((zm - z_star) / (s * math.sqrt(2))) - math.erf(-z_star / (s * math.sqrt(2))))
+    hit = math.exp(-0.5 * ((z - z_star) / s) ** 2) / (s * math.sqrt(2 * math.pi)) / eta
+    short = lam * math.exp(-lam * z) / (1 - math.exp(-lam * z_star))
+    np.testing.assert_allclose(np.exp(log_c[[0, 1, 3]]), [hit, short, 1 / zm], rtol=1e-4)
+    # Beyond z* the short component is zero.
+    assert np.isneginf(float(beam_model.component_log_densities(jnp.float32(3.0), jnp.float32(2.5))[1]))
+
+
+def test_beam_sampling_matches_density(beam_model):
+    z_star = jnp.full((200_000,), 3.0)
+    z = np.asarray(beam_model.sample_ranges(jax.random.key(0), z_star))
+    no_return = np.isinf(z).mean()
+    assert abs(no_return - 0.05) < 0.005
+    finite = z[np.isfinite(z)]
+    hist, edges = np.histogram(finite, bins=40, range=(0, 8.0))
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    dens = np.exp(np.asarray(beam_model.beam_log_density(jnp.asarray(centres, jnp.float32), jnp.float32(3.0))))
+    expected = dens * (edges[1] - edges[0]) * len(z)
+    # Compare away from the (narrow) max spike and the sharp hit peak.
+    sel = (np.abs(centres - 3.0) > 0.5) & (centres < 7.5)
+    np.testing.assert_allclose(hist[sel], expected[sel], rtol=0.1)
+
+
+def numpy_likelihood_field(grid_data, res, origin, poses, ranges, angles, z_hit, z_rand, sigma, z_max, cap):
+    occupied = grid_data == 100
+    dist = ndimage.distance_transform_edt(~occupied) * res
+    dist = np.minimum(dist, cap)
+    out = np.zeros(len(poses))
+    for i, (x, y, t) in enumerate(poses):
+        ex = x + ranges * np.cos(t + angles)
+        ey = y + ranges * np.sin(t + angles)
+        col = np.floor((ex - origin[0]) / res).astype(int)
+        row = np.floor((ey - origin[1]) / res).astype(int)
+        inside = (col >= 0) & (col < grid_data.shape[1]) & (row >= 0) & (row < grid_data.shape[0])
+        d = np.full(len(ranges), cap)
+        d[inside] = dist[row[inside], col[inside]]
+        p = z_hit * np.exp(-0.5 * (d / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi)) + z_rand / z_max
+        out[i] = np.log(p).sum()
+    return out
+
+
+def test_likelihood_field_matches_numpy_reference(room):
+    model = LikelihoodFieldModel.create(z_hit=0.8, z_rand=0.2, sigma=0.2, max_range=10.0)
+    rng = np.random.default_rng(0)
+    poses = np.stack([rng.uniform(0, 6, 50), rng.uniform(-1, 3, 50), rng.uniform(-np.pi, np.pi, 50)], 1)
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 37)
+    ranges = rng.uniform(0.2, 9.0, 37)
+    scan = select_beams(jnp.asarray(ranges, jnp.float32), jnp.asarray(angles, jnp.float32), 37, 0.0, 10.0)
+    got = jax.jit(model.log_likelihood)(scan, jnp.asarray(poses, jnp.float32), room)
+    ref = numpy_likelihood_field(
+        np.asarray(room.data), RES, (-1.0, -2.0), poses, ranges, angles, 0.8, 0.2, 0.2, 10.0, room.max_distance
+    )
+    # float32 end points may fall in the neighbouring cell for a few beams.
+    np.testing.assert_allclose(np.asarray(got), ref, rtol=2e-2)
+
+
+def test_true_pose_scores_best(room, beam_model):
+    angles = jnp.linspace(-np.pi / 2, np.pi / 2, 61)
+    truth = jnp.array([[2.0, 0.5, 0.3]])
+    clean = BeamModel.create(z_hit=0.9, z_short=0.05, z_max=0.025, z_rand=0.025, sigma_hit=0.05, max_range=8.0)
+    z = clean.sample_ranges(jax.random.key(1), maps.raycast(room, truth, angles, 8.0))[0]
+    offsets = jnp.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.2], [-0.4, 0.4, -0.3]])
+    candidates = truth + offsets
+    lf = LikelihoodFieldModel.create(max_range=8.0)
+    for model, keep in ((beam_model, True), (lf, False)):
+        scan = select_beams(z, angles, 61, 0.0, 8.0, keep_no_return=keep)
+        scores = model.log_likelihood(scan, candidates, room)
+        assert int(jnp.argmax(scores)) == 0
+
+
+def test_select_beams_policy():
+    ranges = jnp.array([1.0, jnp.nan, 0.01, jnp.inf, 2.0, 30.0, 3.0, 4.0, 5.0, -1.0])
+    angles = jnp.arange(10, dtype=jnp.float32)
+    scan = select_beams(ranges, angles, 3, min_range=0.05, max_range=20.0)
+    # Valid: indices 0, 4, 6, 7, 8 -> evenly spaced three of five: 0, 1, 3 -> raw 0, 4, 7.
+    np.testing.assert_array_equal(np.asarray(scan.beam_angles), [0, 4, 7])
+    assert bool(scan.mask.all())
+    keep = select_beams(ranges, angles, 10, min_range=0.05, max_range=20.0, keep_no_return=True)
+    kept = np.asarray(keep.beam_angles)[np.asarray(keep.mask)]
+    np.testing.assert_array_equal(kept, [0, 3, 4, 5, 6, 7, 8])
+    assert np.isinf(np.asarray(keep.ranges)[1]) and np.isinf(np.asarray(keep.ranges)[3])
+    few = select_beams(ranges, angles, 8, min_range=0.05, max_range=20.0)
+    assert int(few.mask.sum()) == 5
+    batch = jax.vmap(lambda r: select_beams(r, angles, 3, 0.05, 20.0))(jnp.stack([ranges, ranges]))
+    assert batch.ranges.shape == (2, 3)
+
+
+def test_models_jit_vmap_grad_and_no_retrace(room, beam_model):
+    lf = LikelihoodFieldModel.create(max_range=8.0, interpolation="bilinear")
+    angles = jnp.linspace(-1.5, 1.5, 11)
+    scan = select_beams(jnp.linspace(0.5, 3.0, 11), angles, 11, 0.0, 8.0)
+    poses = jnp.array([[2.0, 0.5, 0.3], [1.0, 1.0, -0.5]])
+    traces = []
+
+    @jax.jit
+    def score(model, poses):
+        traces.append(1)
+        return model.log_likelihood(scan, poses, room)
+
+    eager = lf.log_likelihood(scan, poses, room)
+    np.testing.assert_allclose(score(lf, poses), eager, rtol=1e-5)
+    score(lf, poses + 0.01)
+    assert len(traces) == 1
+    batch = jax.vmap(lambda p: lf.log_likelihood(scan, p, room))(jnp.stack([poses, poses]))
+    assert batch.shape == (2, 2)
+    grads = jax.grad(lambda m, p: m.log_likelihood(scan, p, room).sum(), argnums=(0, 1))(lf, poses)
+    assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grads))
+    diff_beam = beam_model.replace(raycaster="differentiable")
+    g = jax.grad(lambda p: diff_beam.log_likelihood(scan, p, room).sum())(poses)
+    assert bool(jnp.all(jnp.isfinite(g)))
+    g = jax.grad(lambda m: m.log_likelihood(scan, poses, room).sum())(beam_model)
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(g))
+
+
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda: BeamModel.create(z_hit=0.5, z_short=0.5, z_max=0.5, z_rand=0.0), "sum to 1"),
+        (lambda: BeamModel.create(sigma_hit=-0.1), "sigma_hit"),
+        (lambda: BeamModel.create(z_hit=1.2, z_short=-0.2, z_max=0.0, z_rand=0.0), "non-negative"),
+        (lambda: LikelihoodFieldModel.create(sigma=0.0), "sigma"),
+        (lambda: LikelihoodFieldModel.create(z_hit=0.9, z_rand=0.2), "sum to 1"),
+        (lambda: LikelihoodFieldModel.create(interpolation="cubic"), "interpolation"),
+    ],
+)
+def test_bad_parameters_raise(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
