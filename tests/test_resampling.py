@@ -175,8 +175,10 @@ def test_count_bounds_over_many_draws(count_samples):
 
 # ------------------------------------------------------------------ exact properties
 
-HYPOTHESIS_PARTICLES = 24
-HYPOTHESIS_SAMPLES = (7, 24, 61)
+# One small shape shared by the property, uniform, degenerate and jit/vmap tests, so
+# that each scheme compiles once for it.
+SMALL_N = 24
+SMALL_M = 48
 
 log_weight_vectors = st.lists(
     st.one_of(
@@ -184,18 +186,15 @@ log_weight_vectors = st.lists(
         st.just(-np.inf),
         st.just(0.0),
     ),
-    min_size=HYPOTHESIS_PARTICLES,
-    max_size=HYPOTHESIS_PARTICLES,
+    min_size=SMALL_N,
+    max_size=SMALL_N,
 )
 
 
 @settings(deadline=None, max_examples=25)
-@given(
-    log_weights=log_weight_vectors,
-    num_samples=st.sampled_from(HYPOTHESIS_SAMPLES),
-    seed=st.integers(0, 2**31 - 1),
-)
-def test_properties_on_random_weights(log_weights, num_samples, seed):
+@given(log_weights=log_weight_vectors, seed=st.integers(0, 2**31 - 1))
+def test_properties_on_random_weights(log_weights, seed):
+    num_samples = SMALL_M
     log_weights = np.asarray(log_weights, np.float32)
     units, cumulative, total, _ = _exact_units(log_weights, num_samples)
     finite = np.isfinite(log_weights)
@@ -209,9 +208,9 @@ def test_properties_on_random_weights(log_weights, num_samples, seed):
     for name in SCHEMES:
         ancestors = np.asarray(_jitted(name)(key, jnp.asarray(log_weights), num_samples))
         assert ancestors.shape == (num_samples,) and ancestors.dtype == np.int32
-        assert np.all((ancestors >= 0) & (ancestors < HYPOTHESIS_PARTICLES))
+        assert np.all((ancestors >= 0) & (ancestors < SMALL_N))
         assert np.all(units[ancestors] > 0), name  # never a -inf (or vanishing) particle
-        counts = np.bincount(ancestors, minlength=HYPOTHESIS_PARTICLES)
+        counts = np.bincount(ancestors, minlength=SMALL_N)
         if name in SORTED_SCHEMES:
             assert np.all(np.diff(ancestors) >= 0), name
         if name == "systematic":
@@ -229,23 +228,19 @@ def test_fixed_point_weights_match_float64():
         np.testing.assert_allclose(units / units.sum(), weights, rtol=1e-6, atol=2**-29)
 
 
-@pytest.mark.parametrize("multiple", [1, 3])
-def test_uniform_weights_give_exact_copies(multiple):
-    """Equal weights and M = k N: systematic, stratified and residual copy each k times."""
-    num_particles = 40
-    for log_weights in (np.zeros(num_particles, np.float32), np.full(num_particles, -np.inf)):
+def test_uniform_weights_give_exact_copies():
+    """Equal weights and M = 2 N: systematic, stratified and residual copy each twice."""
+    for log_weights in (np.zeros(SMALL_N, np.float32), np.full(SMALL_N, -np.inf)):
         for name in ("systematic", "stratified", "residual"):
-            ancestors = _jitted(name)(
-                jax.random.key(3), jnp.asarray(log_weights), multiple * num_particles
-            )
-            counts = np.bincount(np.asarray(ancestors), minlength=num_particles)
-            np.testing.assert_array_equal(counts, multiple, err_msg=name)
+            ancestors = _jitted(name)(jax.random.key(3), jnp.asarray(log_weights), SMALL_M)
+            counts = np.bincount(np.asarray(ancestors), minlength=SMALL_N)
+            np.testing.assert_array_equal(counts, SMALL_M // SMALL_N, err_msg=name)
 
 
 # ------------------------------------------------------------------ NumPy references
 
-REFERENCE_PARTICLES = 1000
-REFERENCE_SAMPLES = 1500
+REFERENCE_PARTICLES = 1500
+REFERENCE_SAMPLES = 1000  # M < N here; the property test has M > N
 
 
 @pytest.fixture(scope="module")
@@ -258,13 +253,18 @@ def reference_case():
     return log_weights, uniform, strata, sorted_uniforms
 
 
-def _run_from_uniforms(name, uniforms, log_weights, num_samples):
+@functools.cache
+def _jitted_from_uniforms(name: str):
     function = {
         "systematic": resampling._systematic_from_uniform,
         "stratified": resampling._stratified_from_uniform,
         "multinomial": resampling._multinomial_from_sorted_uniforms,
     }[name]
-    jitted = jax.jit(function, static_argnums=2)
+    return jax.jit(function, static_argnums=2)
+
+
+def _run_from_uniforms(name, uniforms, log_weights, num_samples):
+    jitted = _jitted_from_uniforms(name)
     return np.asarray(jitted(jnp.asarray(uniforms), jnp.asarray(log_weights), num_samples))
 
 
@@ -341,7 +341,7 @@ def test_million_particles_half_minus_inf(million_half_dead, name):
 
 
 def test_all_minus_inf_is_uniform_and_finite():
-    num_particles, num_samples = 16, 32
+    num_particles, num_samples = SMALL_N, SMALL_M
     log_weights = jnp.full(num_particles, -jnp.inf)
     for name in SCHEMES:
         ancestors = np.asarray(_jitted(name)(jax.random.key(0), log_weights, num_samples))
@@ -354,34 +354,45 @@ def test_all_minus_inf_is_uniform_and_finite():
     assert resampling.effective_sample_size(log_weights) == 0.0
 
 
-@pytest.mark.parametrize("num_particles, num_samples", [(1, 5), (9, 1), (10, 3), (3, 10)])
-def test_sample_sizes_other_than_n(num_particles, num_samples):
-    log_weights = jnp.asarray(_test_log_weights(num_particles, seed=2))
-    if num_particles == 1:
-        log_weights = jnp.zeros(1)
+@pytest.mark.parametrize("num_particles, num_samples", [(1, 3), (10, 1)])
+def test_edge_sizes(num_particles, num_samples):
+    """A single particle, a single sample (M < N and M > N are covered above)."""
+    log_weights = np.zeros(1, np.float32) if num_particles == 1 else _test_log_weights(10, seed=2)
     for name in SCHEMES:
-        ancestors = np.asarray(resampling.RESAMPLERS[name](jax.random.key(1), log_weights, num_samples))
+        ancestors = np.asarray(_jitted(name)(jax.random.key(1), jnp.asarray(log_weights), num_samples))
         assert ancestors.shape == (num_samples,)
-        assert np.all(np.isfinite(np.asarray(log_weights)[ancestors])), name
+        assert np.all(np.isfinite(log_weights[ancestors])), name
 
 
 # ------------------------------------------------------------------ jit, vmap, retracing
 
+@functools.cache
+def _batched(name: str):
+    """One compilation: vmap over keys and vmap over weight vectors."""
+    resampler = resampling.RESAMPLERS[name]
+
+    def both(keys, weight_batch):
+        over_keys = jax.vmap(resampler, in_axes=(0, None, None))(keys, weight_batch[0], SMALL_M)
+        over_weights = jax.vmap(resampler, in_axes=(None, 0, None))(keys[0], weight_batch, SMALL_M)
+        return over_keys, over_weights
+
+    return jax.jit(both)
+
+
 @pytest.mark.parametrize("name", SCHEMES)
 def test_jit_equals_eager_and_vmap_equals_loop(name):
-    log_weights = jnp.asarray(_test_log_weights(30, seed=3))
-    keys = jax.random.split(jax.random.key(9), 5)
-    resampler = resampling.RESAMPLERS[name]
-    eager = np.stack([np.asarray(resampler(key, log_weights, 17)) for key in keys])
-    jitted = np.stack([np.asarray(_jitted(name)(key, log_weights, 17)) for key in keys])
-    batched = jax.jit(jax.vmap(resampler, in_axes=(0, None, None)), static_argnums=2)
-    np.testing.assert_array_equal(jitted, eager)
-    np.testing.assert_array_equal(np.asarray(batched(keys, log_weights, 17)), eager)
-    # A batch of weight vectors too (same key, same result on any batch size).
+    log_weights = jnp.asarray(_test_log_weights(SMALL_N, seed=3))
+    keys = jax.random.split(jax.random.key(9), 3)
     weight_batch = jnp.stack([log_weights, jnp.roll(log_weights, 4)])
-    both = jax.vmap(resampler, in_axes=(None, 0, None))(keys[0], weight_batch, 17)
-    np.testing.assert_array_equal(np.asarray(both[0]), eager[0])
-    np.testing.assert_array_equal(np.asarray(both[1]), np.asarray(resampler(keys[0], weight_batch[1], 17)))
+    eager = np.asarray(resampling.RESAMPLERS[name](keys[0], log_weights, SMALL_M))
+    jitted = np.stack([np.asarray(_jitted(name)(key, log_weights, SMALL_M)) for key in keys])
+    np.testing.assert_array_equal(jitted[0], eager)
+    # Same key, same result on any batch size.
+    over_keys, over_weights = _batched(name)(keys, weight_batch)
+    np.testing.assert_array_equal(np.asarray(over_keys), jitted)
+    np.testing.assert_array_equal(np.asarray(over_weights[0]), jitted[0])
+    expected = _jitted(name)(keys[0], weight_batch[1], SMALL_M)
+    np.testing.assert_array_equal(np.asarray(over_weights[1]), np.asarray(expected))
 
 
 def test_no_retrace_with_same_shapes():
@@ -389,11 +400,12 @@ def test_no_retrace_with_same_shapes():
 
     def counted(key, log_weights):
         traces.append(None)
-        return resampling.systematic(key, log_weights, 12)
+        return resampling.systematic(key, log_weights, SMALL_M)
 
     jitted = jax.jit(counted)
     for seed in range(3):
-        jitted(jax.random.key(seed), jnp.asarray(_test_log_weights(20, seed=seed))).block_until_ready()
+        log_weights = jnp.asarray(_test_log_weights(SMALL_N, seed=seed))
+        jitted(jax.random.key(seed), log_weights).block_until_ready()
     assert len(traces) == 1
 
 
@@ -404,8 +416,10 @@ def test_effective_sample_size_against_numpy():
     weights = _normalised(log_weights)
     expected = 1.0 / np.sum(weights**2)
     assert float(resampling.effective_sample_size(jnp.asarray(log_weights))) == pytest.approx(expected, rel=1e-5)
-    shifted = jnp.asarray(log_weights) + 500.0  # unnormalised, far outside exp's range
-    assert float(resampling.effective_sample_size(shifted)) == pytest.approx(expected, rel=1e-5)
+    shifted = log_weights + np.float32(500.0)  # unnormalised, far outside exp's range
+    expected_shifted = 1.0 / np.sum(_normalised(shifted) ** 2)
+    ess_shifted = float(resampling.effective_sample_size(jnp.asarray(shifted)))
+    assert ess_shifted == pytest.approx(expected_shifted, rel=1e-5)
     assert float(resampling.effective_sample_size(jnp.zeros(64))) == pytest.approx(64.0)
     one_hot = jnp.full(8, -jnp.inf).at[3].set(0.0)
     assert float(resampling.effective_sample_size(one_hot)) == pytest.approx(1.0)

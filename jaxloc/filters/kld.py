@@ -74,7 +74,7 @@ class KLDSampling:
         return NormalDist().inv_cdf(1.0 - self.delta)
 
     def bin_keys(self, particles: Float[Array, "N 3"]) -> Int[Array, "N"]:
-        bins = jnp.floor(particles / jnp.asarray(self.bin_size, particles.dtype)).astype(jnp.int32)
+        bins = jnp.floor(particles / jnp.asarray(self.bin_size, particles.dtype)[None, :]).astype(jnp.int32)
         # Fold the three indices into one key (distinct for any realistic map).
         return (bins[:, 0] & 0x7FF) * (1 << 20) + (bins[:, 1] & 0x7FF) * (1 << 9) + (bins[:, 2] & 0x1FF)
 
@@ -83,6 +83,7 @@ class KLDSampling:
         n = particles.shape[0]
         k = distinct_prefix_counts(self.bin_keys(particles))
         m = jnp.arange(1, n + 1)
-        enough = m >= kld_sample_size(k, self.epsilon, self.z)
+        # As in Fox's loop: stop at the first m >= min_particles that satisfies the bound.
+        enough = (m >= kld_sample_size(k, self.epsilon, self.z)) & (m >= self.min_particles)
         first = jnp.where(jnp.any(enough), jnp.argmax(enough) + 1, n)
         return jnp.clip(first, min(self.min_particles, n), n).astype(jnp.int32)

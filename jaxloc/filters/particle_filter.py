@@ -176,7 +176,10 @@ def particle_filter(
         if recovery is not None:
             recovery_state = recovery.update(recovery_state, increment)
 
-        do_resample = (ess < ess_threshold * num_live) & ~degenerate
+        if ess_threshold >= 1.0:
+            do_resample = ~degenerate
+        else:
+            do_resample = (ess < ess_threshold * num_live) & ~degenerate
         ancestors = resampler(key_resample, log_weights, n)
         new_particles = particles[ancestors]
         num_injected = jnp.zeros((), jnp.int32)

@@ -1,0 +1,216 @@
+"""Particle filter against an exact Kalman filter; estimates, KLD, recovery, degenerate steps."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+
+from jaxloc import filters, maps
+from jaxloc.filters import AugmentedMCL, KLDSampling, particle_filter
+
+# ---------------------------------------------------------------- linear-Gaussian model
+A, Q, R, M0, P0, T = 0.9, 0.5, 0.3, 0.0, 1.0, 12
+
+
+@struct.dataclass
+class LinearGaussianMotion:
+    a: float = A
+    q: float = Q
+
+    def sample(self, key, particles, control):
+        return self.a * particles + control + math.sqrt(self.q) * jax.random.normal(key, particles.shape)
+
+
+@struct.dataclass
+class GaussianObservation:
+    r: float = R
+
+    def log_likelihood(self, observation, particles, world):
+        return -0.5 * (observation - particles[:, 0]) ** 2 / self.r - 0.5 * math.log(2 * math.pi * self.r)
+
+
+def kalman(ys, us):
+    """Exact filtered means and log-evidence for x_t = A x_{t-1} + u_t + N(0, Q), y_t = x_t + N(0, R)."""
+    m, p, log_z, means = M0, P0, 0.0, []
+    for y, u in zip(ys, us):
+        m, p = A * m + u, A * A * p + Q
+        s = p + R
+        log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
+        k = p / s
+        m, p = m + k * (y - m), (1 - k) * p
+        means.append(m)
+    return np.array(means), log_z
+
+
+def simulate(seed):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(M0, math.sqrt(P0))
+    us = rng.normal(0, 0.5, T)
+    ys = []
+    for u in us:
+        x = A * x + u + rng.normal(0, math.sqrt(Q))
+        ys.append(x + rng.normal(0, math.sqrt(R)))
+    return np.array(ys, np.float32), us.astype(np.float32)
+
+
+def mean_estimator(particles, log_weights):
+    w = jax.nn.softmax(log_weights)
+    mean = jnp.sum(w[:, None] * particles, axis=0)
+    r = particles - mean[None, :]
+    return mean, jnp.sum(w[:, None, None] * r[:, :, None] * r[:, None, :], 0)
+
+
+@pytest.fixture(scope="module")
+def batched_linear_filter():
+    def build(resampler, threshold):
+        pf = particle_filter(
+            LinearGaussianMotion(), GaussianObservation(), resampler, threshold, estimator=mean_estimator
+        )
+
+        @jax.jit
+        def run_many(keys, ys, us):
+            def one(key):
+                k0, k1 = jax.random.split(key)
+                particles = M0 + math.sqrt(P0) * jax.random.normal(k0, (64, 1))
+                state = pf.init(k0, particles)
+                final, infos, _ = filters.run(pf, k1, state, us, ys)
+                return final.log_evidence, infos.mean[:, 0], infos.resampled
+
+            return jax.vmap(one)(keys)
+
+        return run_many
+
+    return build
+
+
+@pytest.mark.parametrize("resampler, threshold", [("systematic", 1.0), ("multinomial", 0.5)])
+def test_log_evidence_unbiased_and_mean_matches_kalman(batched_linear_filter, resampler, threshold):
+    run_many = batched_linear_filter(resampler, threshold)
+    ys, us = simulate(0)
+    kf_means, kf_log_z = kalman(ys, us)
+    keys = jax.random.split(jax.random.key(1), 2000)
+    log_z, means, resampled = run_many(keys, jnp.asarray(ys), jnp.asarray(us))
+    ratio = np.exp(np.asarray(log_z, np.float64) - kf_log_z)
+    # E[Z_hat] = Z: the ratio's mean is 1 within Monte Carlo error.
+    standard_error = ratio.std() / math.sqrt(len(ratio))
+    assert abs(ratio.mean() - 1.0) < 4 * standard_error + 1e-3
+    # The filtered mean matches the Kalman mean (average over seeds removes the MC noise).
+    np.testing.assert_allclose(np.asarray(means).mean(0), kf_means, atol=0.03)
+    if threshold < 1.0:
+        assert 0 < float(resampled.mean()) < 1  # adaptive resampling actually adapted
+
+
+# ---------------------------------------------------------------- SE(2) pieces
+@struct.dataclass
+class NoMotion:
+    def sample(self, key, particles, control):
+        return particles
+
+
+@struct.dataclass
+class TableSensor:
+    """log-likelihood given per particle by the observation itself (for exact checks)."""
+
+    def log_likelihood(self, observation, particles, world):
+        return observation
+
+
+def test_degenerate_step_is_flagged_and_recovers():
+    pf = particle_filter(NoMotion(), TableSensor(), "systematic", 0.5)
+    particles = jnp.stack([jnp.arange(8.0), jnp.zeros(8), jnp.zeros(8)], 1)
+    state = pf.init(jax.random.key(0), particles)
+    state, info = pf.step(jax.random.key(1), state, None, jnp.full((8,), -jnp.inf))
+    assert bool(info.degenerate) and np.isneginf(float(info.log_evidence_increment))
+    assert bool(jnp.all(jnp.isfinite(state.log_weights)))
+    assert not bool(jnp.any(jnp.isnan(state.particles)))
+    state, info = pf.step(jax.random.key(2), state, None, jnp.zeros(8).at[3].set(5.0))
+    assert not bool(info.degenerate)
+    assert bool(jnp.all(jnp.isfinite(info.mean)))
+
+
+def test_estimates_and_heaviest_cluster():
+    rng = np.random.default_rng(0)
+    mode_a = rng.normal([0, 0, 3.1], [0.1, 0.1, 0.05], (300, 3))
+    mode_b = rng.normal([5, 5, -3.1], [0.1, 0.1, 0.05], (200, 3))
+    particles = jnp.asarray(np.concatenate([mode_a, mode_b]), jnp.float32)
+    log_w = jnp.zeros(500)
+    cluster = filters.heaviest_cluster_mean(particles, log_w, cell_size=1.0, radius=1.0)
+    np.testing.assert_allclose(cluster[:2], mode_a[:, :2].mean(0), atol=0.02)
+    mean = filters.weighted_mean(particles, log_w)
+    np.testing.assert_allclose(mean[:2], np.concatenate([mode_a, mode_b])[:, :2].mean(0), atol=1e-4)
+    # Heading averaging across +-pi stays near pi, not 0.
+    assert abs(abs(float(mean[2])) - math.pi) < 0.1
+    cov = filters.weighted_covariance(particles, log_w)
+    assert cov.shape == (3, 3) and float(cov[2, 2]) < 0.05
+
+
+def test_kld_sample_size_matches_fox_formula_and_live_count():
+    k = 50
+    z = 2.3263478740408408  # normal quantile for delta = 0.01
+    expected = (k - 1) / (2 * 0.05) * (1 - 2 / (9 * (k - 1)) + math.sqrt(2 / (9 * (k - 1))) * z) ** 3
+    assert abs(float(filters.kld_sample_size(jnp.asarray(k), 0.05, z)) - expected) < 1e-2
+    kld = KLDSampling(epsilon=0.05, delta=0.01, bin_size=(0.5, 0.5, 0.5), min_particles=10)
+    assert abs(kld.z - z) < 1e-9
+    # A tight cloud occupies few bins: few particles suffice; a spread cloud needs many.
+    key = jax.random.key(0)
+    tight = 0.25 + 0.01 * jax.random.normal(key, (5000, 3))  # one bin
+    spread = jax.random.uniform(key, (5000, 3), minval=-20, maxval=20)
+    assert int(kld.live_count(tight)) == 10
+    n_spread = int(kld.live_count(spread))
+    assert n_spread == 5000 or n_spread > 1000
+    # Brute-force check of the prefix rule on a small set.
+    small = jax.random.uniform(jax.random.key(1), (300, 3), minval=-3, maxval=3)
+    keys = np.asarray(kld.bin_keys(small))
+    for m in range(10, 301):
+        if m >= float(filters.kld_sample_size(jnp.asarray(len(set(keys[:m]))), 0.05, kld.z)):
+            break
+    assert int(kld.live_count(small)) == m
+
+
+@pytest.fixture(scope="module")
+def corridor_grid():
+    data = np.zeros((40, 200), np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    return maps.OccupancyGrid.create(data, 0.1)
+
+
+def test_kld_filter_keeps_live_mask_consistent(corridor_grid):
+    pf = particle_filter(NoMotion(), TableSensor(), "systematic", 1.0, kld=KLDSampling(min_particles=20))
+    particles = 0.01 * jax.random.normal(jax.random.key(0), (1000, 3)) + jnp.array([[5.25, 2.25, 0.087]])  # inside one KLD bin
+    state = pf.init(jax.random.key(0), particles)
+    state, info = jax.jit(pf.step)(jax.random.key(1), state, None, jnp.zeros(1000), corridor_grid)
+    live = np.isfinite(np.asarray(state.log_weights))
+    assert int(info.num_live) == live.sum() == 20
+    np.testing.assert_allclose(np.exp(np.asarray(state.log_weights)[live]).sum(), 1.0, rtol=1e-5)
+
+
+def test_augmented_mcl_injects_after_a_likelihood_drop(corridor_grid):
+    recovery = AugmentedMCL(alpha_slow=0.01, alpha_fast=0.5)
+    pf = particle_filter(NoMotion(), TableSensor(), "systematic", 1.0, recovery=recovery)
+    particles = jnp.tile(jnp.array([[5.0, 2.0, 0.0]]), (500, 1))
+    state = pf.init(jax.random.key(0), particles)
+    step = jax.jit(pf.step)
+    for t in range(20):
+        state, info = step(jax.random.key(t), state, None, jnp.zeros(500), corridor_grid)
+    assert int(info.num_injected) == 0
+    # Kidnapping: the likelihood of every particle drops by e^-20.
+    state, info = step(jax.random.key(99), state, None, jnp.full((500,), -20.0), corridor_grid)
+    # w_fast / w_slow = (0.5 + 0.5 e^-20) / (0.99 + 0.01 e^-20): inject with p ~ 0.495.
+    p = 1 - (0.5 + 0.5 * math.exp(-20)) / (0.99 + 0.01 * math.exp(-20))
+    assert abs(int(info.num_injected) - 500 * p) < 5 * math.sqrt(500 * p * (1 - p))
+    injected = np.asarray(state.particles)
+    assert bool(np.all(np.asarray(maps.is_free(corridor_grid, jnp.asarray(injected[:, :2])))))
+
+
+def test_bad_filter_config_raises():
+    with pytest.raises(ValueError, match="ess_threshold"):
+        particle_filter(NoMotion(), TableSensor(), "systematic", 0.0)
+    with pytest.raises(ValueError, match="systematic"):
+        particle_filter(NoMotion(), TableSensor(), "nonsense")
+    with pytest.raises(ValueError, match="alpha_slow"):
+        AugmentedMCL(alpha_slow=0.5, alpha_fast=0.1)
+    with pytest.raises(ValueError, match="particles"):
+        particle_filter(NoMotion(), TableSensor()).init(jax.random.key(0), jnp.zeros((0, 3)))
