@@ -42,6 +42,7 @@ __all__ = [
     "ParticleFilter",
     "ParticleFilterInfo",
     "ParticleFilterState",
+    "batch_filter",
     "particle_filter",
     "run",
     "run_chunked",
@@ -223,6 +224,32 @@ def particle_filter(
         return new_state, info
 
     return ParticleFilter(init, step)
+
+
+def batch_filter(pf: ParticleFilter) -> ParticleFilter:
+    """A filter over a batch of ``B`` independent particle sets sharing controls,
+    observations and world (e.g. seeds of a global localization run).
+
+    ``init(keys [B], particles [B, N, D])`` and ``step(keys [B], states, control,
+    observation, world)``: both are ``jax.vmap`` of the single-instance functions, so
+    ``run`` and ``run_chunked`` work unchanged and ``info`` fields get a ``B`` axis.
+    """
+
+    def init(keys, particles, log_weights=None):
+        if log_weights is None:
+            return jax.vmap(lambda k, p: pf.init(k, p))(keys, particles)
+        return jax.vmap(pf.init)(keys, particles, log_weights)
+
+    def step(keys, states, control, observation, world=None):
+        return jax.vmap(pf.step, in_axes=(0, 0, None, None, None))(
+            keys, states, control, observation, world
+        )
+
+    def step_with_key(key, states, control, observation, world=None):
+        num = jax.tree_util.tree_leaves(states)[0].shape[0]
+        return step(jax.random.split(key, num), states, control, observation, world)
+
+    return ParticleFilter(init, step_with_key)
 
 
 def run(

@@ -180,9 +180,16 @@ def _check_sizes(log_weights: Array, num_samples: int) -> int:
     return num_samples
 
 
-def _prefix_sum(values: Array) -> Array:
-    """Inclusive prefix sum; exact for integers (any summation order)."""
-    return lax.associative_scan(lax.add, values)
+# Above this length the parallel-prefix form is about 2x faster on CPU than XLA's
+# reduce-window cumsum; below it, the reduce-window form is as fast and compiles ~3x faster.
+_PARALLEL_PREFIX_MIN_LENGTH = 2**14
+
+
+def _prefix_sum(values: Int32[Array, "K"]) -> Int32[Array, "K"]:
+    """Inclusive prefix sum of integers: exact, so either summation order gives the same."""
+    if values.shape[0] >= _PARALLEL_PREFIX_MIN_LENGTH:
+        return lax.associative_scan(lax.add, values)
+    return jnp.cumsum(values, dtype=values.dtype)
 
 
 def _units_from_nonnegative(values: Float[Array, "N"]) -> Int32[Array, "N"]:
@@ -257,24 +264,25 @@ def _uniform_to_units(uniform: Array, total: Int32[Scalar, ""]) -> Int32[Array, 
 def _points_below_sorted(
     cumulative: Int32[Array, "N"], points: Int32[Array, "M"], total: Int32[Scalar, ""]
 ) -> Int32[Array, "N"]:
-    """``s_i = #{j : p_j < Q_i}`` for sorted integer points ``p`` in ``[0, T)``.
+    """``s_i = #{j : p_j < Q_i}`` for sorted integer points ``p`` in ``[0, T]``.
 
     Points and boundaries are bucketed by the same monotone map ``b(x) = floor(M x /
     T)``; everything in a lower (higher) bucket is below (above) ``Q_i``, so only
     the points in ``Q_i``'s own bucket are compared, by a binary search whose
     length is ``log2`` of the fullest bucket (for uniform points: about 4 steps
-    for ``M = 10^6``). Exact for any sorted ``p``.
+    for ``M = 10^6``). Exact for any sorted ``p``. Points equal to ``T`` (unused
+    slots) go to an extra bucket that no boundary ``Q_i <= T`` searches.
     """
     num_samples = points.shape[0]
     scale = num_samples / total.astype(jnp.float32)
 
     def bucket(x):
-        return jnp.clip(jnp.floor(x.astype(jnp.float32) * scale), 0, num_samples - 1).astype(
-            jnp.int32
-        )
+        index = jnp.clip(jnp.floor(x.astype(jnp.float32) * scale), 0, num_samples - 1)
+        return index.astype(jnp.int32)
 
-    occupancy = jnp.zeros(num_samples, jnp.int32).at[bucket(points)].add(
-        1, indices_are_sorted=True
+    point_buckets = jnp.where(points < total, bucket(points), num_samples)
+    occupancy = jnp.zeros(num_samples, jnp.int32).at[point_buckets].add(
+        1, mode="drop", indices_are_sorted=True
     )
     bucket_end = _prefix_sum(occupancy)
     own = bucket(cumulative)
@@ -298,6 +306,15 @@ def _points_below_sorted(
     return low
 
 
+def _uniforms(key: PRNGKeyArray, count: int) -> Float[Array, "K"]:
+    """``count`` i.i.d. ``U[0, 1)`` float32 draws.
+
+    Threefry generates pairs; an odd count is about 4x slower on CPU than the even
+    count above it, so an even number is drawn and the last one dropped.
+    """
+    return jax.random.uniform(key, (count + count % 2,), jnp.float32)[:count]
+
+
 def _sorted_uniforms(
     key: PRNGKeyArray, num_samples: int, num_valid: Int32[Scalar, ""] | None = None
 ) -> Float[Array, "M"]:
@@ -306,10 +323,13 @@ def _sorted_uniforms(
     The order statistics of ``R`` uniforms are the partial sums of ``R + 1``
     standard exponentials divided by their total (Devroye 1986, ch. V.2). ``R =
     num_valid`` (default ``M``) may be traced: the first ``R`` entries are then the
-    sorted sample and the rest are ``>= 1``. The partial sums are taken in exact
-    fixed point, so the output is sorted whatever the summation order.
+    sorted sample (in ``[0, 1]``; 1 stands for "just below 1") and the rest are
+    ``>= 1``. The partial sums are taken in exact fixed point, so the output is
+    sorted whatever the summation order.
     """
-    exponentials = jax.random.exponential(key, (num_samples + 1,), jnp.float32)
+    # -log(1 - U) rather than jax.random.exponential: the same variates, but log1p
+    # is several times slower than log on CPU. 1 - U lies in [2^-24, 1].
+    exponentials = -jnp.log(1.0 - _uniforms(key, num_samples + 1))
     partial_sums = _prefix_sum(_units_from_nonnegative(exponentials))
     normalizer = partial_sums[-1] if num_valid is None else partial_sums[num_valid]
     return partial_sums[:-1].astype(jnp.float32) / normalizer.astype(jnp.float32)
@@ -360,11 +380,21 @@ def _multinomial_from_sorted_uniforms(
 
 
 def _multinomial_from_units(
-    sorted_uniforms: Float[Array, "M"], units: Int32[Array, "N"], num_samples: int
+    sorted_uniforms: Float[Array, "M"],
+    units: Int32[Array, "N"],
+    num_samples: int,
+    num_valid: Int32[Scalar, ""] | None = None,
 ) -> Int32[Array, "M"]:
+    """Merge sorted uniforms with the cumulative units; only the first ``num_valid``
+    (default all) uniforms are points, the slots after them hold no valid ancestor."""
     cumulative = _prefix_sum(units)
     total = cumulative[-1]
     points = _uniform_to_units(sorted_uniforms, total)
+    if num_valid is not None:
+        # Unused slots become a sentinel T, above every boundary and outside every
+        # bucket, so that they cost nothing in the merge.
+        slot = jnp.arange(num_samples, dtype=jnp.int32)
+        points = jnp.where(slot < num_valid, points, total)
     points_below = _points_below_sorted(cumulative, points, total)
     return _ancestors_from_points_below(points_below, num_samples)
 
@@ -419,8 +449,7 @@ def stratified(
     """
     log_weights = jnp.asarray(log_weights)
     num_samples = _check_sizes(log_weights, num_samples)
-    uniforms = jax.random.uniform(key, (num_samples,), jnp.float32)
-    return _stratified_from_uniform(uniforms, log_weights, num_samples)
+    return _stratified_from_uniform(_uniforms(key, num_samples), log_weights, num_samples)
 
 
 def systematic(
@@ -478,7 +507,7 @@ def residual(
     residual_units = _units_from_nonnegative(remainder.astype(jnp.float32))
     num_residual = num_samples - num_copies
     uniforms = _sorted_uniforms(key, num_samples, num_residual)
-    drawn = _multinomial_from_units(uniforms, residual_units, num_samples)
+    drawn = _multinomial_from_units(uniforms, residual_units, num_samples, num_residual)
     slot = jnp.arange(num_samples, dtype=jnp.int32)
     from_residual = drawn[jnp.clip(slot - num_copies, 0, num_samples - 1)]
     return jnp.where(slot < num_copies, deterministic, from_residual)

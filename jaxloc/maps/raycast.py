@@ -123,9 +123,11 @@ def _traversal_step(
     t_cross = jnp.maximum(jnp.minimum(crossing_x, crossing_y), t)
     next_x = jnp.where(along_x, cell_x + jnp.where(rays.dir_x > 0.0, 1.0, -1.0), cell_x)
     next_y = jnp.where(along_x, cell_y, cell_y + jnp.where(rays.dir_y > 0.0, 1.0, -1.0))
-    # ... unless the clearance lets the ray jump farther; then find its cell afresh.
+    # ... unless the clearance lets the ray jump farther; then find its cell afresh
+    # (only for jumps of a cell or more: re-flooring after a tiny jump could undo the
+    # entry clipping of a ray that starts on the grid's boundary).
     t_jump = t + skip
-    jump = t_jump > t_cross
+    jump = (skip >= 1.0) & (t_jump > t_cross)
     next_x = jnp.where(jump, jnp.floor(rays.start_x + t_jump * rays.dir_x), next_x)
     next_y = jnp.where(jump, jnp.floor(rays.start_y + t_jump * rays.dir_y), next_y)
     moving = ~(done | stop)

@@ -1,0 +1,4 @@
+# @package _global_
+# Pose tracking on a CARMEN log (dataset=NAME) against its corrected poses.
+experiment:
+  name: carmen

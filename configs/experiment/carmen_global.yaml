@@ -1,0 +1,8 @@
+# @package _global_
+# Global localization on a CARMEN log: uniform over free space, seeds batched with vmap.
+experiment:
+  name: carmen_global
+  num_seeds: 5
+num_particles: 20000
+recovery:
+  enabled: true

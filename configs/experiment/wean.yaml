@@ -1,0 +1,14 @@
+# @package _global_
+# Global localization on a Wean Hall log (no ground truth: convergence and consistency).
+experiment:
+  name: wean
+  log: robotdata1
+  num_seeds: 5
+  # Particle spread (sqrt of the position covariance trace) below which a run counts as converged.
+  converged_spread_m: 0.5
+num_particles: 20000
+recovery:
+  enabled: true
+sensor:
+  max_range: 40.0
+  laser_pose: [0.25, 0.0, 0.0]
