@@ -1,8 +1,8 @@
 # jaxloc experiments: `python -m experiments.run [experiment=NAME] [key=value ...]`.
 # Top-level overrides (a contract): seed, num_particles, max_beams, dataset.
 defaults:
-  - experiment: default
   - _self_
+  - experiment: default
 
 seed: 0
 num_particles: 2000

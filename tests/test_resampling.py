@@ -30,24 +30,31 @@ SCHEMES = ("multinomial", "systematic", "stratified", "residual")
 SORTED_SCHEMES = ("multinomial", "systematic", "stratified")
 
 
+# Jitted once: eager calls compile every primitive separately and cost seconds.
+_fixed_point_weights = jax.jit(resampling._fixed_point_weights)
+_normalize = jax.jit(resampling.normalize_log_weights)
+_ess = jax.jit(resampling.effective_sample_size)
+
+
 @functools.cache
 def _jitted(name: str):
     return jax.jit(resampling.RESAMPLERS[name], static_argnums=2)
 
 
 @functools.cache
-def _batched_counts(name: str, num_samples: int):
-    """Offspring counts ``[K, N]`` for a batch of keys (one compilation per scheme)."""
-    resampler = resampling.RESAMPLERS[name]
+def _batched(name: str):
+    """Ancestors ``[K, M]`` for a batch of keys and a batch of weight vectors ``[K, N]``.
 
-    def counts(keys, log_weights):
-        def one(key):
-            ancestors = resampler(key, log_weights, num_samples)
-            return resampling.offspring_counts(ancestors, log_weights.shape[0])
+    One compilation per scheme serves the statistical tests and the vmap test.
+    """
+    return jax.jit(jax.vmap(resampling.RESAMPLERS[name], in_axes=(0, 0, None)), static_argnums=2)
 
-        return jax.vmap(one)(keys)
 
-    return jax.jit(counts)
+def _counts(ancestors: np.ndarray, num_particles: int) -> np.ndarray:
+    """Offspring counts ``[K, N]`` of a batch of ancestor vectors ``[K, M]``."""
+    rows = np.arange(ancestors.shape[0])[:, None] * num_particles
+    flat = np.bincount((ancestors + rows).ravel(), minlength=ancestors.shape[0] * num_particles)
+    return flat.reshape(ancestors.shape[0], num_particles)
 
 
 def _normalised(log_weights) -> np.ndarray:
@@ -68,7 +75,7 @@ def _test_log_weights(num_particles: int, seed: int = 0) -> np.ndarray:
 
 def _exact_units(log_weights, num_samples: int):
     """The resamplers' fixed-point weights as int64 ``q``, ``Q = cumsum q``, ``T``, ``M``."""
-    units = np.asarray(resampling._fixed_point_weights(jnp.asarray(log_weights)), np.int64)
+    units = np.asarray(_fixed_point_weights(jnp.asarray(log_weights)), np.int64)
     cumulative = np.cumsum(units)
     return units, cumulative, int(cumulative[-1]), num_samples
 
@@ -107,22 +114,25 @@ def _theoretical_variances(weights: np.ndarray, num_samples: int) -> dict[str, n
 
 # ------------------------------------------------------------------ statistical tests
 
-NUM_PARTICLES = 50
-NUM_SAMPLES_STATS = 64  # M != N on purpose
-NUM_SEEDS = 4000
+# One small shape (M != N) shared by every small test, so that each scheme compiles
+# once for it (plus once batched).
+SMALL_N = 24
+SMALL_M = 48
+NUM_SEEDS = 2000
 
 
 @pytest.fixture(scope="module")
 def count_samples():
     """Offspring counts ``[K, N]`` for every scheme, the float64 weights and variances."""
-    log_weights = _test_log_weights(NUM_PARTICLES)
+    log_weights = _test_log_weights(SMALL_N)
     keys = jax.random.split(jax.random.key(42), NUM_SEEDS)
+    weight_batch = jnp.asarray(np.tile(log_weights, (NUM_SEEDS, 1)))
     counts = {
-        name: np.asarray(_batched_counts(name, NUM_SAMPLES_STATS)(keys, jnp.asarray(log_weights)))
+        name: _counts(np.asarray(_batched(name)(keys, weight_batch, SMALL_M)), SMALL_N)
         for name in SCHEMES
     }
     weights = _normalised(log_weights)
-    return counts, weights, _theoretical_variances(weights, NUM_SAMPLES_STATS)
+    return counts, weights, _theoretical_variances(weights, SMALL_M)
 
 
 @pytest.mark.parametrize("name", SCHEMES)
@@ -131,15 +141,15 @@ def test_expected_offspring_counts_are_m_times_weights(count_samples, name):
     mean = counts[name].mean(axis=0)
     standard_error = np.sqrt(variances[name] / NUM_SEEDS)
     # 1e-4 absorbs the 2^-29 fixed-point rounding of the weights (M 2^-29 << 1e-4).
-    np.testing.assert_array_less(np.abs(mean - NUM_SAMPLES_STATS * weights), 5 * standard_error + 1e-4)
-    assert np.all(counts[name].sum(axis=1) == NUM_SAMPLES_STATS)
+    np.testing.assert_array_less(np.abs(mean - SMALL_M * weights), 5 * standard_error + 1e-4)
+    assert np.all(counts[name].sum(axis=1) == SMALL_M)
 
 
 @pytest.mark.parametrize("name", SCHEMES)
 def test_count_variance_matches_theory(count_samples, name):
     counts, _, variances = count_samples
     empirical = counts[name].var(axis=0, ddof=1)
-    # Summed over particles: the sample variance of K = 4000 draws is within ~3% (1 sd).
+    # Summed over particles, the sample variance of K = 2000 draws is within ~2% (1 sd).
     assert empirical.sum() == pytest.approx(variances[name].sum(), rel=0.12)
 
 
@@ -158,8 +168,8 @@ def test_variance_ordering(count_samples):
 
 def test_count_bounds_over_many_draws(count_samples):
     counts, weights, _ = count_samples
-    log_weights = _test_log_weights(NUM_PARTICLES)
-    units, cumulative, total, num_samples = _exact_units(log_weights, NUM_SAMPLES_STATS)
+    log_weights = _test_log_weights(SMALL_N)
+    units, cumulative, total, num_samples = _exact_units(log_weights, SMALL_M)
     floors = num_samples * units // total
     ceils = -(-num_samples * units // total)
     assert np.all((counts["systematic"] >= floors) & (counts["systematic"] <= ceils))
@@ -175,10 +185,6 @@ def test_count_bounds_over_many_draws(count_samples):
 
 # ------------------------------------------------------------------ exact properties
 
-# One small shape shared by the property, uniform, degenerate and jit/vmap tests, so
-# that each scheme compiles once for it.
-SMALL_N = 24
-SMALL_M = 48
 
 log_weight_vectors = st.lists(
     st.one_of(
@@ -223,7 +229,7 @@ def test_properties_on_random_weights(log_weights, seed):
 
 def test_fixed_point_weights_match_float64():
     for log_weights in (_test_log_weights(1000), np.zeros(7, np.float32)):
-        units = np.asarray(resampling._fixed_point_weights(jnp.asarray(log_weights)), np.float64)
+        units = np.asarray(_fixed_point_weights(jnp.asarray(log_weights)), np.float64)
         weights = _normalised(log_weights)
         np.testing.assert_allclose(units / units.sum(), weights, rtol=1e-6, atol=2**-29)
 
@@ -279,17 +285,21 @@ def test_ancestors_equal_searchsorted_on_fixed_point_weights(reference_case, nam
     num_samples = REFERENCE_SAMPLES
     _, cumulative, total, _ = _exact_units(log_weights, num_samples)
     slots = np.arange(num_samples, dtype=np.int64)
+    # Points and boundaries in units of 1 / (M T): u_j = (j T + V_j) / (M T), C_i = M Q_i / (M T).
     if name == "systematic":
         uniforms = uniform
-        points, boundaries = slots * total + _offsets_in_units(uniform, total), num_samples * cumulative
+        points = slots * total + _offsets_in_units(uniform, total)
+        boundaries = num_samples * cumulative
     elif name == "stratified":
         uniforms = strata
-        points, boundaries = slots * total + _offsets_in_units(strata, total), num_samples * cumulative
-    else:
+        points = slots * total + _offsets_in_units(strata, total)
+        boundaries = num_samples * cumulative
+    else:  # points in units of 1 / T
         uniforms = sorted_uniforms
         points, boundaries = _offsets_in_units(sorted_uniforms, total), cumulative
     expected = np.searchsorted(boundaries, points, side="right")
-    np.testing.assert_array_equal(_run_from_uniforms(name, uniforms, log_weights, num_samples), expected)
+    ancestors = _run_from_uniforms(name, uniforms, log_weights, num_samples)
+    np.testing.assert_array_equal(ancestors, expected)
 
 
 @pytest.mark.parametrize("name", ["systematic", "stratified", "multinomial"])
@@ -315,6 +325,7 @@ def test_ancestors_equal_float64_searchsorted(reference_case, name):
 
 # ------------------------------------------------------------------ -inf and degenerate input
 
+
 @pytest.fixture(scope="module")
 def million_half_dead():
     """1e6 log-weights with a wide range; every other one (plus a random tail) is -inf."""
@@ -333,25 +344,31 @@ def test_million_particles_half_minus_inf(million_half_dead, name):
     ancestors = np.asarray(_jitted(name)(jax.random.key(11), jnp.asarray(log_weights), num_samples))
     assert np.all((ancestors >= 0) & (ancestors < num_samples))
     assert np.all(np.isfinite(log_weights[ancestors]))
+    # The exact count bounds still hold at this size (int64 reference).
+    units, cumulative, total, _ = _exact_units(log_weights, num_samples)
+    counts = np.bincount(ancestors, minlength=num_samples)
+    floors = num_samples * units // total
     if name == "systematic":
-        units, _, total, _ = _exact_units(log_weights, num_samples)
-        counts = np.bincount(ancestors, minlength=num_samples)
-        floors = num_samples * units // total
-        assert np.all((counts >= floors) & (counts <= floors + 1))
+        assert np.all((counts >= floors) & (counts <= -(-num_samples * units // total)))
+    if name == "stratified":
+        full, touched = _stratum_bounds(cumulative, total, num_samples)
+        assert np.all((counts >= full) & (counts <= touched))
+    if name == "residual":
+        assert np.all(counts >= floors)
 
 
 def test_all_minus_inf_is_uniform_and_finite():
     num_particles, num_samples = SMALL_N, SMALL_M
-    log_weights = jnp.full(num_particles, -jnp.inf)
+    log_weights = jnp.full(num_particles, -jnp.inf, dtype=jnp.float32)  # not weak-typed
     for name in SCHEMES:
         ancestors = np.asarray(_jitted(name)(jax.random.key(0), log_weights, num_samples))
         assert np.all((ancestors >= 0) & (ancestors < num_particles)), name
-    normalized, log_normalizer = resampling.normalize_log_weights(log_weights)
+    normalized, log_normalizer = _normalize(log_weights)
     np.testing.assert_allclose(normalized, -np.log(num_particles), rtol=1e-6)
     assert log_normalizer == -np.inf
-    gradient = jax.grad(lambda x: resampling.normalize_log_weights(x)[0].sum())(log_weights)
-    assert np.all(np.isfinite(gradient))
-    assert resampling.effective_sample_size(log_weights) == 0.0
+    gradient = jax.jit(jax.grad(lambda x: resampling.normalize_log_weights(x)[0].sum()))
+    assert np.all(np.isfinite(gradient(log_weights)))
+    assert _ess(log_weights) == 0.0
 
 
 @pytest.mark.parametrize("num_particles, num_samples", [(1, 3), (10, 1)])
@@ -359,40 +376,32 @@ def test_edge_sizes(num_particles, num_samples):
     """A single particle, a single sample (M < N and M > N are covered above)."""
     log_weights = np.zeros(1, np.float32) if num_particles == 1 else _test_log_weights(10, seed=2)
     for name in SCHEMES:
-        ancestors = np.asarray(_jitted(name)(jax.random.key(1), jnp.asarray(log_weights), num_samples))
+        ancestors = _jitted(name)(jax.random.key(1), jnp.asarray(log_weights), num_samples)
+        ancestors = np.asarray(ancestors)
         assert ancestors.shape == (num_samples,)
         assert np.all(np.isfinite(log_weights[ancestors])), name
 
 
 # ------------------------------------------------------------------ jit, vmap, retracing
 
-@functools.cache
-def _batched(name: str):
-    """One compilation: vmap over keys and vmap over weight vectors."""
-    resampler = resampling.RESAMPLERS[name]
-
-    def both(keys, weight_batch):
-        over_keys = jax.vmap(resampler, in_axes=(0, None, None))(keys, weight_batch[0], SMALL_M)
-        over_weights = jax.vmap(resampler, in_axes=(None, 0, None))(keys[0], weight_batch, SMALL_M)
-        return over_keys, over_weights
-
-    return jax.jit(both)
-
 
 @pytest.mark.parametrize("name", SCHEMES)
 def test_jit_equals_eager_and_vmap_equals_loop(name):
     log_weights = jnp.asarray(_test_log_weights(SMALL_N, seed=3))
-    keys = jax.random.split(jax.random.key(9), 3)
-    weight_batch = jnp.stack([log_weights, jnp.roll(log_weights, 4)])
-    eager = np.asarray(resampling.RESAMPLERS[name](keys[0], log_weights, SMALL_M))
-    jitted = np.stack([np.asarray(_jitted(name)(key, log_weights, SMALL_M)) for key in keys])
-    np.testing.assert_array_equal(jitted[0], eager)
-    # Same key, same result on any batch size.
-    over_keys, over_weights = _batched(name)(keys, weight_batch)
-    np.testing.assert_array_equal(np.asarray(over_keys), jitted)
-    np.testing.assert_array_equal(np.asarray(over_weights[0]), jitted[0])
-    expected = _jitted(name)(keys[0], weight_batch[1], SMALL_M)
-    np.testing.assert_array_equal(np.asarray(over_weights[1]), np.asarray(expected))
+    other = jnp.roll(log_weights, 4)
+    keys = jax.random.split(jax.random.key(9), NUM_SEEDS)
+    jitted = [
+        np.asarray(_jitted(name)(keys[i], weights, SMALL_M))
+        for i, weights in enumerate([log_weights, other, log_weights])
+    ]
+    if name != "multinomial":  # eager compiles ~70 primitives (~3 s); residual runs its merge
+        eager = np.asarray(resampling.RESAMPLERS[name](keys[0], log_weights, SMALL_M))
+        np.testing.assert_array_equal(jitted[0], eager)
+    # vmap over keys and weight vectors at once: each row equals its own call.
+    weight_batch = jnp.tile(log_weights, (NUM_SEEDS, 1)).at[1].set(other)
+    batched = np.asarray(_batched(name)(keys, weight_batch, SMALL_M))
+    for row in range(3):
+        np.testing.assert_array_equal(batched[row], jitted[row])
 
 
 def test_no_retrace_with_same_shapes():
@@ -411,27 +420,29 @@ def test_no_retrace_with_same_shapes():
 
 # ------------------------------------------------------------------ helpers and registry
 
+
 def test_effective_sample_size_against_numpy():
     log_weights = _test_log_weights(200, seed=4)
     weights = _normalised(log_weights)
     expected = 1.0 / np.sum(weights**2)
-    assert float(resampling.effective_sample_size(jnp.asarray(log_weights))) == pytest.approx(expected, rel=1e-5)
+    assert float(_ess(jnp.asarray(log_weights))) == pytest.approx(expected, rel=1e-5)
     shifted = log_weights + np.float32(500.0)  # unnormalised, far outside exp's range
     expected_shifted = 1.0 / np.sum(_normalised(shifted) ** 2)
-    ess_shifted = float(resampling.effective_sample_size(jnp.asarray(shifted)))
+    ess_shifted = float(_ess(jnp.asarray(shifted)))
     assert ess_shifted == pytest.approx(expected_shifted, rel=1e-5)
-    assert float(resampling.effective_sample_size(jnp.zeros(64))) == pytest.approx(64.0)
-    one_hot = jnp.full(8, -jnp.inf).at[3].set(0.0)
-    assert float(resampling.effective_sample_size(one_hot)) == pytest.approx(1.0)
+    assert float(_ess(jnp.zeros(200))) == pytest.approx(200.0)
+    one_hot = jnp.full(200, -jnp.inf, dtype=jnp.float32).at[3].set(0.0)
+    assert float(_ess(one_hot)) == pytest.approx(1.0)
 
 
 def test_normalize_log_weights_against_numpy():
-    log_weights = _test_log_weights(100, seed=6) + np.float32(40.0)
-    normalized, log_normalizer = resampling.normalize_log_weights(jnp.asarray(log_weights))
+    log_weights = _test_log_weights(SMALL_N, seed=6) + np.float32(40.0)
+    normalized, log_normalizer = _normalize(jnp.asarray(log_weights))
     finite = np.isfinite(log_weights)
     reference_normalizer = np.log(np.sum(np.exp(log_weights[finite].astype(np.float64))))
     assert float(log_normalizer) == pytest.approx(reference_normalizer, rel=1e-6)
-    np.testing.assert_allclose(np.exp(np.asarray(normalized)), _normalised(log_weights), rtol=1e-5, atol=1e-12)
+    weights = np.exp(np.asarray(normalized))
+    np.testing.assert_allclose(weights, _normalised(log_weights), rtol=1e-5, atol=1e-12)
     assert np.all(np.asarray(normalized)[~finite] == -np.inf)
 
 

@@ -11,14 +11,15 @@ w_i``, and differ in the variance of the offspring counts (Douc & Cappe,
 "Comparison of resampling schemes for particle filtering", ISPA 2005; Hol,
 Schon & Gustafsson, NSSPW 2006):
 
-============  =====================================================  ===================
-scheme        points ``u_j`` in ``[0, 1)``, ``j = 0..M-1``           offspring count
-============  =====================================================  ===================
-multinomial   sorted i.i.d. uniforms                                 ``Multinomial(M, w)``
-stratified    ``(j + U_j) / M``, ``U_j`` i.i.d. uniform              in ``[floor(M w) - 1, ceil(M w) + 1]``
-systematic    ``(j + U) / M``, one uniform ``U``                     ``floor(M w)`` or ``ceil(M w)``
-residual      ``floor(M w_i)`` copies, then multinomial on the rest  at least ``floor(M w)``
-============  =====================================================  ===================
+============  ==================================  ====================================
+scheme        points ``u_j``, ``j = 0..M-1``      offspring count of particle ``i``
+============  ==================================  ====================================
+multinomial   sorted i.i.d. ``U[0, 1)``           ``Multinomial(M, w)``
+stratified    ``(j + U_j) / M``, i.i.d. ``U_j``   ``floor(M w_i) - 1 .. ceil(M w_i) + 1``
+systematic    ``(j + U) / M``, one ``U``          ``floor(M w_i)`` or ``ceil(M w_i)``
+residual      ``floor(M w_i)`` copies, then       at least ``floor(M w_i)``
+              multinomial on the remainder
+============  ==================================  ====================================
 
 Ancestor ``j`` is the particle whose cumulative-weight interval holds the
 point: ``a_j = #{i : C_i <= u_j}`` with ``C_i = w_0 + ... + w_i``, i.e.
@@ -56,13 +57,12 @@ arithmetic stays exact within int32).
 Example:
     >>> import jax, jax.numpy as jnp
     >>> log_weights = jnp.log(jnp.array([0.1, 0.6, 0.0, 0.3]))
-    >>> systematic(jax.random.key(0), log_weights, 10).tolist()  # doctest: +SKIP
+    >>> systematic(jax.random.key(0), log_weights, 10).tolist()  # 1, 6, 0, 3 copies
     [0, 1, 1, 1, 1, 1, 1, 3, 3, 3]
 """
 
 from __future__ import annotations
 
-import math
 import operator
 from collections.abc import Callable
 
@@ -114,15 +114,12 @@ def normalize_log_weights(
         Array([-1.3862944 , -0.28768206], dtype=float32)
     """
     log_weights = jnp.asarray(log_weights)
-    num_particles = log_weights.shape[-1]
-    log_normalizer = jax.nn.logsumexp(log_weights)
-    degenerate = ~jnp.isfinite(log_normalizer)
-    # Double where: the discarded branch must not produce NaN gradients either.
+    degenerate = jnp.all(log_weights == -jnp.inf)
+    # All -inf becomes all 0 *before* logsumexp, so neither the values nor the
+    # gradients of the discarded branch are NaN; 0 - log N is the uniform reset.
     safe_inputs = jnp.where(degenerate, jnp.zeros_like(log_weights), log_weights)
     safe_normalizer = jax.nn.logsumexp(safe_inputs)
-    uniform = jnp.full_like(log_weights, -math.log(num_particles))
-    normalized = jnp.where(degenerate, uniform, safe_inputs - safe_normalizer)
-    return normalized, jnp.where(degenerate, -jnp.inf, log_normalizer)
+    return safe_inputs - safe_normalizer, jnp.where(degenerate, -jnp.inf, safe_normalizer)
 
 
 def effective_sample_size(log_weights: Float[Array, "N"]) -> Float[Scalar, ""]:
@@ -133,8 +130,8 @@ def effective_sample_size(log_weights: Float[Array, "N"]) -> Float[Scalar, ""]:
     ``0`` when every log-weight is ``-inf`` (no particle carries weight).
 
     Example:
-        >>> effective_sample_size(jnp.zeros(100))  # uniform weights
-        Array(100., dtype=float32)
+        >>> round(float(effective_sample_size(jnp.zeros(100))), 3)  # uniform weights
+        100.0
     """
     log_weights = jnp.asarray(log_weights)
     top = jnp.max(log_weights)
@@ -188,7 +185,11 @@ _PARALLEL_PREFIX_MIN_LENGTH = 2**14
 def _prefix_sum(values: Int32[Array, "K"]) -> Int32[Array, "K"]:
     """Inclusive prefix sum of integers: exact, so either summation order gives the same."""
     if values.shape[0] >= _PARALLEL_PREFIX_MIN_LENGTH:
-        return lax.associative_scan(lax.add, values)
+        # The barriers keep XLA from fusing the producer into the scan's strided
+        # slices and the consumer (gathers) into its last level, which recomputes
+        # them many times over (measured: 3x slower gathers, 1.5x slower scans).
+        values = lax.optimization_barrier(values)
+        return lax.optimization_barrier(lax.associative_scan(lax.add, values))
     return jnp.cumsum(values, dtype=values.dtype)
 
 
@@ -248,8 +249,10 @@ def _ancestors_from_points_below(
     scatter-add of ones at ``s_i`` then a prefix sum ("repeat" with a static size).
     """
     num_particles = points_below.shape[0]
-    boundaries = jnp.zeros(num_samples, jnp.int32).at[points_below].add(
-        1, mode="drop", indices_are_sorted=True
+    boundaries = (
+        jnp.zeros(num_samples, jnp.int32)
+        .at[points_below]
+        .add(1, mode="drop", indices_are_sorted=True)
     )
     return jnp.minimum(_prefix_sum(boundaries), num_particles - 1)
 
@@ -281,8 +284,10 @@ def _points_below_sorted(
         return index.astype(jnp.int32)
 
     point_buckets = jnp.where(points < total, bucket(points), num_samples)
-    occupancy = jnp.zeros(num_samples, jnp.int32).at[point_buckets].add(
-        1, mode="drop", indices_are_sorted=True
+    occupancy = (
+        jnp.zeros(num_samples, jnp.int32)
+        .at[point_buckets]
+        .add(1, mode="drop", indices_are_sorted=True)
     )
     bucket_end = _prefix_sum(occupancy)
     own = bucket(cumulative)
@@ -327,8 +332,7 @@ def _sorted_uniforms(
     ``>= 1``. The partial sums are taken in exact fixed point, so the output is
     sorted whatever the summation order.
     """
-    # -log(1 - U) rather than jax.random.exponential: the same variates, but log1p
-    # is several times slower than log on CPU. 1 - U lies in [2^-24, 1].
+    # Standard exponentials -log(1 - U); 1 - U lies in [2^-24, 1].
     exponentials = -jnp.log(1.0 - _uniforms(key, num_samples + 1))
     partial_sums = _prefix_sum(_units_from_nonnegative(exponentials))
     normalizer = partial_sums[-1] if num_valid is None else partial_sums[num_valid]
@@ -374,9 +378,7 @@ def _multinomial_from_sorted_uniforms(
 ) -> Int32[Array, "M"]:
     """Ancestors ``searchsorted(C, u, "right")`` for sorted uniforms ``u`` (given)."""
     num_samples = _check_sizes(jnp.asarray(log_weights), num_samples)
-    return _multinomial_from_units(
-        sorted_uniforms, _fixed_point_weights(log_weights), num_samples
-    )
+    return _multinomial_from_units(sorted_uniforms, _fixed_point_weights(log_weights), num_samples)
 
 
 def _multinomial_from_units(
@@ -491,8 +493,8 @@ def residual(
     Args, returns: as :func:`multinomial` (ancestors not sorted).
 
     Example:
-        >>> residual(jax.random.key(0), jnp.log(jnp.array([0.25, 0.75])), 4).tolist()
-        [0, 1, 1, 1]
+        >>> residual(jax.random.key(0), jnp.zeros(4), 6).tolist()  # 1 copy each, 2 drawn
+        [0, 1, 2, 3, 1, 3]
     """
     log_weights = jnp.asarray(log_weights)
     num_samples = _check_sizes(log_weights, num_samples)

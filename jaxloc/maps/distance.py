@@ -22,8 +22,10 @@ Everything is traced JAX (``jit`` and ``vmap`` over maps of a fixed shape);
 
 from __future__ import annotations
 
+import functools
 import math
 
+import jax
 import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Bool, Float, Int
@@ -60,7 +62,20 @@ def distance_field(
         >>> distance_field(occupied, 0.1, 1.0)[2, 4]
         Array(0.2, dtype=float32)
     """
-    occupied = jnp.asarray(occupied, dtype=bool)
+    for name, value in (("resolution", resolution), ("max_distance", max_distance)):
+        if isinstance(value, jax.core.Tracer) or not float(value) > 0:
+            raise ValueError(
+                f"distance_field {name} must be a positive Python float, got {value!r}"
+            )
+    return _distance_field(
+        jnp.asarray(occupied, dtype=bool),
+        resolution=float(resolution),
+        max_distance=float(max_distance),
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("resolution", "max_distance"))
+def _distance_field(occupied, resolution, max_distance):
     height, width = occupied.shape
     cap_cells = max_distance / resolution
     if cap_cells < height + width:

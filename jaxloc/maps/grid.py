@@ -23,6 +23,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -326,8 +327,11 @@ class OccupancyGrid:
 
 
 # ---------------------------------------------------------------------- functions
+# The public functions are jitted (with their static arguments) so that eager calls
+# compile once per shape instead of dispatching each primitive; jit of jit is free.
 
 
+@jax.jit
 def world_to_grid(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
     """Continuous ``(col, row)`` cell coordinates of world points (cell centres at
     ``j + 0.5, i + 0.5``); the origin's yaw is honoured."""
@@ -339,6 +343,7 @@ def world_to_grid(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Float[A
     return jnp.stack([cos * dx + sin * dy, cos * dy - sin * dx], axis=-1) / grid.resolution
 
 
+@jax.jit
 def grid_to_world(grid: OccupancyGrid, cells: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
     """World points of continuous ``(col, row)`` cell coordinates; inverse of
     :func:`world_to_grid`."""
@@ -347,6 +352,7 @@ def grid_to_world(grid: OccupancyGrid, cells: Float[Array, "... 2"]) -> Float[Ar
     return transform_points(grid.origin, flat).reshape(cells.shape)
 
 
+@jax.jit
 def cell_indices(
     grid: OccupancyGrid, points: Float[Array, "... 2"]
 ) -> tuple[Int[Array, "..."], Int[Array, "..."], Bool[Array, "..."]]:
@@ -362,6 +368,7 @@ def cell_indices(
     return row, col, inside
 
 
+@jax.jit
 def is_free(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Bool[Array, "..."]:
     """Whether each world point lies in a free cell (outside the grid: ``False``)."""
     row, col, inside = cell_indices(grid, points)
@@ -379,12 +386,17 @@ def lookup_distance(
     has finite gradients with respect to ``points``, and equals
     ``max_distance`` from half a cell outside the grid on.
     """
+    if interpolation not in ("nearest", "bilinear"):
+        raise ValueError(f"interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
+    return _lookup_distance(grid, points, interpolation=interpolation)
+
+
+@functools.partial(jax.jit, static_argnames=("interpolation",))
+def _lookup_distance(grid, points, interpolation):
     if interpolation == "nearest":
         row, col, inside = cell_indices(grid, points)
         return jnp.where(inside, grid.distance[row, col], jnp.float32(grid.max_distance))
-    if interpolation == "bilinear":
-        return _bilinear(grid, points)
-    raise ValueError(f"interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
+    return _bilinear(grid, points)
 
 
 def _bilinear(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Float[Array, "..."]:
@@ -406,8 +418,15 @@ def _bilinear(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Float[Array
 
 def sample_free_poses(key: PRNGKeyArray, grid: OccupancyGrid, num: int) -> Float[Array, "num 3"]:
     """``num`` poses uniform over the free cells: a free cell uniformly (binary search
-    in ``free_cumsum``, O(num log HW)), a position uniform inside it, a heading
-    uniform in ``[-pi, pi)``. All NaN if the grid has no free cell."""
+    in ``free_cumsum``, O(num log HW)), a position uniform inside it (but for a
+    1e-3-cell margin), a heading uniform in ``[-pi, pi)``. All NaN if the grid has
+    no free cell."""
+    return _sample_free_poses(key, grid, num=int(num))
+
+
+# Jitted inside, so that eager calls compile once (searchsorted loops otherwise recompile).
+@functools.partial(jax.jit, static_argnames=("num",))
+def _sample_free_poses(key, grid, num):
     cell_key, offset_key, heading_key = jax.random.split(key, 3)
     total = grid.free_cumsum[-1]
     draws = jax.random.randint(cell_key, (num,), 0, jnp.maximum(total, 1), dtype=jnp.int32)
@@ -415,7 +434,10 @@ def sample_free_poses(key: PRNGKeyArray, grid: OccupancyGrid, num: int) -> Float
     width = grid.shape[1]
     row, col = index // width, index % width
     cells = jnp.stack([col, row], axis=-1).astype(jnp.float32)
-    cells = cells + jax.random.uniform(offset_key, (num, 2), dtype=jnp.float32)
+    # Offsets keep 1e-3 cell from the cell's edges, so that float32 rounding (of
+    # col + offset, and of the world coordinates) cannot carry a sample into a neighbour.
+    offsets = jax.random.uniform(offset_key, (num, 2), minval=1e-3, maxval=1.0 - 1e-3)
+    cells = cells + offsets
     headings = jax.random.uniform(heading_key, (num,), minval=-jnp.pi, maxval=jnp.pi)
     poses = jnp.concatenate([grid_to_world(grid, cells), headings[:, None]], axis=-1)
     return jnp.where(total > 0, poses, jnp.nan)

@@ -25,6 +25,7 @@ in metres, beam ``b`` of pose ``(x, y, theta)`` pointing along ``theta + beam_an
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -160,7 +161,12 @@ def _advance_unfinished(
     """Advance up to ``capacity`` rays that are not done, gathered into a dense batch
     so that the loop does not spend its steps on finished rays."""
     num_rays = trace.t.shape[0]
-    (index,) = jnp.nonzero(~trace.done, size=capacity, fill_value=num_rays)
+    # The first `capacity` unfinished rays, padded with `num_rays`: jnp.nonzero(size=...)
+    # written out, which XLA compiles in about half the time.
+    going = ~trace.done
+    slot = jnp.where(going, jnp.cumsum(going, dtype=jnp.int32) - 1, capacity)
+    index = jnp.full(capacity, num_rays, jnp.int32)
+    index = index.at[slot].set(jnp.arange(num_rays, dtype=jnp.int32), mode="drop")
     # Padding slots read as done (mode="fill") and are not written back (mode="drop").
     pick = lambda values, fill: values.at[index].get(mode="fill", fill_value=fill)
     picked_rays = _Rays(*(pick(values, 0.0) for values in rays))
@@ -181,10 +187,12 @@ def _advance_unfinished(
 # (fraction of the rays, steps) of the compaction rounds that follow a first round of
 # _FIRST_STEPS steps over all rays. Ray lengths in steps have a roughly geometric tail
 # (on indoor maps: median 9, 1 % above 50), so each round works on a quarter of the
-# previous batch. They only tune speed; every ray is traced to its end.
+# previous batch. They only tune speed; every ray is traced to its end. Below
+# _COMPACTION_MIN_RAYS rays one plain loop is as fast and compiles much faster.
 _FIRST_STEPS = 16
 _ROUNDS = ((4, 16), (16, 32))
 _LAST_FRACTION = 64
+_COMPACTION_MIN_RAYS = 1024
 
 
 def raycast(
@@ -197,13 +205,20 @@ def raycast(
 
     Rays from outside the grid start where they enter it. Each ray takes at
     most ``ceil(max_range / resolution * sqrt(2)) + 4`` traversal steps. Rays
-    are stepped together in rounds over shrinking dense batches of the rays
-    that are still going, so the cost follows the mean, not the longest, ray.
+    are stepped together; from 1024 rays on, in rounds over shrinking dense
+    batches of the rays still going, so the cost follows the mean ray, not
+    the longest one.
 
     Example:
         >>> ranges = raycast(grid, particles, jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 181), 30.0)
     """
-    max_range = _check_max_range(max_range)
+    return _raycast(grid, poses, beam_angles, max_range=_check_max_range(max_range))
+
+
+# Jitted inside, so that eager calls compile once per shape (the loop bodies are closures,
+# which eager while_loops would otherwise recompile on every call).
+@functools.partial(jax.jit, static_argnames=("max_range",))
+def _raycast(grid, poses, beam_angles, max_range):
     poses = jnp.asarray(poses, dtype=jnp.float32)
     num_poses, num_beams = poses.shape[0], jnp.shape(beam_angles)[0]
     num_rays = num_poses * num_beams
@@ -239,6 +254,9 @@ def raycast(
     ).astype(jnp.float32)
 
     trace = _start_trace(rays, height, width, max_cells)
+    if num_rays < _COMPACTION_MIN_RAYS:
+        trace = _advance(clearance, max_cells, rays, trace, max_steps)
+        return _ranges(trace, grid.resolution, max_range).reshape(num_poses, num_beams)
     trace = _advance(clearance, max_cells, rays, trace, min(_FIRST_STEPS, max_steps))
     for fraction, steps in _ROUNDS:
         capacity = -(-num_rays // fraction)
@@ -254,8 +272,12 @@ def raycast(
         return trace._replace(done=trace.done.at[index].set(True, mode="drop"))
 
     trace = lax.while_loop(some_unfinished, last_round, trace)
-    ranges = jnp.where(trace.hit, jnp.minimum(trace.t * grid.resolution, max_range), max_range)
-    return ranges.reshape(num_poses, num_beams).astype(jnp.float32)
+    return _ranges(trace, grid.resolution, max_range).reshape(num_poses, num_beams)
+
+
+def _ranges(trace: _Trace, resolution: float, max_range: float) -> Float[Array, " R"]:
+    ranges = jnp.where(trace.hit, jnp.minimum(trace.t * resolution, max_range), max_range)
+    return ranges.astype(jnp.float32)
 
 
 def raycast_differentiable(
@@ -281,7 +303,15 @@ def raycast_differentiable(
     max_range = _check_max_range(max_range)
     if isinstance(num_iterations, jax.core.Tracer) or int(num_iterations) < 1:
         raise ValueError(f"num_iterations must be a positive Python int, got {num_iterations!r}")
+    return _raycast_differentiable(
+        grid, poses, beam_angles, max_range=max_range, num_iterations=int(num_iterations)
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("max_range", "num_iterations"))
+def _raycast_differentiable(grid, poses, beam_angles, max_range, num_iterations):
     poses = jnp.asarray(poses)
+    poses = poses.astype(jnp.result_type(poses.dtype, jnp.float32))  # float64 stays
     num_poses, num_beams = poses.shape[0], jnp.shape(beam_angles)[0]
     level = 0.5 * grid.resolution
 

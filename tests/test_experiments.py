@@ -1,0 +1,108 @@
+"""Experiment runner: config validation errors and a small end-to-end run of each experiment."""
+
+import json
+import os
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from experiments import run as runner
+
+CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
+
+TRACKING_KEYS = {
+    "position_rmse_m",
+    "heading_rmse_deg",
+    "position_p95_m",
+    "diverged_fraction",
+    "steps",
+    "num_particles",
+    "wall_time_s",
+    "compile_time_s",
+}
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=os.path.abspath(CONFIGS), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["num_particles=0"], "num_particles"),
+        (["max_beams=-3"], "max_beams"),
+        (["filter.ess_threshold=1.5"], "ess_threshold"),
+        (["experiment.name=nonsense"], "unknown experiment"),
+    ],
+)
+def test_bad_top_level_values_raise(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        runner.check_top_level(config(*overrides))
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["sensor.sigma=-0.2"], "sigma"),
+        (["sensor.z_hit=0.5"], "sum to 1"),
+        (["motion.alphas=[0.1,0.1,-0.1,0.1]"], "alpha3"),
+    ],
+)
+def test_bad_model_values_raise_one_line(overrides, match):
+    with pytest.raises(ValueError, match=match) as info:
+        runner.build_models(config(*overrides))
+    assert "\n" not in str(info.value)
+
+
+def test_bad_recovery_and_kld_values_raise():
+    with pytest.raises(ValueError, match="alpha_slow"):
+        cfg = config("recovery.enabled=true", "recovery.alpha_slow=0.5")
+        runner.build_filter(cfg, *runner.build_models(cfg))
+    with pytest.raises(ValueError, match="epsilon"):
+        cfg = config("kld.enabled=true", "kld.epsilon=2.0")
+        runner.build_filter(cfg, *runner.build_models(cfg))
+
+
+def test_unknown_dataset_lists_known_ones(data_dir):
+    with pytest.raises(ValueError, match="intel"):
+        runner._load_carmen(config("experiment=carmen", "dataset=atlantis", f"data_root={data_dir}"))
+
+
+def test_missing_data_root_raises(tmp_path):
+    with pytest.raises(ValueError, match="data_root"):
+        runner.data_root(config(f"data_root={tmp_path / 'nowhere'}"))
+
+
+def test_default_experiment_writes_all_outputs(tmp_path):
+    cfg = config(
+        "num_particles=300",
+        "max_beams=30",
+        "progress=false",
+        "chunk_size=200",
+        "experiment.world.rooms_per_side=2",
+        "experiment.world.resolution=0.1",
+        "experiment.num_beams=61",
+        "experiment.global_seeds=2",
+        "experiment.global_num_particles=500",
+    )
+    out = runner.Outputs(str(tmp_path))
+    result = runner.default_experiment(cfg, out)
+    out.write_json("metrics.json", result)
+    out.commit()
+    files = set(os.listdir(tmp_path))
+    assert {"metrics.json", "trajectory_estimate.tum", "trajectory_truth.tum", "tracking.png"} <= files
+    assert not [f for f in files if f.startswith(".staging")]
+    metrics = json.load(open(tmp_path / "metrics.json"))
+    assert TRACKING_KEYS | {"success_rate", "median_steps_to_converge"} <= set(metrics)
+    # Tracking from the known start in a simulated world stays well localized.
+    assert metrics["position_rmse_m"] < 0.3
+    assert metrics["position_rmse_m"] < metrics["odometry_position_rmse_m"]
+
+
+def test_outputs_are_all_or_nothing(tmp_path):
+    out = runner.Outputs(str(tmp_path))
+    with open(out.path("partial.png"), "w") as handle:
+        handle.write("x")
+    out.discard()
+    assert os.listdir(tmp_path) == []
