@@ -23,10 +23,11 @@ sensor:
   _target_: jaxloc.sensors.LikelihoodFieldModel.create
   z_hit: 0.95
   z_rand: 0.05
-  sigma: 0.2
+  sigma: 0.1
   max_range: 40.0
   min_range: 0.05
-  temperature: 1.0
+  # 1/k tempering for correlated beams (tuned on the development logs intel, aces, csail).
+  temperature: 0.3
 
 filter:
   resampler: systematic

@@ -337,7 +337,9 @@ def np_raycast(
         next_x = np.where(along_x, cx + step_x, cx)
         next_y = np.where(along_x, cy, cy + step_y)
         t_jump = t + skip
-        jump = t_jump > t_cross
+        # Jumps of a cell or more only (as the JAX caster: re-flooring after a tiny jump
+        # could undo the entry clipping of a ray that starts on the grid's boundary).
+        jump = (skip >= 1.0) & (t_jump > t_cross)
         if jump.any():
             next_x = np.where(jump, np.floor(sx + t_jump * dx), next_x)
             next_y = np.where(jump, np.floor(sy + t_jump * dy), next_y)
@@ -491,14 +493,19 @@ def np_motion_sample(poses: np.ndarray, noise: np.ndarray, params_t) -> np.ndarr
 
 
 def np_estimate(particles: np.ndarray, weights: np.ndarray):
-    """Weighted mean (circular heading) and covariance (wrapped heading residual)."""
-    xy = weights @ particles[:, :2]
-    theta = np.arctan2(weights @ np.sin(particles[:, 2]), weights @ np.cos(particles[:, 2]))
+    """Weighted mean (circular heading) and covariance (wrapped heading residual).
+
+    Reductions by ``np.einsum`` rather than ``@``: no BLAS call, so no OpenBLAS worker
+    threads left spinning next to XLA's on a small machine."""
+    xy = np.einsum("n,ni->i", weights, particles[:, :2])
+    sin_sum = np.einsum("n,n->", weights, np.sin(particles[:, 2]))
+    cos_sum = np.einsum("n,n->", weights, np.cos(particles[:, 2]))
+    theta = np.arctan2(sin_sum, cos_sum)
     mean = np.array([xy[0], xy[1], theta], F32)
     residual = np.empty_like(particles)
     residual[:, :2] = particles[:, :2] - xy[None, :]
     residual[:, 2] = _np_wrap(particles[:, 2] - theta)
-    covariance = (weights[:, None] * residual).T @ residual
+    covariance = np.einsum("n,ni,nj->ij", weights, residual, residual)
     return mean, covariance
 
 
@@ -1055,6 +1062,7 @@ def machine_info() -> dict:
         "platform": platform.platform(),
         "processor": platform.processor(),
         "python": sys.version.split()[0],
+        "load_average_1_5_15min": list(os.getloadavg()),
     }
 
 
@@ -1083,6 +1091,7 @@ def main(argv=None) -> dict:
     say = lambda text: print(text, file=sys.stderr, flush=True)
 
     start = time.perf_counter()
+    load_before = list(os.getloadavg())
     grid, log = load_inputs()
     say(
         f"loaded intel map {grid.shape} and log {log.ranges.shape} in "
@@ -1113,12 +1122,17 @@ def main(argv=None) -> dict:
         "benchmarks": results,
         "breakdown": breakdown,
         "compile_s": {name: r["compile_s"] for name, r in results.items()},
-        "machine": machine_info(),
+        "machine": {**machine_info(), "load_average_at_start": load_before},
         "dtype": "float32",
         "wall_time_s": elapsed,
     }
     write_json(args.output, payload)
-    print(f"\nwrote {args.output} ({elapsed:.1f} s)")
+    load_after = os.getloadavg()[0]
+    print(
+        f"\nwrote {args.output} ({elapsed:.1f} s; {os.cpu_count()} CPUs, 1-min load average "
+        f"{load_before[0]:.1f} at start, {load_after:.1f} at end: other processes share the "
+        "CPUs when it exceeds the CPU count)"
+    )
     return payload
 
 

@@ -145,7 +145,7 @@ def world():
     headings = rng.uniform(-np.pi, np.pi, (len(extra), 1))
     poses = np.concatenate([inside, np.concatenate([extra, headings], 1)]).astype(np.float32)
     expected = reference_ranges(data, ORIGIN, poses, BEAMS, MAX_RANGE)
-    return {"data": data, "grid": grid, "poses": poses, "expected": expected, "rng": rng}
+    return {"data": data, "grid": grid, "poses": poses, "expected": expected}
 
 
 @pytest.fixture(scope="module")
@@ -433,7 +433,7 @@ def test_ros_yaml_errors_name_file_and_key(tmp_path, case, message):
 
 
 def test_world_grid_conversion_matches_numpy(world):
-    grid, rng = world["grid"], world["rng"]
+    grid, rng = world["grid"], np.random.default_rng(21)
     points = rng.uniform(-5, 8, (3, 7, 2)).astype(np.float32)
     cells = np.asarray(maps.world_to_grid(grid, points))
     np.testing.assert_allclose(cells, to_grid_frame(ORIGIN, points.astype(np.float64)), atol=1e-4)
@@ -446,7 +446,7 @@ def test_world_grid_conversion_matches_numpy(world):
 
 
 def test_lookups_match_numpy(world):
-    grid, data, rng = world["grid"], world["data"], world["rng"]
+    grid, data, rng = world["grid"], world["data"], np.random.default_rng(22)
     points = np.asarray(
         maps.grid_to_world(grid, jnp.asarray(rng.uniform(-4, 56, (500, 2)), jnp.float32))
     )
@@ -503,7 +503,7 @@ def test_bilinear_lookup_values_and_gradients(world):
         atol=1e-5,
     )
     # Gradients: finite everywhere, and equal to central differences inside cells.
-    rng = world["rng"]
+    rng = np.random.default_rng(23)
     cells = rng.uniform(-2, [width + 2, height + 2], (64, 2))
     # Away from the knots (cell centres), where the gradient jumps.
     fraction = (cells - 0.5) % 1.0
@@ -563,7 +563,7 @@ def test_raycast_matches_exact_reference(world, raycast_jit):
     error = np.abs(got - expected)
     assert got.shape == expected.shape and got.dtype == np.float32
     assert np.all(error <= RES * math.sqrt(2)), error.max()
-    assert np.mean(error < 1e-3 * RES * 10) > 0.995
+    assert np.mean(error < 1e-3) > 0.995  # exact (to float32) but for corner grazes
     # The set covers hits and misses, including rays from outside that enter the map.
     assert 0.2 < np.mean(expected < MAX_RANGE) < 0.98
     from_outside = expected[-6]  # the pose at cell (-3, 20)
@@ -639,29 +639,43 @@ def test_raycast_differentiable_wall_range_and_gradient(wall_range_and_gradient,
     np.testing.assert_allclose(gradient, numeric, rtol=0.02, atol=1e-3)
 
 
-def test_raycast_differentiable_agrees_with_exact_and_has_finite_gradients(world):
-    grid, poses = world["grid"], jnp.asarray(world["poses"][:56])
-    smooth = jax.jit(lambda g, p: maps.raycast_differentiable(g, p, BEAMS, MAX_RANGE))
-    got = np.asarray(smooth(grid, poses))
-    error = np.abs(got - world["expected"][:56])
+@pytest.fixture(scope="module")
+def smooth_jit():
+    return jax.jit(lambda grid, poses: maps.raycast_differentiable(grid, poses, BEAMS, MAX_RANGE))
+
+
+def test_raycast_differentiable_agrees_with_exact_and_has_finite_gradients(world, smooth_jit):
+    grid, poses = world["grid"], jnp.asarray(world["poses"])
+    got = np.asarray(smooth_jit(grid, poses))
+    error = np.abs(got - world["expected"])
     # Exact on cell faces, but an isolated cell is a disc of diameter one cell to the
     # smooth caster, so on this map of scattered cells many rays graze past corners.
     assert np.mean(error < 1e-3) > 0.25 and np.mean(error <= RES) > 0.7
-    gradient = jax.jit(jax.grad(lambda p: jnp.sum(smooth(grid, p))))(poses)
+    gradient = jax.jit(jax.grad(lambda p: jnp.sum(smooth_jit(grid, p))))(poses)
     assert np.all(np.isfinite(gradient)) and np.any(gradient != 0)
     with pytest.raises(ValueError, match="num_iterations"):
         maps.raycast_differentiable(grid, poses, BEAMS, MAX_RANGE, num_iterations=0)
 
 
-def test_raycast_differentiable_agrees_with_exact_on_a_real_map(intel):
-    poses = maps.sample_free_poses(jax.random.key(3), intel, 64)
-    beams = jnp.linspace(-np.pi / 2, np.pi / 2, 32)
-    exact = np.asarray(maps.raycast(intel, poses, beams, 30.0))
-    smooth = np.asarray(maps.raycast_differentiable(intel, poses, beams, 30.0))
-    error = np.abs(smooth - exact)
-    assert np.median(error) < 1e-3  # walls are cell faces: exact
-    assert np.mean(error <= intel.resolution) > 0.9
-    assert np.mean(exact < 30.0) > 0.9
+def test_raycast_differentiable_agrees_with_exact_in_rooms(world, raycast_jit, smooth_jit):
+    """Walls, as in buildings (shapes of the random world, so nothing recompiles)."""
+    data = np.zeros((40, 52), np.int8)
+    data[[0, -1], :] = 100  # outer walls
+    data[:, [0, -1]] = 100
+    data[:, 20] = 100  # three rooms ...
+    data[25, 20:] = 100
+    data[10:14, 20] = 0  # ... with doors
+    data[25, 33:37] = 0
+    data[5:9, 5:8] = 100  # and furniture
+    data[30:33, 40:44] = 100
+    grid = OccupancyGrid.create(data, RES, ORIGIN)
+    poses = maps.sample_free_poses(jax.random.key(3), grid, len(world["poses"]))
+    exact = np.asarray(raycast_jit(grid, poses))
+    expected = reference_ranges(data, ORIGIN, poses, BEAMS, MAX_RANGE)
+    np.testing.assert_allclose(exact, expected, atol=1e-4)
+    error = np.abs(np.asarray(smooth_jit(grid, poses)) - exact)
+    assert np.median(error) < 1e-3  # wall faces are exact
+    assert np.mean(error <= RES) > 0.9
 
 
 # ---------------------------------------------------------------------- jit / vmap / retracing
@@ -690,8 +704,8 @@ def _cases(grid):
         "grid_to_world": (maps.grid_to_world, points),
         "cell_indices": (maps.cell_indices, points),
         "is_free": (maps.is_free, points),
-        "lookup_nearest": (lambda g, p: maps.lookup_distance(g, p, "nearest"), points),
-        "lookup_bilinear": (lambda g, p: maps.lookup_distance(g, p, "bilinear"), points),
+        "lookup_distance[nearest]": (lambda g, p: maps.lookup_distance(g, p, "nearest"), points),
+        "lookup_distance[bilinear]": (lambda g, p: maps.lookup_distance(g, p, "bilinear"), points),
         "sample_free_poses": (lambda g, k: maps.sample_free_poses(k, g, 7), jax.random.key),
         "raycast": (lambda g, p: maps.raycast(g, p, beams, MAX_RANGE), poses),
         "raycast_differentiable": (
@@ -716,7 +730,31 @@ def small_world():
     )
 
 
-@pytest.mark.parametrize("name", list(_cases(OccupancyGrid.create(np.zeros((2, 2), np.int8), 1.0))))
+CASES = [
+    "world_to_grid",
+    "grid_to_world",
+    "cell_indices",
+    "is_free",
+    "lookup_distance[nearest]",
+    "lookup_distance[bilinear]",
+    "sample_free_poses",
+    "raycast",
+    "raycast_differentiable",
+    "distance_field",
+    "create",
+    "from_probabilities",
+    "extent",
+]
+
+
+def test_cases_cover_the_public_functions(small_world):
+    assert sorted(_cases(small_world)) == sorted(CASES)
+    public = set(maps.__all__) - {"DEFAULT_MAX_DISTANCE", "FREE", "OCCUPIED", "UNKNOWN"}
+    covered = {name.split("[")[0] for name in CASES}
+    assert public - {"OccupancyGrid"} <= covered
+
+
+@pytest.mark.parametrize("name", CASES)
 def test_jit_equals_eager_vmaps_and_does_not_retrace(small_world, name):
     grid = small_world
     fn, make = _cases(grid)[name]
@@ -737,28 +775,33 @@ def test_jit_equals_eager_vmaps_and_does_not_retrace(small_world, name):
 
 
 def test_vmap_over_grids():
-    """Simulated worlds: grids built under vmap, then every lookup vmapped over them."""
+    """Simulated worlds: grids built under vmap, then ray casting, sampling and look-ups
+    vmapped over them."""
     rng = np.random.default_rng(13)
     datas = np.stack([random_occupancy(rng, (16, 20), 0.12) for _ in range(3)])
     build = jax.jit(jax.vmap(lambda d: OccupancyGrid.create(d, RES, ORIGIN, 1.0)))
     grids = build(jnp.asarray(datas))
-    singles = [OccupancyGrid.create(d, RES, ORIGIN, 1.0) for d in datas]
-    for k, single in enumerate(singles):
-        assert_trees_close(jax.tree.map(lambda x, k=k: x[k], grids), single)
-    # 40 x 32 rays: the compacting ray caster (from 1024 rays on) under vmap.
-    poses = np.asarray(maps.sample_free_poses(jax.random.key(0), singles[0], 40))
-    ranges = jax.jit(jax.vmap(lambda g: maps.raycast(g, poses, BEAMS, 3.0)))(grids)
     for k, d in enumerate(datas):
-        np.testing.assert_allclose(
-            ranges[k], reference_ranges(d, ORIGIN, poses, BEAMS, 3.0), atol=1e-4
+        assert_trees_close(
+            jax.tree.map(lambda x, k=k: x[k], grids), OccupancyGrid.create(d, RES, ORIGIN, 1.0)
         )
-    samples = jax.vmap(lambda key, g: maps.sample_free_poses(key, g, 50))(
-        jax.random.split(jax.random.key(2), 3), grids
-    )
-    for k, single in enumerate(singles):
-        assert np.all(np.asarray(maps.is_free(single, samples[k, :, :2])))
-    distance = jax.vmap(lambda g: maps.lookup_distance(g, poses[:, :2], "bilinear"))(grids)
-    for k, single in enumerate(singles):
-        np.testing.assert_allclose(
-            distance[k], maps.lookup_distance(single, poses[:, :2], "bilinear")
-        )
+    # 40 x 32 rays: the compacting ray caster (from 1024 rays on) under vmap.
+    cells = rng.uniform(-1, 21, (40, 2))
+    first = jax.tree.map(lambda x: x[0], grids)
+    points = np.asarray(maps.grid_to_world(first, jnp.asarray(cells, jnp.float32)))
+    poses = np.concatenate([points, rng.uniform(-np.pi, np.pi, (40, 1))], 1).astype(np.float32)
+    ranges = jax.jit(jax.vmap(lambda g: maps.raycast(g, poses, BEAMS, 3.0)))(grids)
+    distance = jax.jit(jax.vmap(lambda g: maps.lookup_distance(g, poses[:, :2])))(grids)
+    keys = jax.random.split(jax.random.key(2), 3)
+    samples = jax.jit(jax.vmap(lambda key, g: maps.sample_free_poses(key, g, 50)))(keys, grids)
+    for k, d in enumerate(datas):
+        expected = reference_ranges(d, ORIGIN, poses, BEAMS, 3.0)
+        np.testing.assert_allclose(ranges[k], expected, atol=1e-4)
+        index = np.floor(to_grid_frame(ORIGIN, poses[:, :2].astype(np.float64))).astype(int)
+        inside = np.all((index >= 0) & (index < [20, 16]), axis=-1)
+        field = np.asarray(grids.distance[k])[
+            np.clip(index[:, 1], 0, 15), np.clip(index[:, 0], 0, 19)
+        ]
+        np.testing.assert_allclose(distance[k], np.where(inside, field, 1.0))
+        sample_cells = np.floor(to_grid_frame(ORIGIN, np.asarray(samples[k, :, :2], np.float64)))
+        assert np.all(d[sample_cells[:, 1].astype(int), sample_cells[:, 0].astype(int)] == 0)

@@ -29,14 +29,15 @@ How it is O(N) (no sort, no binary search over ``N``):
 
 1. *Exact fixed-point weights.* ``w_i`` is rounded to an integer number of units
    ``q_i = round(2^29 w_i)`` and the cumulative weights ``Q_i = q_0 + ... + q_i``
-   are an integer prefix sum. Integer addition is associative, so the parallel
-   prefix sum XLA uses is exact: ``Q`` is non-decreasing, a zero-weight particle
-   has ``Q_i = Q_{i-1}`` exactly (so it owns an empty interval and can never be
-   drawn), and the last entry is the exact total ``T``. A float32 cumulative sum
-   has none of these guarantees (rounding depends on the summation tree), and
-   its resolution near 1 is ``2^-24``, 32 times coarser than these units.
-   Particles with normalised weight below ``2^-30`` get no units and are never
-   drawn.
+   are an integer prefix sum, exact in any summation order (XLA's parallel
+   scans change the order): ``Q`` is non-decreasing, a zero-weight particle has
+   ``Q_i = Q_{i-1}`` exactly (so it owns an empty interval and is never drawn),
+   and the last entry is the exact total ``T``. A float32 cumulative sum has none
+   of these guarantees, and its resolution near 1 is ``2^-24``, 32 times coarser
+   than these units. Each particle's probability ``q_i / T`` is within about
+   ``2^-30`` of ``w_i`` (for ``N = 10^6`` log-normal weights: mean relative
+   error 1e-3, against 3e-2 for a float32 cumsum); particles with ``w_i <
+   2^-30`` get no units and are never drawn.
 2. *Count of points below each boundary.* For each particle ``i`` the number of
    points below its upper boundary, ``s_i = #{j : u_j < Q_i / T}``, has a
    closed form for systematic and stratified points, computed exactly in
@@ -177,20 +178,33 @@ def _check_sizes(log_weights: Array, num_samples: int) -> int:
     return num_samples
 
 
-# Above this length the parallel-prefix form is about 2x faster on CPU than XLA's
-# reduce-window cumsum; below it, the reduce-window form is as fast and compiles ~3x faster.
-_PARALLEL_PREFIX_MIN_LENGTH = 2**14
+# Below this length XLA's cumsum (a reduce-window) is used directly.
+_BLOCKED_PREFIX_MIN_LENGTH = 2**14
+_PREFIX_BLOCK = 8
 
 
 def _prefix_sum(values: Int32[Array, "K"]) -> Int32[Array, "K"]:
-    """Inclusive prefix sum of integers: exact, so either summation order gives the same."""
-    if values.shape[0] >= _PARALLEL_PREFIX_MIN_LENGTH:
-        # The barriers keep XLA from fusing the producer into the scan's strided
-        # slices and the consumer (gathers) into its last level, which recomputes
-        # them many times over (measured: 3x slower gathers, 1.5x slower scans).
-        values = lax.optimization_barrier(values)
-        return lax.optimization_barrier(lax.associative_scan(lax.add, values))
-    return jnp.cumsum(values, dtype=values.dtype)
+    """Inclusive prefix sum of integers (exact, so any summation order gives the same).
+
+    Long inputs use a blocked scan: sums of blocks of 8 (one pass), a recursive
+    prefix sum over the block sums, then 8 running additions per block. On a
+    2-core CPU at ``10^6`` it took about half the time of ``jnp.cumsum`` (a
+    reduce-window) and was on par with ``lax.associative_scan`` on a stored
+    input, but 3x faster than the latter when the input is computed in the same
+    jit: XLA fuses the producer into each level of strided slices and evaluates
+    it several times over.
+    """
+    length = values.shape[0]
+    if length < _BLOCKED_PREFIX_MIN_LENGTH:
+        return jnp.cumsum(values, dtype=values.dtype)
+    blocks = jnp.pad(values, (0, -length % _PREFIX_BLOCK)).reshape(-1, _PREFIX_BLOCK)
+    block_sums = jnp.sum(blocks, axis=1, dtype=values.dtype)
+    running = _prefix_sum(block_sums) - block_sums  # exclusive prefix of the blocks
+    columns = []
+    for column in range(_PREFIX_BLOCK):
+        running = running + blocks[:, column]
+        columns.append(running)
+    return jnp.stack(columns, axis=1).reshape(-1)[:length]
 
 
 def _units_from_nonnegative(values: Float[Array, "N"]) -> Int32[Array, "N"]:

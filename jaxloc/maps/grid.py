@@ -197,7 +197,9 @@ class OccupancyGrid:
         return cls.create(np.asarray(data), resolution, origin, max_distance)
 
     @classmethod
-    def from_ros_yaml(cls, path: str | os.PathLike, max_distance: float = DEFAULT_MAX_DISTANCE):
+    def from_ros_yaml(
+        cls, path: str | os.PathLike, max_distance: float = DEFAULT_MAX_DISTANCE
+    ) -> OccupancyGrid:
         """Load a ROS ``map_server`` map (YAML metadata + PGM/PNG image).
 
         Follows ``map_server``'s ``image_loader``: the pixel value ``v`` (mean of
@@ -279,12 +281,17 @@ class OccupancyGrid:
         height, width = pixels.shape
         header = f"P5\n# CREATOR: jaxloc {self.resolution:.6f} m/pix\n{width} {height}\n255\n"
         _atomic_write(os.path.join(folder, image_name), header.encode("ascii") + pixels.tobytes())
-        x, y, yaw = (float(value) for value in np.asarray(self.origin, dtype=np.float64))
+        # Shortest decimals that read back as the same float32, never in exponent form
+        # (YAML 1.1 reads "1e-05" as a string).
+        x, y, yaw = (
+            np.format_float_positional(value, unique=True, trim="0")
+            for value in np.asarray(self.origin, dtype=np.float32)
+        )
         meta = (
             f"image: {image_name}\n"
             f"mode: trinary\n"
             f"resolution: {self.resolution!r}\n"
-            f"origin: [{x!r}, {y!r}, {yaw!r}]\n"
+            f"origin: [{x}, {y}, {yaw}]\n"
             f"negate: 0\n"
             f"occupied_thresh: 0.65\n"
             f"free_thresh: 0.196\n"
@@ -315,7 +322,7 @@ class OccupancyGrid:
     def extent(self) -> Float[Array, "4"]:
         """World bounding box ``(x_min, x_max, y_min, y_max)`` of the grid's corners,
         e.g. for ``plt.imshow(grid.data, origin="lower", extent=grid.extent)``
-        (exact when the yaw is 0)."""
+        (which draws the grid unrotated: right when the origin's yaw is 0)."""
         height, width = self.shape
         corners = jnp.array(
             [[0.0, 0.0], [width, 0.0], [0.0, height], [width, height]], dtype=jnp.float32
