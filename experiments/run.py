@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from jaxloc import filters, geometry, io, maps, metrics, sim
 from jaxloc.motion import OdometryMotionModel
-from jaxloc.sensors import BeamModel, select_beams
+from jaxloc.sensors import BeamModel, LikelihoodFieldModel, select_beams
 
 EXPERIMENTS = ("default", "carmen", "carmen_global", "wean")
 
@@ -113,6 +113,13 @@ def build_filter(cfg: DictConfig, motion, sensor, global_localization: bool = Fa
         )
     except ValueError as error:
         raise ConfigError(f"filter: {error}") from None
+
+
+def prepare_sensor(sensor, grid):
+    """Cache the likelihood field's per-cell table for this map (see ``precompute``)."""
+    if isinstance(sensor, LikelihoodFieldModel) and sensor.interpolation == "nearest":
+        return sensor.precompute(grid)
+    return sensor
 
 
 def laser_observations(ranges, beam_angles, cfg: DictConfig, sensor):
@@ -252,6 +259,7 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
 
     motion, sensor = build_models(cfg)
     observations = laser_observations(ranges, beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
     pf = build_filter(cfg, motion, sensor)
     tracked = run_tracking(
         cfg, pf, key_track, truth[0], increments, observations, grid, cfg.num_particles, "tracking"
@@ -335,6 +343,7 @@ def carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     log, grid = _load_carmen(cfg)
     motion, sensor = build_models(cfg)
     observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
     pf = build_filter(cfg, motion, sensor)
     tracked = run_tracking(
         cfg,
@@ -386,6 +395,7 @@ def carmen_global_experiment(cfg: DictConfig, out: Outputs) -> dict:
     log, grid = _load_carmen(cfg)
     motion, sensor = build_models(cfg)
     observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
     pf = build_filter(cfg, motion, sensor, global_localization=True)
     num_seeds = int(cfg.experiment.num_seeds)
     found = run_global(
@@ -441,6 +451,7 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
     grid = maps.OccupancyGrid.create(io.wean_to_ros_data(wean_map), wean_map.resolution)
     motion, sensor = build_models(cfg)
     observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
     pf = build_filter(cfg, motion, sensor, global_localization=True)
     num_seeds = int(exp.num_seeds)
     found = run_global(

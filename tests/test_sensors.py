@@ -96,6 +96,25 @@ def test_likelihood_field_matches_numpy_reference(room):
     )
     # float32 end points may fall in the neighbouring cell for a few beams.
     np.testing.assert_allclose(np.asarray(got), ref, rtol=2e-2)
+    # The cached per-cell table scores exactly like the direct computation.
+    cached = jax.jit(model.precompute(room).log_likelihood)(scan, jnp.asarray(poses, jnp.float32), room)
+    np.testing.assert_allclose(np.asarray(cached), np.asarray(got), rtol=1e-5)
+
+
+def test_likelihood_field_honours_origin_yaw():
+    data = np.zeros((30, 50), np.int8)
+    data[10:14, 20:24] = 100
+    yawed = maps.OccupancyGrid.create(data, 0.1, origin=(1.0, -0.5, 0.4))
+    model = LikelihoodFieldModel.create(sigma=0.2, max_range=10.0)
+    rng = np.random.default_rng(3)
+    poses = jnp.asarray(np.stack([rng.uniform(0, 4, 20), rng.uniform(0, 3, 20), rng.uniform(-3, 3, 20)], 1), jnp.float32)
+    angles = jnp.linspace(-1.5, 1.5, 25)
+    scan = select_beams(jnp.asarray(rng.uniform(0.2, 4.0, 25), jnp.float32), angles, 25, 0.0, 10.0)
+    from jaxloc.sensors import beam_endpoints
+
+    ends = beam_endpoints(poses, scan.ranges, scan.beam_angles)
+    via_lookup = model.log_density_of_distance(maps.lookup_distance(yawed, ends)).sum(-1)
+    np.testing.assert_allclose(model.log_likelihood(scan, poses, yawed), via_lookup, rtol=1e-4)
 
 
 def test_true_pose_scores_best(room, beam_model):

@@ -12,8 +12,16 @@ outside the map get the grid's capped distance, so they score about the
 readings; :func:`jaxloc.sensors.select_beams` masks them).
 
 ``interpolation="nearest"`` reads the distance of the cell that holds the end
-point (fast, the classical model); ``"bilinear"`` interpolates the field and has
+point (the classical model); ``"bilinear"`` interpolates the field and has
 finite gradients w.r.t. the pose.
+
+Speed: with ``nearest``, end points are computed directly in cell units of the
+grid (the particle poses are moved into the grid frame once, so each beam costs
+a few multiply-adds, a floor and one gather from the flattened field).
+:meth:`LikelihoodFieldModel.precompute` goes further, as ROS AMCL does: it stores
+the per-cell log-density ``log p(d(cell))`` so a beam costs one gather and no
+transcendental function. The table is a function of the parameters at the time
+it is built: call ``precompute`` inside a loss that learns ``sigma``.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Float
 
-from jaxloc import maps
+from jaxloc import geometry, maps
 from jaxloc.sensors._common import check_laser_pose, check_positive, laser_poses, mixture_logits
 from jaxloc.sensors.laser import LaserScan
 
@@ -63,6 +71,7 @@ class LikelihoodFieldModel:
     temperature: float = struct.field(pytree_node=False, default=1.0)
     interpolation: str = struct.field(pytree_node=False, default="nearest")
     laser_pose: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.0))
+    table: Float[Array, "HW"] | None = None
 
     @classmethod
     def create(
@@ -116,13 +125,46 @@ class LikelihoodFieldModel:
         log_rand = log_w[1] - math.log(self.max_range)
         return jnp.logaddexp(log_hit, log_rand)
 
+    def precompute(self, grid: maps.OccupancyGrid) -> LikelihoodFieldModel:
+        """This model with the per-cell log-density table of ``grid`` cached (``[H*W]``).
+
+        The result must be used with the same ``grid``; it scores exactly like the
+        uncached model with ``interpolation="nearest"``.
+        """
+        if self.interpolation != "nearest":
+            raise ValueError("LikelihoodFieldModel.precompute needs interpolation='nearest'")
+        return self.replace(table=self.log_density_of_distance(grid.distance).reshape(-1))
+
     def log_likelihood(
         self, observation: LaserScan, poses: Float[Array, "N 3"], world: maps.OccupancyGrid
     ) -> Float[Array, "N"]:
         """``temperature * sum_b log p(z_b | x_i, m)`` over the scored beams, ``[N]``."""
         ranges = jnp.where(observation.mask, observation.ranges, 0.0)
-        endpoints = beam_endpoints(laser_poses(poses, self.laser_pose), ranges, observation.beam_angles)
-        distance = maps.lookup_distance(world, endpoints, interpolation=self.interpolation)
-        log_density = self.log_density_of_distance(distance)
+        sensor_poses = laser_poses(poses, self.laser_pose)
+        if self.interpolation == "bilinear":
+            endpoints = beam_endpoints(sensor_poses, ranges, observation.beam_angles)
+            distance = maps.lookup_distance(world, endpoints, interpolation="bilinear")
+            log_density = self.log_density_of_distance(distance)
+        else:
+            log_density = self._nearest_log_density(sensor_poses, ranges, observation.beam_angles, world)
         log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
         return self.temperature * jnp.sum(log_density, axis=-1)
+
+    def _nearest_log_density(self, sensor_poses, ranges, beam_angles, world):
+        """Per-beam log-density with the end point's cell read from the flattened grid."""
+        height, width = world.data.shape
+        scale = 1.0 / world.resolution
+        in_grid = geometry.relative_pose(world.origin[None, :], sensor_poses)  # [N, 3]
+        c = jnp.cos(in_grid[:, 2:3])
+        s = jnp.sin(in_grid[:, 2:3])
+        local_x = (ranges * jnp.cos(beam_angles) * scale)[None, :]
+        local_y = (ranges * jnp.sin(beam_angles) * scale)[None, :]
+        col = jnp.floor(in_grid[:, 0:1] * scale + c * local_x - s * local_y)
+        row = jnp.floor(in_grid[:, 1:2] * scale + s * local_x + c * local_y)
+        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        flat = jnp.where(inside, row * width + col, 0).astype(jnp.int32)
+        if self.table is not None:
+            outside = self.log_density_of_distance(jnp.float32(world.max_distance))
+            return jnp.where(inside, self.table[flat], outside)
+        distance = jnp.where(inside, world.distance.reshape(-1)[flat], world.max_distance)
+        return self.log_density_of_distance(distance)
