@@ -39,6 +39,8 @@ recovery:
   enabled: false
   alpha_slow: 0.001
   alpha_fast: 0.1
+  # Ceiling on the injected fraction per resampling (1.0: Prob. Rob. table 8.3 as printed).
+  max_injection: 0.2
 
 kld:
   enabled: false

@@ -77,7 +77,9 @@ def build_filter(cfg: DictConfig, motion, sensor, global_localization: bool = Fa
     if cfg.recovery.enabled:
         try:
             recovery = filters.AugmentedMCL(
-                alpha_slow=float(cfg.recovery.alpha_slow), alpha_fast=float(cfg.recovery.alpha_fast)
+                alpha_slow=float(cfg.recovery.alpha_slow),
+                alpha_fast=float(cfg.recovery.alpha_fast),
+                max_injection=float(cfg.recovery.max_injection),
             )
         except ValueError as error:
             raise ConfigError(f"recovery: {error}") from None

@@ -188,7 +188,7 @@ def test_kld_filter_keeps_live_mask_consistent(corridor_grid):
 
 
 def test_augmented_mcl_injects_after_a_likelihood_drop(corridor_grid):
-    recovery = AugmentedMCL(alpha_slow=0.01, alpha_fast=0.5)
+    recovery = AugmentedMCL(alpha_slow=0.01, alpha_fast=0.5, max_injection=1.0)
     pf = particle_filter(NoMotion(), TableSensor(), "systematic", 1.0, recovery=recovery)
     particles = jnp.tile(jnp.array([[5.0, 2.0, 0.0]]), (500, 1))
     state = pf.init(jax.random.key(0), particles)
@@ -203,6 +203,9 @@ def test_augmented_mcl_injects_after_a_likelihood_drop(corridor_grid):
     assert abs(int(info.num_injected) - 500 * p) < 5 * math.sqrt(500 * p * (1 - p))
     injected = np.asarray(state.particles)
     assert bool(np.all(np.asarray(maps.is_free(corridor_grid, jnp.asarray(injected[:, :2])))))
+    # The cap bounds the injected fraction.
+    capped = recovery.replace(max_injection=0.1)
+    assert abs(float(capped.injection_probability(state.recovery)) - 0.1) < 1e-6
 
 
 def test_bad_filter_config_raises():

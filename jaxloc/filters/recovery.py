@@ -11,6 +11,13 @@ sudden drop of the likelihood (kidnapping, a wrong global hypothesis) makes
 
 Laser likelihoods of a whole scan are tiny (``exp(-100)`` is common), so both
 averages are kept in log space.
+
+Deviation from table 8.3: the injected fraction is capped at ``max_injection``
+(default 0.2). A scan's log-likelihood swings by tens of nats between places, so
+one badly explained scan can push ``w_fast / w_slow`` to ~0 and replace the whole
+posterior of a well-localized filter; with the cap, recovery from kidnapping
+still proceeds (a fifth of the particles explore at each resampling) while a
+transient drop costs at most that fifth. ``max_injection=1`` restores the textbook rule.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ class AugmentedMCL:
 
     alpha_slow: float = struct.field(pytree_node=False, default=0.001)
     alpha_fast: float = struct.field(pytree_node=False, default=0.1)
+    max_injection: float = struct.field(pytree_node=False, default=0.2)
     sampler: Callable | None = struct.field(pytree_node=False, default=None)
 
     def __post_init__(self):
@@ -60,6 +68,8 @@ class AugmentedMCL:
                 "augmented MCL needs 0 < alpha_slow < alpha_fast <= 1, got "
                 f"alpha_slow={self.alpha_slow}, alpha_fast={self.alpha_fast}"
             )
+        if not 0.0 < self.max_injection <= 1.0:
+            raise ValueError(f"augmented MCL max_injection must be in (0, 1], got {self.max_injection}")
 
     def update(self, state: RecoveryState, log_mean_likelihood: Float[Array, ""]) -> RecoveryState:
         """Update both averages with this step's ``log w_avg`` (ignored if not finite)."""
@@ -71,9 +81,9 @@ class AugmentedMCL:
         )
 
     def injection_probability(self, state: RecoveryState) -> Float[Array, ""]:
-        """``max(0, 1 - w_fast / w_slow)``; 0 before the first update."""
+        """``min(max_injection, max(0, 1 - w_fast / w_slow))``; 0 before the first update."""
         ratio = jnp.exp(state.log_w_fast - state.log_w_slow)
-        probability = jnp.maximum(0.0, 1.0 - ratio)
+        probability = jnp.clip(1.0 - ratio, 0.0, self.max_injection)
         return jnp.where(jnp.isfinite(state.log_w_slow), probability, 0.0)
 
     def sample(self, key, world, num: int):

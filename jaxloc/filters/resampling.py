@@ -178,8 +178,9 @@ def _check_sizes(log_weights: Array, num_samples: int) -> int:
     return num_samples
 
 
-# Below this length XLA's cumsum (a reduce-window) is used directly.
-_BLOCKED_PREFIX_MIN_LENGTH = 2**14
+# Below this length XLA's cumsum (a reduce-window) is used directly. The blocked scan
+# already pays off at N = 2000: the systematic step took ~2/3 of the time.
+_BLOCKED_PREFIX_MIN_LENGTH = 2**8
 _PREFIX_BLOCK = 8
 
 
@@ -513,8 +514,7 @@ def residual(
     log_weights = jnp.asarray(log_weights)
     num_samples = _check_sizes(log_weights, num_samples)
     units = _fixed_point_weights(log_weights)
-    cumulative_units = _prefix_sum(units)
-    total = cumulative_units[-1]
+    total = jnp.sum(units)
     copies, remainder = _scaled_divmod(units, num_samples, total)
     copy_ends = _prefix_sum(copies)
     num_copies = copy_ends[-1]
