@@ -109,6 +109,7 @@ QUICK = Sizes(
 # Targets: ("throughput", evals/s of JAX) or ("ratio", numpy_time / jax_time).
 TARGETS = {
     "likelihood_field": ("throughput", 2e8),
+    "likelihood_field_cached": ("throughput", 2e8),
     "beam_raycast": ("ratio", 5.0),
     "mcl_step": ("ratio", 10.0),
     "systematic_resampling": ("ratio", 5.0),
@@ -240,20 +241,43 @@ def np_lookup_distance(g: GridArrays, x: np.ndarray, y: np.ndarray) -> np.ndarra
     return np.where(inside, distance, F32(g.max_distance))
 
 
-def np_likelihood_field(
-    p: LFParams, g: GridArrays, ranges, beam_angles, mask, poses: np.ndarray
-) -> np.ndarray:
-    """NumPy :meth:`LikelihoodFieldModel.log_likelihood`: ``[N]``."""
-    r = np.where(mask, ranges, F32(0.0))
-    local_x = r * np.cos(beam_angles)
-    local_y = r * np.sin(beam_angles)
-    c = np.cos(poses[:, 2:3])
-    s = np.sin(poses[:, 2:3])
-    x = poses[:, 0:1] + c * local_x[None, :] - s * local_y[None, :]
-    y = poses[:, 1:2] + s * local_x[None, :] + c * local_y[None, :]
-    d = np_lookup_distance(g, x, y)
+def np_log_density_of_distance(p: LFParams, d: np.ndarray) -> np.ndarray:
     log_hit = p.log_w_hit - F32(0.5) * np.square(d / p.sigma) - p.log_sigma - F32(_HALF_LOG_2PI)
-    log_density = np.logaddexp(log_hit, p.log_rand)
+    return np.logaddexp(log_hit, p.log_rand)
+
+
+def np_likelihood_table(p: LFParams, g: GridArrays) -> np.ndarray:
+    """The per-cell log-density table (the NumPy twin of ``LikelihoodFieldModel.precompute``)."""
+    return np_log_density_of_distance(p, g.distance.reshape(-1))
+
+
+def np_likelihood_field(
+    p: LFParams, g: GridArrays, ranges, beam_angles, mask, poses: np.ndarray, table=None
+) -> np.ndarray:
+    """NumPy :meth:`LikelihoodFieldModel.log_likelihood`: ``[N]`` (with ``table``: the
+    cached per-cell log-density, as after ``precompute``)."""
+    # End points in cell units of the grid frame, as the library computes them.
+    height, width = g.shape
+    scale = F32(1.0 / g.resolution)
+    oc, os_ = np.cos(g.origin[2]), np.sin(g.origin[2])
+    dx, dy = poses[:, 0] - g.origin[0], poses[:, 1] - g.origin[1]
+    gx = (oc * dx + os_ * dy)[:, None]
+    gy = (-os_ * dx + oc * dy)[:, None]
+    gt = _np_wrap(poses[:, 2] - g.origin[2])[:, None]
+    r = np.where(mask, ranges, F32(0.0))
+    local_x = (r * np.cos(beam_angles) * scale)[None, :]
+    local_y = (r * np.sin(beam_angles) * scale)[None, :]
+    c, s = np.cos(gt), np.sin(gt)
+    col = np.floor(gx * scale + c * local_x - s * local_y)
+    row = np.floor(gy * scale + s * local_x + c * local_y)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    flat = np.where(inside, row * width + col, 0).astype(np.int32)
+    if table is None:
+        distance = np.where(inside, np.take(g.distance.reshape(-1), flat), F32(g.max_distance))
+        log_density = np_log_density_of_distance(p, distance)
+    else:
+        outside = np_log_density_of_distance(p, F32(g.max_distance))
+        log_density = np.where(inside, np.take(table, flat), outside)
     log_density = np.where(mask[None, :], log_density, F32(0.0))
     return p.temperature * np.sum(log_density, axis=-1)
 
@@ -518,6 +542,7 @@ def np_mcl_run(
     scans: tuple[np.ndarray, np.ndarray, np.ndarray],
     rng: np.random.Generator | None = None,
     randomness: tuple[np.ndarray, np.ndarray] | None = None,
+    table: np.ndarray | None = None,
 ):
     """Vectorised NumPy MCL, the computation of ``particle_filter(..., "systematic",
     ess_threshold=1.0)`` over ``T`` steps: motion sampling, likelihood field,
@@ -542,7 +567,9 @@ def np_mcl_run(
         else:
             noise, uniform = randomness[0][t], float(randomness[1][t])
         particles = np_motion_sample(particles, noise, tuple(a[t] for a in params))
-        log_likelihood = np_likelihood_field(lf, g, ranges[t], beam_angles[t], mask[t], particles)
+        log_likelihood = np_likelihood_field(
+            lf, g, ranges[t], beam_angles[t], mask[t], particles, table=table
+        )
         log_likelihood = np.where(np.isnan(log_likelihood), F32(-np.inf), log_likelihood)
         combined = log_weights + log_likelihood
         total = _np_logsumexp(combined)
@@ -567,6 +594,7 @@ def np_mcl_run(
 
 
 def jax_mcl_filter(motion: OdometryMotionModel, lf: LikelihoodFieldModel):
+    """The filter the experiments run (the likelihood field's table may be cached)."""
     return filters.particle_filter(motion, lf, "systematic", ess_threshold=1.0)
 
 
@@ -685,7 +713,7 @@ def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
     )
     work = sizes.lf_particles * sizes.lf_beams
     say(f"  likelihood field: jax {jax_s * 1e3:.3f} ms, numpy {np_s * 1e3:.3f} ms")
-    return _result(
+    direct = _result(
         "likelihood_field",
         jax_s,
         np_s,
@@ -696,6 +724,29 @@ def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
         jax_times,
         np_times,
     )
+    cached = model.precompute(grid)
+    table = np_likelihood_table(p, g)
+    compiled, compile_s = compile_jit(fn, cached, scan, jparticles, grid)
+    jax_s, jax_times, np_s, np_times = paired_times(
+        lambda: compiled(cached, scan, jparticles, grid),
+        lambda: np_likelihood_field(p, g, ranges, angles, mask, particles, table=table),
+        sizes.repetitions,
+        sizes.warmup,
+    )
+    say(f"  likelihood field (cached table): jax {jax_s * 1e3:.3f} ms, numpy {np_s * 1e3:.3f} ms")
+    table_result = _result(
+        "likelihood_field_cached",
+        jax_s,
+        np_s,
+        work,
+        "beam evals/s",
+        compile_s,
+        {"particles": sizes.lf_particles, "beams": sizes.lf_beams, "scored": int(mask.sum())},
+        jax_times,
+        np_times,
+        note="per-cell log-density table cached on both sides (LikelihoodFieldModel.precompute)",
+    )
+    return direct, table_result
 
 
 def bench_beam(grid, log, sizes: Sizes, say) -> dict:
@@ -770,7 +821,8 @@ def _mcl_inputs(grid, log, sizes: Sizes, start: int = 1):
 
 def bench_mcl(grid, log, sizes: Sizes, say) -> dict:
     motion, lf, controls, scans, particles = _mcl_inputs(grid, log, sizes)
-    pf = jax_mcl_filter(motion, lf)
+    # As in the experiments: the likelihood field's per-cell table is cached on both sides.
+    pf = jax_mcl_filter(motion, lf.precompute(grid))
     key = jax.random.key(0)
     state = pf.init(key, jnp.asarray(particles))
     compiled, compile_s = compile_jit(jax_mcl_run_fn(pf), key, state, controls, scans, grid)
@@ -778,10 +830,11 @@ def bench_mcl(grid, log, sizes: Sizes, say) -> dict:
     m, p = MotionParams.from_model(motion), LFParams.from_model(lf)
     np_controls = np.asarray(controls, F32)
     np_scans = tuple(np.asarray(a) for a in (scans.ranges, scans.beam_angles, scans.mask))
+    np_table = np_likelihood_table(p, g)
 
     def numpy_run():
         rng = np.random.default_rng(0)
-        return np_mcl_run(m, p, g, particles, np_controls, np_scans, rng=rng)
+        return np_mcl_run(m, p, g, particles, np_controls, np_scans, rng=rng, table=np_table)
 
     jax_total, jax_times, np_total, np_times = paired_times(
         lambda: compiled(key, state, controls, scans, grid),
@@ -1097,8 +1150,10 @@ def main(argv=None) -> dict:
         f"loaded intel map {grid.shape} and log {log.ranges.shape} in "
         f"{time.perf_counter() - start:.1f} s"
     )
+    direct, cached = bench_likelihood_field(grid, log, sizes, say)
     results = {
-        "likelihood_field": bench_likelihood_field(grid, log, sizes, say),
+        "likelihood_field": direct,
+        "likelihood_field_cached": cached,
         "beam_raycast": bench_beam(grid, log, sizes, say),
         "mcl_step": bench_mcl(grid, log, sizes, say),
         "systematic_resampling": bench_resampling(sizes, say),
