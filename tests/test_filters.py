@@ -217,3 +217,33 @@ def test_bad_filter_config_raises():
         AugmentedMCL(alpha_slow=0.5, alpha_fast=0.1)
     with pytest.raises(ValueError, match="particles"):
         particle_filter(NoMotion(), TableSensor()).init(jax.random.key(0), jnp.zeros((0, 3)))
+
+
+def test_step_jit_equals_eager_vmaps_and_does_not_retrace(corridor_grid):
+    from jaxloc.motion import OdometryMotionModel
+    from jaxloc.sensors import LikelihoodFieldModel, select_beams
+
+    lf = LikelihoodFieldModel.create(sigma=0.2, max_range=10.0)
+    pf = particle_filter(OdometryMotionModel.create(), lf.precompute(corridor_grid), "systematic", 0.5)
+    particles = jnp.array([[5.0, 2.0, 0.0]]) + 0.1 * jax.random.normal(jax.random.key(0), (64, 3))
+    state = pf.init(jax.random.key(0), particles)
+    angles = jnp.linspace(-1.5, 1.5, 9)
+    scan = select_beams(jnp.full((9,), 1.9), angles, 9, 0.0, 10.0)
+    control = jnp.array([0.1, 0.0, 0.0])
+    traces = []
+
+    @jax.jit
+    def step(key, state):
+        traces.append(1)
+        return pf.step(key, state, control, scan, corridor_grid)
+
+    eager_state, eager_info = pf.step(jax.random.key(1), state, control, scan, corridor_grid)
+    jit_state, jit_info = step(jax.random.key(1), state)
+    np.testing.assert_allclose(jit_state.particles, eager_state.particles, atol=1e-5)
+    np.testing.assert_allclose(jit_info.mean, eager_info.mean, atol=1e-5)
+    step(jax.random.key(2), jit_state)
+    assert len(traces) == 1
+    batched = filters.batch_filter(pf)
+    states = batched.init(jax.random.split(jax.random.key(3), 4), jnp.stack([particles] * 4))
+    states, infos = batched.step(jax.random.key(4), states, control, scan, corridor_grid)
+    assert states.particles.shape == (4, 64, 3) and infos.mean.shape == (4, 3)
