@@ -63,7 +63,9 @@ def check_top_level(cfg: DictConfig) -> None:
     if not 0.0 < float(cfg.filter.ess_threshold) <= 1.0:
         raise ConfigError(f"filter.ess_threshold must be in (0, 1], got {cfg.filter.ess_threshold}")
     if len(cfg.filter.init_std) != 3 or any(float(s) < 0 for s in cfg.filter.init_std):
-        raise ConfigError(f"filter.init_std must be 3 non-negative numbers, got {cfg.filter.init_std}")
+        raise ConfigError(
+            f"filter.init_std must be 3 non-negative numbers, got {cfg.filter.init_std}"
+        )
 
 
 def build_models(cfg: DictConfig):
@@ -130,7 +132,12 @@ def laser_observations(ranges, beam_angles, cfg: DictConfig, sensor):
     select = jax.jit(
         jax.vmap(
             lambda r: select_beams(
-                r, beam_angles, int(cfg.max_beams), sensor.min_range, sensor.max_range, keep_no_return
+                r,
+                beam_angles,
+                int(cfg.max_beams),
+                sensor.min_range,
+                sensor.max_range,
+                keep_no_return,
             )
         )
     )
@@ -162,7 +169,8 @@ def global_summary(estimates, reference) -> dict:
         "median_steps_to_converge": float(np.median(steps[success])) if success.any() else None,
         "steps_to_converge_per_seed": [int(s) for s in steps],
         "final_position_error_m_per_seed": [
-            float(e) for e in np.asarray(metrics.position_errors(estimates[:, -1], reference[-1][None]))
+            float(e)
+            for e in np.asarray(metrics.position_errors(estimates[:, -1], reference[-1][None]))
         ],
     }
 
@@ -321,11 +329,15 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
         estimates=global_estimates,
         title=f"global localization: success {result['success_rate']:.2f}",
     )
-    errors = np.asarray(jax.vmap(metrics.position_errors, in_axes=(0, None))(global_estimates, truth))
+    errors = np.asarray(
+        jax.vmap(metrics.position_errors, in_axes=(0, None))(global_estimates, truth)
+    )
     headings = np.degrees(
         np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(global_estimates, truth))
     )
-    plotting.plot_errors(errors, headings, out.path("global_errors.png"), "global localization errors")
+    plotting.plot_errors(
+        errors, headings, out.path("global_errors.png"), "global localization errors"
+    )
     return result
 
 
@@ -435,8 +447,12 @@ def carmen_global_experiment(cfg: DictConfig, out: Outputs) -> dict:
         title=f"{cfg.dataset} global: success {result['success_rate']:.2f}",
     )
     errors = np.asarray(jax.vmap(metrics.position_errors, in_axes=(0, None))(estimates, log.poses))
-    headings = np.degrees(np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(estimates, log.poses)))
-    plotting.plot_errors(errors, headings, out.path("errors.png"), f"{cfg.dataset} global localization")
+    headings = np.degrees(
+        np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(estimates, log.poses))
+    )
+    plotting.plot_errors(
+        errors, headings, out.path("errors.png"), f"{cfg.dataset} global localization"
+    )
     return result
 
 
@@ -468,7 +484,9 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
         f"wean {exp.log}",
     )
     estimates = np.moveaxis(found.infos.mean, 1, 0)  # [B, T, 3]
-    spread = np.sqrt(np.trace(np.moveaxis(found.infos.covariance, 1, 0)[..., :2, :2], axis1=-2, axis2=-1))
+    spread = np.sqrt(
+        np.trace(np.moveaxis(found.infos.covariance, 1, 0)[..., :2, :2], axis1=-2, axis2=-1)
+    )
     converged = spread <= float(exp.converged_spread_m)
     stays = np.flip(np.cumprod(np.flip(converged, axis=1), axis=1), axis=1).astype(bool)
     steps = np.where(stays[:, -1], np.argmax(stays, axis=1), -1)
@@ -479,7 +497,9 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
     from jaxloc.sensors import beam_endpoints
 
     sensor_poses = geometry.compose(jnp.asarray(final), jnp.asarray(sensor.laser_pose)[None, :])
-    ends = beam_endpoints(sensor_poses, jnp.where(last_scan.mask, last_scan.ranges, 0.0), last_scan.beam_angles)
+    ends = beam_endpoints(
+        sensor_poses, jnp.where(last_scan.mask, last_scan.ranges, 0.0), last_scan.beam_angles
+    )
     distance = np.asarray(maps.lookup_distance(grid, ends))
     mask = np.asarray(last_scan.mask)
     result = {
@@ -488,7 +508,9 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "num_particles": int(cfg.num_particles),
         "num_seeds": num_seeds,
         "converged_fraction": float((steps >= 0).mean()),
-        "median_steps_to_converge": float(np.median(steps[steps >= 0])) if (steps >= 0).any() else None,
+        "median_steps_to_converge": float(np.median(steps[steps >= 0]))
+        if (steps >= 0).any()
+        else None,
         "steps_to_converge_per_seed": [int(s) for s in steps],
         "final_spread_m_per_seed": [float(s) for s in spread[:, -1]],
         "final_seed_disagreement_m": float(agree.max()),
@@ -497,7 +519,9 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "compile_time_s": found.compile_time_s,
     }
     io.write_tum(out.path("trajectory_estimate.tum"), log.timestamps, estimates[0])
-    plotting.plot_trajectories(grid, out.path("trajectories.png"), estimates=estimates, title=f"Wean {exp.log}")
+    plotting.plot_trajectories(
+        grid, out.path("trajectories.png"), estimates=estimates, title=f"Wean {exp.log}"
+    )
     return result
 
 

@@ -32,14 +32,22 @@ DIVERGED_THRESHOLD_M = 0.5
 CONVERGED_HEADING_DEG = 10.0
 
 
-def position_errors(estimate: Float[Array, "T 3"], reference: Float[Array, "T 3"]) -> Float[Array, "T"]:
+def position_errors(
+    estimate: Float[Array, "T 3"], reference: Float[Array, "T 3"]
+) -> Float[Array, "T"]:
     """Euclidean position error per step, metres."""
-    return jnp.linalg.norm(jnp.asarray(estimate)[..., :2] - jnp.asarray(reference)[..., :2], axis=-1)
+    return jnp.linalg.norm(
+        jnp.asarray(estimate)[..., :2] - jnp.asarray(reference)[..., :2], axis=-1
+    )
 
 
-def heading_errors(estimate: Float[Array, "T 3"], reference: Float[Array, "T 3"]) -> Float[Array, "T"]:
+def heading_errors(
+    estimate: Float[Array, "T 3"], reference: Float[Array, "T 3"]
+) -> Float[Array, "T"]:
     """Absolute wrapped heading error per step, radians."""
-    return jnp.abs(geometry.angle_difference(jnp.asarray(estimate)[..., 2], jnp.asarray(reference)[..., 2]))
+    return jnp.abs(
+        geometry.angle_difference(jnp.asarray(estimate)[..., 2], jnp.asarray(reference)[..., 2])
+    )
 
 
 def tracking_summary(

@@ -30,16 +30,20 @@ def _show_map(ax, grid):
     ax.imshow(image, origin="lower", extent=(x0, x1, y0, y1), cmap="gray", vmin=0, vmax=1)
 
 
-def plot_trajectories(grid, path, truth=None, estimates=None, odometry=None, snapshots=(), title=""):
+def plot_trajectories(
+    grid, path, truth=None, estimates=None, odometry=None, snapshots=(), title=""
+):
     """Map with reference, estimate and odometry tracks and particle snapshots."""
     fig, ax = plt.subplots(figsize=(8, 8))
     _show_map(ax, grid)
     colours = plt.cm.viridis(np.linspace(0, 1, max(len(snapshots), 1)))
-    for (step, particles, log_weights), colour in zip(snapshots, colours):
+    for (step, particles, log_weights), colour in zip(snapshots, colours, strict=False):
         particles = np.asarray(particles)
         live = np.isfinite(np.asarray(log_weights))
         shown = particles[live][:: max(1, live.sum() // 500)]
-        ax.scatter(shown[:, 0], shown[:, 1], s=1, color=colour, alpha=0.5, label=f"particles t={step}")
+        ax.scatter(
+            shown[:, 0], shown[:, 1], s=1, color=colour, alpha=0.5, label=f"particles t={step}"
+        )
     if odometry is not None:
         ax.plot(odometry[:, 0], odometry[:, 1], color="tab:orange", lw=0.8, label="odometry")
     if truth is not None:
@@ -49,7 +53,14 @@ def plot_trajectories(grid, path, truth=None, estimates=None, odometry=None, sna
         if estimates.ndim == 2:
             estimates = estimates[None]
         for i, est in enumerate(estimates):
-            ax.plot(est[:, 0], est[:, 1], color="tab:red", lw=0.8, ls="--", label="estimate" if i == 0 else None)
+            ax.plot(
+                est[:, 0],
+                est[:, 1],
+                color="tab:red",
+                lw=0.8,
+                ls="--",
+                label="estimate" if i == 0 else None,
+            )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
@@ -62,7 +73,7 @@ def plot_errors(position_errors, heading_errors_deg, path, title=""):
     position_errors = np.atleast_2d(position_errors)
     heading_errors_deg = np.atleast_2d(heading_errors_deg)
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for p, h in zip(position_errors, heading_errors_deg):
+    for p, h in zip(position_errors, heading_errors_deg, strict=True):
         axes[0].plot(p, lw=0.8)
         axes[1].plot(h, lw=0.8)
     axes[0].axhline(0.5, color="k", ls=":", lw=0.8)

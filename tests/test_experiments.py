@@ -66,7 +66,9 @@ def test_bad_recovery_and_kld_values_raise():
 
 def test_unknown_dataset_lists_known_ones(data_dir):
     with pytest.raises(ValueError, match="intel"):
-        runner._load_carmen(config("experiment=carmen", "dataset=atlantis", f"data_root={data_dir}"))
+        runner._load_carmen(
+            config("experiment=carmen", "dataset=atlantis", f"data_root={data_dir}")
+        )
 
 
 def test_missing_data_root_raises(tmp_path):
@@ -91,7 +93,12 @@ def test_default_experiment_writes_all_outputs(tmp_path):
     out.write_json("metrics.json", result)
     out.commit()
     files = set(os.listdir(tmp_path))
-    assert {"metrics.json", "trajectory_estimate.tum", "trajectory_truth.tum", "tracking.png"} <= files
+    assert {
+        "metrics.json",
+        "trajectory_estimate.tum",
+        "trajectory_truth.tum",
+        "tracking.png",
+    } <= files
     assert not [f for f in files if f.startswith(".staging")]
     metrics = json.load(open(tmp_path / "metrics.json"))
     assert TRACKING_KEYS | {"success_rate", "median_steps_to_converge"} <= set(metrics)

@@ -21,7 +21,11 @@ class LinearGaussianMotion:
     q: float = Q
 
     def sample(self, key, particles, control):
-        return self.a * particles + control + math.sqrt(self.q) * jax.random.normal(key, particles.shape)
+        return (
+            self.a * particles
+            + control
+            + math.sqrt(self.q) * jax.random.normal(key, particles.shape)
+        )
 
 
 @struct.dataclass
@@ -29,13 +33,18 @@ class GaussianObservation:
     r: float = R
 
     def log_likelihood(self, observation, particles, world):
-        return -0.5 * (observation - particles[:, 0]) ** 2 / self.r - 0.5 * math.log(2 * math.pi * self.r)
+        return -0.5 * (observation - particles[:, 0]) ** 2 / self.r - 0.5 * math.log(
+            2 * math.pi * self.r
+        )
 
 
 def kalman(ys, us):
-    """Exact filtered means and log-evidence for x_t = A x_{t-1} + u_t + N(0, Q), y_t = x_t + N(0, R)."""
+    """Exact filtered means and log-evidence of the linear-Gaussian model
+
+    x_t = A x_{t-1} + u_t + N(0, Q),  y_t = x_t + N(0, R).
+    """
     m, p, log_z, means = M0, P0, 0.0, []
-    for y, u in zip(ys, us):
+    for y, u in zip(ys, us, strict=True):
         m, p = A * m + u, A * A * p + Q
         s = p + R
         log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
@@ -67,7 +76,11 @@ def mean_estimator(particles, log_weights):
 def batched_linear_filter():
     def build(resampler, threshold):
         pf = particle_filter(
-            LinearGaussianMotion(), GaussianObservation(), resampler, threshold, estimator=mean_estimator
+            LinearGaussianMotion(),
+            GaussianObservation(),
+            resampler,
+            threshold,
+            estimator=mean_estimator,
         )
 
         @jax.jit
@@ -150,7 +163,9 @@ def test_estimates_and_heaviest_cluster():
 def test_kld_sample_size_matches_fox_formula_and_live_count():
     k = 50
     z = 2.3263478740408408  # normal quantile for delta = 0.01
-    expected = (k - 1) / (2 * 0.05) * (1 - 2 / (9 * (k - 1)) + math.sqrt(2 / (9 * (k - 1))) * z) ** 3
+    expected = (
+        (k - 1) / (2 * 0.05) * (1 - 2 / (9 * (k - 1)) + math.sqrt(2 / (9 * (k - 1))) * z) ** 3
+    )
     assert abs(float(filters.kld_sample_size(jnp.asarray(k), 0.05, z)) - expected) < 1e-2
     kld = KLDSampling(epsilon=0.05, delta=0.01, bin_size=(0.5, 0.5, 0.5), min_particles=10)
     assert abs(kld.z - z) < 1e-9
@@ -178,8 +193,12 @@ def corridor_grid():
 
 
 def test_kld_filter_keeps_live_mask_consistent(corridor_grid):
-    pf = particle_filter(NoMotion(), TableSensor(), "systematic", 1.0, kld=KLDSampling(min_particles=20))
-    particles = 0.01 * jax.random.normal(jax.random.key(0), (1000, 3)) + jnp.array([[5.25, 2.25, 0.087]])  # inside one KLD bin
+    pf = particle_filter(
+        NoMotion(), TableSensor(), "systematic", 1.0, kld=KLDSampling(min_particles=20)
+    )
+    particles = 0.01 * jax.random.normal(jax.random.key(0), (1000, 3)) + jnp.array(
+        [[5.25, 2.25, 0.087]]
+    )  # inside one KLD bin
     state = pf.init(jax.random.key(0), particles)
     state, info = jax.jit(pf.step)(jax.random.key(1), state, None, jnp.zeros(1000), corridor_grid)
     live = np.isfinite(np.asarray(state.log_weights))
@@ -224,7 +243,9 @@ def test_step_jit_equals_eager_vmaps_and_does_not_retrace(corridor_grid):
     from jaxloc.sensors import LikelihoodFieldModel, select_beams
 
     lf = LikelihoodFieldModel.create(sigma=0.2, max_range=10.0)
-    pf = particle_filter(OdometryMotionModel.create(), lf.precompute(corridor_grid), "systematic", 0.5)
+    pf = particle_filter(
+        OdometryMotionModel.create(), lf.precompute(corridor_grid), "systematic", 0.5
+    )
     particles = jnp.array([[5.0, 2.0, 0.0]]) + 0.1 * jax.random.normal(jax.random.key(0), (64, 3))
     state = pf.init(jax.random.key(0), particles)
     angles = jnp.linspace(-1.5, 1.5, 9)

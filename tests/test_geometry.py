@@ -82,17 +82,27 @@ def test_circular_mean_across_pi_and_degenerate_gradient():
 
 def test_weighted_mean_and_covariance_against_numpy():
     rng = np.random.default_rng(1)
-    poses = np.stack([rng.normal(2, 0.3, 500), rng.normal(-1, 0.2, 500), rng.normal(3.1, 0.1, 500)], 1)
+    poses = np.stack(
+        [rng.normal(2, 0.3, 500), rng.normal(-1, 0.2, 500), rng.normal(3.1, 0.1, 500)], 1
+    )
     w = rng.uniform(size=500)
-    mean = np.asarray(geometry.weighted_pose_mean(jnp.asarray(poses, jnp.float32), jnp.asarray(w, jnp.float32)))
+    mean = np.asarray(
+        geometry.weighted_pose_mean(jnp.asarray(poses, jnp.float32), jnp.asarray(w, jnp.float32))
+    )
     wn = w / w.sum()
     np.testing.assert_allclose(mean[:2], (wn[:, None] * poses[:, :2]).sum(0), atol=1e-4)
     expected_theta = np.arctan2((wn * np.sin(poses[:, 2])).sum(), (wn * np.cos(poses[:, 2])).sum())
     assert abs(np.angle(np.exp(1j * (mean[2] - expected_theta)))) < 1e-4
-    cov = np.asarray(geometry.weighted_pose_covariance(jnp.asarray(poses, jnp.float32), jnp.asarray(w, jnp.float32)))
+    cov = np.asarray(
+        geometry.weighted_pose_covariance(
+            jnp.asarray(poses, jnp.float32), jnp.asarray(w, jnp.float32)
+        )
+    )
     r = poses - np.array([mean[0], mean[1], mean[2]])
     r[:, 2] = np.angle(np.exp(1j * r[:, 2]))
-    np.testing.assert_allclose(cov, (wn[:, None, None] * r[:, :, None] * r[:, None, :]).sum(0), atol=1e-4)
+    np.testing.assert_allclose(
+        cov, (wn[:, None, None] * r[:, :, None] * r[:, None, :]).sum(0), atol=1e-4
+    )
 
 
 def test_gradients_finite_everywhere():

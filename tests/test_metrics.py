@@ -18,7 +18,9 @@ def test_tracking_summary_matches_numpy():
     pos = np.linalg.norm(estimate[:, :2] - reference[:, :2], axis=1)
     head = np.angle(np.exp(1j * (estimate[:, 2] - reference[:, 2])))
     np.testing.assert_allclose(summary["position_rmse_m"], np.sqrt(np.mean(pos**2)), rtol=1e-5)
-    np.testing.assert_allclose(summary["heading_rmse_deg"], np.degrees(np.sqrt(np.mean(head**2))), rtol=1e-3)
+    np.testing.assert_allclose(
+        summary["heading_rmse_deg"], np.degrees(np.sqrt(np.mean(head**2))), rtol=1e-3
+    )
     np.testing.assert_allclose(summary["position_p95_m"], np.percentile(pos, 95), rtol=1e-5)
     np.testing.assert_allclose(summary["diverged_fraction"], np.mean(pos > 0.5), rtol=1e-6)
 
@@ -33,5 +35,7 @@ def test_convergence_step_requires_staying_converged():
     assert int(metrics.convergence_step(bad_heading, reference)) == 8
     # Not within tolerance at the end: -1.
     assert int(metrics.convergence_step(estimate.at[-1, 0].set(1.0), reference)) == -1
-    batch = jax.vmap(metrics.convergence_step, in_axes=(0, None))(jnp.stack([estimate, reference]), reference)
+    batch = jax.vmap(metrics.convergence_step, in_axes=(0, None))(
+        jnp.stack([estimate, reference]), reference
+    )
     np.testing.assert_array_equal(batch, [5, 0])

@@ -33,7 +33,9 @@ def sample_and_score():
 
 
 @pytest.mark.parametrize(
-    "control", [(0.5, 0.1, 0.3), (-0.4, 0.05, -0.2), (1.0, 0.0, 0.0)], ids=["fwd", "back", "straight"]
+    "control",
+    [(0.5, 0.1, 0.3), (-0.4, 0.05, -0.2), (1.0, 0.0, 0.0)],
+    ids=["fwd", "back", "straight"],
 )
 def test_odometry_sample_and_log_prob_agree(odometry, sample_and_score, control):
     control = jnp.asarray(control, jnp.float32)
@@ -96,7 +98,10 @@ def test_velocity_sample_and_log_prob_agree(sample_and_score, control):
     control = jnp.asarray(control, jnp.float32)
     start = jnp.tile(jnp.array([[0.0, 0.0, -1.0]]), (N, 1))
     moved, log_prob = sample_and_score(model, jax.random.key(3), start, control)
-    assert abs(float(-log_prob.mean()) - gaussian_entropy(model.noise_std(control[0], control[1]))) < 0.02
+    assert (
+        abs(float(-log_prob.mean()) - gaussian_entropy(model.noise_std(control[0], control[1])))
+        < 0.02
+    )
     # Noise-free arc endpoint (textbook form) for the mean displacement.
     v, w, dt = (float(c) for c in control)
     if abs(w) > 1e-6:
@@ -129,7 +134,11 @@ def test_motion_models_jit_vmap_and_no_retrace(odometry):
 
 @pytest.mark.parametrize(
     "kwargs",
-    [dict(alphas=(0.1, -0.1, 0.1, 0.1)), dict(alphas=(0.1, 0.1, 0.1)), dict(alphas=(0.1,) * 3 + (float("nan"),))],
+    [
+        dict(alphas=(0.1, -0.1, 0.1, 0.1)),
+        dict(alphas=(0.1, 0.1, 0.1)),
+        dict(alphas=(0.1,) * 3 + (float("nan"),)),
+    ],
 )
 def test_bad_alphas_raise(kwargs):
     with pytest.raises(ValueError, match="alpha"):

@@ -25,13 +25,21 @@ def room():
 @pytest.fixture(scope="module")
 def beam_model():
     return BeamModel.create(
-        z_hit=0.7, z_short=0.15, z_max=0.05, z_rand=0.1, sigma_hit=0.15, lambda_short=0.5, max_range=8.0
+        z_hit=0.7,
+        z_short=0.15,
+        z_max=0.05,
+        z_rand=0.1,
+        sigma_hit=0.15,
+        lambda_short=0.5,
+        max_range=8.0,
     )
 
 
 @pytest.mark.parametrize("z_star", [0.3, 2.0, 5.0, 7.9])
 def test_beam_density_integrates_to_one(beam_model, z_star):
-    density = lambda z: float(jnp.exp(beam_model.beam_log_density(jnp.float32(z), jnp.float32(z_star))))
+    density = lambda z: float(
+        jnp.exp(beam_model.beam_log_density(jnp.float32(z), jnp.float32(z_star)))
+    )
     z_max = beam_model.max_range
     breaks = [z_star, z_max - 5 * beam_model.max_width]
     total, _ = integrate.quad(density, 0.0, z_max, points=breaks, limit=400)
@@ -42,12 +50,16 @@ def test_beam_components_match_textbook_formulas(beam_model):
     z, z_star = 1.2, 2.5
     log_c = np.asarray(beam_model.component_log_densities(jnp.float32(z), jnp.float32(z_star)))
     s, lam, zm = 0.15, 0.5, 8.0
-    eta = 0.5 * (math.erf((zm - z_star) / (s * math.sqrt(2))) - math.erf(-z_star / (s * math.sqrt(2))))
+    eta = 0.5 * (
+        math.erf((zm - z_star) / (s * math.sqrt(2))) - math.erf(-z_star / (s * math.sqrt(2)))
+    )
     hit = math.exp(-0.5 * ((z - z_star) / s) ** 2) / (s * math.sqrt(2 * math.pi)) / eta
     short = lam * math.exp(-lam * z) / (1 - math.exp(-lam * z_star))
     np.testing.assert_allclose(np.exp(log_c[[0, 1, 3]]), [hit, short, 1 / zm], rtol=1e-4)
     # Beyond z* the short component is zero.
-    assert np.isneginf(float(beam_model.component_log_densities(jnp.float32(3.0), jnp.float32(2.5))[1]))
+    assert np.isneginf(
+        float(beam_model.component_log_densities(jnp.float32(3.0), jnp.float32(2.5))[1])
+    )
 
 
 def test_beam_sampling_matches_density(beam_model):
@@ -58,14 +70,18 @@ def test_beam_sampling_matches_density(beam_model):
     finite = z[np.isfinite(z)]
     hist, edges = np.histogram(finite, bins=40, range=(0, 8.0))
     centres = 0.5 * (edges[1:] + edges[:-1])
-    dens = np.exp(np.asarray(beam_model.beam_log_density(jnp.asarray(centres, jnp.float32), jnp.float32(3.0))))
+    dens = np.exp(
+        np.asarray(beam_model.beam_log_density(jnp.asarray(centres, jnp.float32), jnp.float32(3.0)))
+    )
     expected = dens * (edges[1] - edges[0]) * len(z)
     # Compare away from the (narrow) max spike and the sharp hit peak.
     sel = (np.abs(centres - 3.0) > 0.5) & (centres < 7.5)
     np.testing.assert_allclose(hist[sel], expected[sel], rtol=0.1)
 
 
-def numpy_likelihood_field(grid_data, res, origin, poses, ranges, angles, z_hit, z_rand, sigma, z_max, cap):
+def numpy_likelihood_field(
+    grid_data, res, origin, poses, ranges, angles, z_hit, z_rand, sigma, z_max, cap
+):
     occupied = grid_data == 100
     dist = ndimage.distance_transform_edt(~occupied) * res
     dist = np.minimum(dist, cap)
@@ -86,18 +102,34 @@ def numpy_likelihood_field(grid_data, res, origin, poses, ranges, angles, z_hit,
 def test_likelihood_field_matches_numpy_reference(room):
     model = LikelihoodFieldModel.create(z_hit=0.8, z_rand=0.2, sigma=0.2, max_range=10.0)
     rng = np.random.default_rng(0)
-    poses = np.stack([rng.uniform(0, 6, 50), rng.uniform(-1, 3, 50), rng.uniform(-np.pi, np.pi, 50)], 1)
+    poses = np.stack(
+        [rng.uniform(0, 6, 50), rng.uniform(-1, 3, 50), rng.uniform(-np.pi, np.pi, 50)], 1
+    )
     angles = np.linspace(-np.pi / 2, np.pi / 2, 37)
     ranges = rng.uniform(0.2, 9.0, 37)
-    scan = select_beams(jnp.asarray(ranges, jnp.float32), jnp.asarray(angles, jnp.float32), 37, 0.0, 10.0)
+    scan = select_beams(
+        jnp.asarray(ranges, jnp.float32), jnp.asarray(angles, jnp.float32), 37, 0.0, 10.0
+    )
     got = jax.jit(model.log_likelihood)(scan, jnp.asarray(poses, jnp.float32), room)
     ref = numpy_likelihood_field(
-        np.asarray(room.data), RES, (-1.0, -2.0), poses, ranges, angles, 0.8, 0.2, 0.2, 10.0, room.max_distance
+        np.asarray(room.data),
+        RES,
+        (-1.0, -2.0),
+        poses,
+        ranges,
+        angles,
+        0.8,
+        0.2,
+        0.2,
+        10.0,
+        room.max_distance,
     )
     # float32 end points may fall in the neighbouring cell for a few beams.
     np.testing.assert_allclose(np.asarray(got), ref, rtol=2e-2)
     # The cached per-cell table scores exactly like the direct computation.
-    cached = jax.jit(model.precompute(room).log_likelihood)(scan, jnp.asarray(poses, jnp.float32), room)
+    cached = jax.jit(model.precompute(room).log_likelihood)(
+        scan, jnp.asarray(poses, jnp.float32), room
+    )
     np.testing.assert_allclose(np.asarray(cached), np.asarray(got), rtol=1e-5)
 
 
@@ -107,7 +139,10 @@ def test_likelihood_field_honours_origin_yaw():
     yawed = maps.OccupancyGrid.create(data, 0.1, origin=(1.0, -0.5, 0.4))
     model = LikelihoodFieldModel.create(sigma=0.2, max_range=10.0)
     rng = np.random.default_rng(3)
-    poses = jnp.asarray(np.stack([rng.uniform(0, 4, 20), rng.uniform(0, 3, 20), rng.uniform(-3, 3, 20)], 1), jnp.float32)
+    poses = jnp.asarray(
+        np.stack([rng.uniform(0, 4, 20), rng.uniform(0, 3, 20), rng.uniform(-3, 3, 20)], 1),
+        jnp.float32,
+    )
     angles = jnp.linspace(-1.5, 1.5, 25)
     scan = select_beams(jnp.asarray(rng.uniform(0.2, 4.0, 25), jnp.float32), angles, 25, 0.0, 10.0)
     from jaxloc.sensors import beam_endpoints
@@ -120,7 +155,9 @@ def test_likelihood_field_honours_origin_yaw():
 def test_true_pose_scores_best(room, beam_model):
     angles = jnp.linspace(-np.pi / 2, np.pi / 2, 61)
     truth = jnp.array([[2.0, 0.5, 0.3]])
-    clean = BeamModel.create(z_hit=0.9, z_short=0.05, z_max=0.025, z_rand=0.025, sigma_hit=0.05, max_range=8.0)
+    clean = BeamModel.create(
+        z_hit=0.9, z_short=0.05, z_max=0.025, z_rand=0.025, sigma_hit=0.05, max_range=8.0
+    )
     z = clean.sample_ranges(jax.random.key(1), maps.raycast(room, truth, angles, 8.0))[0]
     offsets = jnp.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.2], [-0.4, 0.4, -0.3]])
     candidates = truth + offsets

@@ -21,19 +21,23 @@ def worlds():
 def test_worlds_differ_by_key_and_single_equals_batched(worlds):
     data = np.asarray(worlds.grid.data)
     assert data.shape[0] == 3 and not np.array_equal(data[0], data[1])
-    single = jax.jit(lambda k: sim.indoor_world(k, **SIZES))(jax.random.split(jax.random.key(0), 3)[1])
+    single = jax.jit(lambda k: sim.indoor_world(k, **SIZES))(
+        jax.random.split(jax.random.key(0), 3)[1]
+    )
     np.testing.assert_array_equal(np.asarray(single.grid.data), data[1])
     # The distance field of the vmapped construction is the exact one.
     from scipy import ndimage
 
-    expected = np.minimum(ndimage.distance_transform_edt(data[2] != 100) * 0.1, single.grid.max_distance)
+    expected = np.minimum(
+        ndimage.distance_transform_edt(data[2] != 100) * 0.1, single.grid.max_distance
+    )
     np.testing.assert_allclose(np.asarray(worlds.grid.distance[2]), expected, atol=1e-4)
 
 
 def test_tours_stay_in_free_space(worlds):
     for b in range(3):
         waypoints = worlds.waypoints[b]
-        grid = jax.tree_util.tree_map(lambda x: x[b], worlds.grid)
+        grid = jax.tree_util.tree_map(lambda x, b=b: x[b], worlds.grid)
         length = float(jnp.sum(jnp.linalg.norm(jnp.diff(waypoints, axis=0), axis=1)))
         poses = sim.waypoint_trajectory(waypoints, int(length / 0.05) + 2, speed=0.5, dt=0.1)
         assert bool(jnp.all(maps.is_free(grid, poses[:, :2])))
@@ -59,7 +63,9 @@ def test_noisy_odometry_has_the_model_statistics():
 
 def test_scans_follow_the_ray_cast_for_a_pure_hit_model(worlds):
     grid = jax.tree_util.tree_map(lambda x: x[0], worlds.grid)
-    model = BeamModel.create(z_hit=1.0, z_short=0.0, z_max=0.0, z_rand=0.0, sigma_hit=0.01, max_range=15.0)
+    model = BeamModel.create(
+        z_hit=1.0, z_short=0.0, z_max=0.0, z_rand=0.0, sigma_hit=0.01, max_range=15.0
+    )
     poses = jnp.array([[2.0, 4.5, 0.0], [6.0, 4.0, 1.0]])
     angles = sim.laser_beam_angles(91)
     ranges = sim.simulate_scans(jax.random.key(2), poses, grid, angles, model)

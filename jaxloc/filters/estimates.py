@@ -25,7 +25,9 @@ def _weights(log_weights: Float[Array, "N"]) -> Float[Array, "N"]:
     return jax.nn.softmax(jnp.where(jnp.isnan(log_weights), -jnp.inf, log_weights))
 
 
-def weighted_mean(particles: Float[Array, "N 3"], log_weights: Float[Array, "N"]) -> Float[Array, "3"]:
+def weighted_mean(
+    particles: Float[Array, "N 3"], log_weights: Float[Array, "N"]
+) -> Float[Array, "3"]:
     """Weighted mean pose with circular heading."""
     return geometry.weighted_pose_mean(particles, _weights(log_weights))
 
@@ -64,7 +66,9 @@ def heaviest_cluster_mean(
     best = jnp.argmax(totals)
     in_best = jnp.zeros((n,), bool).at[order].set(segment == best)
     w_best = jnp.where(in_best, weights, 0.0)
-    centre = jnp.sum(w_best[:, None] * particles[:, :2], axis=0) / jnp.maximum(jnp.sum(w_best), 1e-30)
+    centre = jnp.sum(w_best[:, None] * particles[:, :2], axis=0) / jnp.maximum(
+        jnp.sum(w_best), 1e-30
+    )
     near = jnp.sum(jnp.square(particles[:, :2] - centre[None, :]), axis=1) <= radius * radius
     w_near = jnp.where(near, weights, 0.0)
     return geometry.weighted_pose_mean(particles, w_near)

@@ -74,9 +74,15 @@ class KLDSampling:
         return NormalDist().inv_cdf(1.0 - self.delta)
 
     def bin_keys(self, particles: Float[Array, "N 3"]) -> Int[Array, "N"]:
-        bins = jnp.floor(particles / jnp.asarray(self.bin_size, particles.dtype)[None, :]).astype(jnp.int32)
+        bins = jnp.floor(particles / jnp.asarray(self.bin_size, particles.dtype)[None, :]).astype(
+            jnp.int32
+        )
         # Fold the three indices into one key (distinct for any realistic map).
-        return (bins[:, 0] & 0x7FF) * (1 << 20) + (bins[:, 1] & 0x7FF) * (1 << 9) + (bins[:, 2] & 0x1FF)
+        return (
+            (bins[:, 0] & 0x7FF) * (1 << 20)
+            + (bins[:, 1] & 0x7FF) * (1 << 9)
+            + (bins[:, 2] & 0x1FF)
+        )
 
     def live_count(self, particles: Float[Array, "N 3"]) -> Int[Array, ""]:
         """Number of leading particles to keep, in ``[min_particles, N]``."""

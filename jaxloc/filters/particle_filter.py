@@ -330,7 +330,9 @@ def run_chunked(
     observations = jax.tree_util.tree_map(pad, observations)
     valid = jnp.arange(padded) < num_steps
 
-    def run_chunk(chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid):
+    def run_chunk(
+        chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid
+    ):
         return run(
             pf, chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid
         )[:2]
@@ -359,10 +361,14 @@ def run_chunked(
     start = time.perf_counter()
     for c in range(num_chunks):
         chunk_controls, chunk_observations, chunk_valid = window(c)
-        state, infos = compiled(keys[c], state, chunk_controls, chunk_observations, world, chunk_valid)
+        state, infos = compiled(
+            keys[c], state, chunk_controls, chunk_observations, world, chunk_valid
+        )
         chunks.append(jax.tree_util.tree_map(np.asarray, infos))
         done = min((c + 1) * chunk_size, num_steps)
-        if snapshot_every and (c == 0 or done // snapshot_every > (done - chunk_size) // snapshot_every):
+        if snapshot_every and (
+            c == 0 or done // snapshot_every > (done - chunk_size) // snapshot_every
+        ):
             snapshots.append((done, np.asarray(state.particles), np.asarray(state.log_weights)))
         bar.update(done - c * chunk_size)
     jax.block_until_ready(state)

@@ -69,7 +69,9 @@ class AugmentedMCL:
                 f"alpha_slow={self.alpha_slow}, alpha_fast={self.alpha_fast}"
             )
         if not 0.0 < self.max_injection <= 1.0:
-            raise ValueError(f"augmented MCL max_injection must be in (0, 1], got {self.max_injection}")
+            raise ValueError(
+                f"augmented MCL max_injection must be in (0, 1], got {self.max_injection}"
+            )
 
     def update(self, state: RecoveryState, log_mean_likelihood: Float[Array, ""]) -> RecoveryState:
         """Update both averages with this step's ``log w_avg`` (ignored if not finite)."""

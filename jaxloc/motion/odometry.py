@@ -47,7 +47,9 @@ def decompose_odometry(
     # Double where: hypot and atan2 have singular gradients at the origin.
     trans = jnp.sqrt(jnp.where(moving, trans_sq, 1.0))
     trans = jnp.where(moving, trans, jnp.sqrt(trans_sq + 1e-30))
-    rot1 = jnp.where(moving, jnp.arctan2(jnp.where(moving, dy, 0.0), jnp.where(moving, dx, 1.0)), 0.0)
+    rot1 = jnp.where(
+        moving, jnp.arctan2(jnp.where(moving, dy, 0.0), jnp.where(moving, dx, 1.0)), 0.0
+    )
     rot2 = geometry.wrap_angle(dtheta - rot1)
     return rot1, trans, rot2
 
@@ -164,7 +166,8 @@ class OdometryMotionModel:
         across = -s * dx + c * dy
         rot1_hat = jnp.where(
             moving,
-            rot1 + jnp.arctan2(across, jnp.where(moving, jnp.abs(along) + 1e-30, 1.0))
+            rot1
+            + jnp.arctan2(across, jnp.where(moving, jnp.abs(along) + 1e-30, 1.0))
             * jnp.sign(along + 1e-30),
             0.0,
         )
@@ -177,4 +180,8 @@ class OdometryMotionModel:
         e1 = geometry.angle_difference(rot1_hat, rot1) / s_rot1
         e2 = (trans_hat - trans) / s_trans
         e3 = geometry.angle_difference(rot2_hat, rot2) / s_rot2
-        return -0.5 * (e1 * e1 + e2 * e2 + e3 * e3) - jnp.log(s_rot1 * s_trans * s_rot2) - 1.5 * _LOG_2PI
+        return (
+            -0.5 * (e1 * e1 + e2 * e2 + e3 * e3)
+            - jnp.log(s_rot1 * s_trans * s_rot2)
+            - 1.5 * _LOG_2PI
+        )

@@ -164,9 +164,7 @@ class BeamModel:
         log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
         return self.temperature * jnp.sum(log_density, axis=-1)
 
-    def sample_ranges(
-        self, key: PRNGKeyArray, z_star: Float[Array, "..."]
-    ) -> Float[Array, "..."]:
+    def sample_ranges(self, key: PRNGKeyArray, z_star: Float[Array, "..."]) -> Float[Array, "..."]:
         """Draw readings given ray-cast ranges ``z*``; max-range draws become ``inf``."""
         keys = jax.random.split(key, 4)
         z_max = self.max_range

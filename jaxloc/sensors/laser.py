@@ -78,8 +78,10 @@ def select_beams(
     rank = jnp.cumsum(valid) - 1
     num_valid = rank[-1] + 1
     # index_of_rank[r] = raw index of the r-th valid beam (scatter, O(B)).
-    index_of_rank = jnp.zeros((num_raw,), dtype=jnp.int32).at[jnp.where(valid, rank, num_raw)].set(
-        jnp.arange(num_raw, dtype=jnp.int32), mode="drop"
+    index_of_rank = (
+        jnp.zeros((num_raw,), dtype=jnp.int32)
+        .at[jnp.where(valid, rank, num_raw)]
+        .set(jnp.arange(num_raw, dtype=jnp.int32), mode="drop")
     )
     slots = jnp.arange(max_beams)
     kept = slots < jnp.minimum(num_valid, max_beams)

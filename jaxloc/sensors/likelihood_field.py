@@ -121,7 +121,9 @@ class LikelihoodFieldModel:
     def log_density_of_distance(self, distance: Float[Array, "..."]) -> Float[Array, "..."]:
         """``log(w_hit N(d; 0, s^2) + w_rand / z_max)`` per end point."""
         log_w = jax.nn.log_softmax(self.mixture_logits)
-        log_hit = log_w[0] - 0.5 * jnp.square(distance / self.sigma) - self.log_sigma - _HALF_LOG_2PI
+        log_hit = (
+            log_w[0] - 0.5 * jnp.square(distance / self.sigma) - self.log_sigma - _HALF_LOG_2PI
+        )
         log_rand = log_w[1] - math.log(self.max_range)
         return jnp.logaddexp(log_hit, log_rand)
 
@@ -146,7 +148,9 @@ class LikelihoodFieldModel:
             distance = maps.lookup_distance(world, endpoints, interpolation="bilinear")
             log_density = self.log_density_of_distance(distance)
         else:
-            log_density = self._nearest_log_density(sensor_poses, ranges, observation.beam_angles, world)
+            log_density = self._nearest_log_density(
+                sensor_poses, ranges, observation.beam_angles, world
+            )
         log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
         return self.temperature * jnp.sum(log_density, axis=-1)
 

@@ -84,7 +84,9 @@ def indoor_world(
     room_x0 = jnp.arange(n) * room_width
     for side, wall_y in enumerate((corridor_low, corridor_high)):
         door_x = room_x0 + corridor_door[side]
-        in_door = jnp.any(jnp.abs(xx[..., None] - door_x[None, None, :]) < 0.5 * door_width, axis=-1)
+        in_door = jnp.any(
+            jnp.abs(xx[..., None] - door_x[None, None, :]) < 0.5 * door_width, axis=-1
+        )
         walls = walls | (near(yy, wall_y) & ~in_door)
     for side, (y0, y1) in enumerate(((0.0, corridor_low), (corridor_high, height))):
         in_rows = (yy >= y0) & (yy <= y1)
