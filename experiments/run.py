@@ -507,6 +507,10 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "steps": int(log.ranges.shape[0]),
         "num_particles": int(cfg.num_particles),
         "num_seeds": num_seeds,
+        # Seeds agreeing with each other (within 0.5 m, to the end) is the convergence
+        # evidence without ground truth; the particle spread is reported as well.
+        "steps_to_agreement": int(metrics.agreement_step(jnp.asarray(estimates))),
+        "steps_to_agreement_1m": int(metrics.agreement_step(jnp.asarray(estimates), 1.0)),
         "converged_fraction": float((steps >= 0).mean()),
         "median_steps_to_converge": float(np.median(steps[steps >= 0]))
         if (steps >= 0).any()

@@ -9,6 +9,8 @@ All functions are plain ``jnp`` (jit- and vmap-able over runs) on trajectories
 * ``diverged_fraction``: fraction of steps with position error > 0.5 m
 * ``convergence_step``: the first step from which the error stays within
   (0.5 m, 10 deg) to the end; ``-1`` if it is not within them at the end.
+* ``agreement_step``: without ground truth, the first step from which several
+  independent runs agree within 0.5 m to the end.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ __all__ = [
     "heading_errors",
     "tracking_summary",
     "convergence_step",
+    "agreement_step",
     "DIVERGED_THRESHOLD_M",
 ]
 
@@ -87,3 +90,16 @@ def convergence_step(
     stays = jnp.flip(jnp.cumprod(jnp.flip(ok).astype(jnp.int32))).astype(bool)
     first = jnp.argmax(stays)
     return jnp.where(stays[-1], first, -1).astype(jnp.int32)
+
+
+def agreement_step(
+    estimates: Float[Array, "B T 3"], position_tolerance: float = DIVERGED_THRESHOLD_M
+) -> Int[Array, ""]:
+    """Consistency without ground truth: the first step from which the estimates of
+    ``B`` independent runs all lie within ``position_tolerance`` of each other (largest
+    pairwise distance) to the end; ``-1`` if they disagree at the end."""
+    xy = jnp.asarray(estimates)[..., :2]
+    pairwise = jnp.linalg.norm(xy[:, None, :, :] - xy[None, :, :, :], axis=-1)  # [B, B, T]
+    ok = jnp.max(pairwise, axis=(0, 1)) <= position_tolerance
+    stays = jnp.flip(jnp.cumprod(jnp.flip(ok).astype(jnp.int32))).astype(bool)
+    return jnp.where(stays[-1], jnp.argmax(stays), -1).astype(jnp.int32)

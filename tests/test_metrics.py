@@ -39,3 +39,12 @@ def test_convergence_step_requires_staying_converged():
         jnp.stack([estimate, reference]), reference
     )
     np.testing.assert_array_equal(batch, [5, 0])
+
+
+def test_agreement_step():
+    t = 8
+    base = jnp.zeros((t, 3))
+    other = base.at[:, 0].set(jnp.array([5.0, 4.0, 0.2, 0.9, 0.3, 0.2, 0.1, 0.0]))
+    third = base.at[:, 1].set(jnp.array([0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0]))
+    assert int(metrics.agreement_step(jnp.stack([base, other, third]))) == 4
+    assert int(metrics.agreement_step(jnp.stack([base, other.at[-1, 0].set(2.0)]))) == -1

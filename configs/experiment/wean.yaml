@@ -12,3 +12,8 @@ recovery:
 sensor:
   max_range: 40.0
   laser_pose: [0.25, 0.0, 0.0]
+  # Global localization over the 80 m x 80 m Wean map with sparse particles needs a
+  # flatter likelihood than tracking does (chosen on robotdata1, a development log):
+  # at temperature 0.3 / sigma 0.1 the seeds collapse early onto different places.
+  sigma: 0.2
+  temperature: 0.05
