@@ -20,7 +20,7 @@ from jaxloc.maps.grid import (
     sample_free_poses,
     world_to_grid,
 )
-from jaxloc.maps.raycast import raycast, raycast_differentiable
+from jaxloc.maps.ray_casting import raycast, raycast_differentiable
 
 __all__ = [
     "DEFAULT_MAX_DISTANCE",
