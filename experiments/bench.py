@@ -712,6 +712,9 @@ def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
         sizes.warmup,
     )
     work = sizes.lf_particles * sizes.lf_beams
+    alone_s, _ = median_time(
+        lambda: compiled(model, scan, jparticles, grid), sizes.repetitions, sizes.warmup
+    )
     say(f"  likelihood field: jax {jax_s * 1e3:.3f} ms, numpy {np_s * 1e3:.3f} ms")
     direct = _result(
         "likelihood_field",
@@ -733,6 +736,9 @@ def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
         sizes.repetitions,
         sizes.warmup,
     )
+    cached_alone_s, _ = median_time(
+        lambda: compiled(cached, scan, jparticles, grid), sizes.repetitions, sizes.warmup
+    )
     say(f"  likelihood field (cached table): jax {jax_s * 1e3:.3f} ms, numpy {np_s * 1e3:.3f} ms")
     table_result = _result(
         "likelihood_field_cached",
@@ -746,6 +752,11 @@ def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
         np_times,
         note="per-cell log-density table cached on both sides (LikelihoodFieldModel.precompute)",
     )
+    # Interleaving with NumPy evicts the map from the caches; also report JAX run alone.
+    for result, alone in ((direct, alone_s), (table_result, cached_alone_s)):
+        result["jax_alone_median_s"] = alone
+        result["throughput"]["jax_alone"] = work / alone
+        result["met_alone"] = bool(work / alone >= TARGETS["likelihood_field"][1])
     return direct, table_result
 
 
@@ -1078,6 +1089,14 @@ def format_table(results: dict) -> str:
             f"{r['ratio']:>8.2f}x  {throughput:>22}  {target:>16}  "
             f"{'yes' if r['met'] else 'no':>4}  {r['compile_s']:>8.2f}s"
         )
+    for name, r in results.items():
+        if "jax_alone_median_s" in r:
+            lines.append(
+                f"  {name}, JAX timed alone (no NumPy run in between): "
+                f"{_fmt_time(r['jax_alone_median_s'])}, "
+                f"{r['throughput']['jax_alone']:.3g} evals/s, "
+                f"target {'met' if r['met_alone'] else 'not met'}"
+            )
     return "\n".join(lines)
 
 
