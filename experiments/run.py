@@ -247,6 +247,27 @@ def run_global(cfg, pf, key, controls, observations, world, num_seeds, num_parti
     )
 
 
+def global_on_log(cfg, log, grid, num_seeds: int, label: str):
+    """Batched global localization over a recorded log (``ranges``, ``beam_angles``,
+    ``odometry_increments``); returns the chunked run, the sensor and the scans."""
+    motion, sensor = build_models(cfg)
+    observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
+    pf = build_filter(cfg, motion, sensor, global_localization=True)
+    found = run_global(
+        cfg,
+        pf,
+        jax.random.key(cfg.seed),
+        jnp.asarray(log.odometry_increments),
+        observations,
+        grid,
+        num_seeds,
+        int(cfg.num_particles),
+        label,
+    )
+    return found, sensor, observations
+
+
 def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
     from jaxloc import plotting
 
@@ -407,22 +428,8 @@ def carmen_global_experiment(cfg: DictConfig, out: Outputs) -> dict:
     from jaxloc import plotting
 
     log, grid = _load_carmen(cfg)
-    motion, sensor = build_models(cfg)
-    observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
-    sensor = prepare_sensor(sensor, grid)
-    pf = build_filter(cfg, motion, sensor, global_localization=True)
     num_seeds = int(cfg.experiment.num_seeds)
-    found = run_global(
-        cfg,
-        pf,
-        jax.random.key(cfg.seed),
-        jnp.asarray(log.odometry_increments),
-        observations,
-        grid,
-        num_seeds,
-        int(cfg.num_particles),
-        f"global {cfg.dataset}",
-    )
+    found, _, _ = global_on_log(cfg, log, grid, num_seeds, f"global {cfg.dataset}")
     estimates = np.moveaxis(found.infos.mean, 1, 0)
     result = global_summary(estimates, log.poses)
     per_seed = [summarise(e, log.poses) for e in estimates]
@@ -467,22 +474,8 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
     except ValueError as error:
         raise ConfigError(str(error)) from None
     grid = maps.OccupancyGrid.create(io.wean_to_ros_data(wean_map), wean_map.resolution)
-    motion, sensor = build_models(cfg)
-    observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
-    sensor = prepare_sensor(sensor, grid)
-    pf = build_filter(cfg, motion, sensor, global_localization=True)
     num_seeds = int(exp.num_seeds)
-    found = run_global(
-        cfg,
-        pf,
-        jax.random.key(cfg.seed),
-        jnp.asarray(log.odometry_increments),
-        observations,
-        grid,
-        num_seeds,
-        int(cfg.num_particles),
-        f"wean {exp.log}",
-    )
+    found, sensor, observations = global_on_log(cfg, log, grid, num_seeds, f"wean {exp.log}")
     estimates = np.moveaxis(found.infos.mean, 1, 0)  # [B, T, 3]
     spread = np.sqrt(
         np.trace(np.moveaxis(found.infos.covariance, 1, 0)[..., :2, :2], axis1=-2, axis2=-1)
