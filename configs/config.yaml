@@ -19,6 +19,14 @@ motion:
   _target_: jaxloc.motion.OdometryMotionModel.create
   alphas: [0.05, 0.05, 0.05, 0.05]
 
+# Scan gaps without any odometry reading (CarmenLog.odometry_missing): a random walk
+# of this std (m, m, rad) per step instead of "stood still".
+missing_odometry:
+  enabled: false
+  # Chosen on intel with 50 % of its odometry removed (the robot moves ~0.7 m and
+  # ~0.4 rad between scans there).
+  walk_std: [0.5, 0.5, 0.6]
+
 sensor:
   _target_: jaxloc.sensors.LikelihoodFieldModel.create
   z_hit: 0.95

@@ -27,7 +27,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from jaxloc import filters, geometry, io, maps, metrics, sim
-from jaxloc.motion import OdometryMotionModel
+from jaxloc.motion import MissingOdometryMotionModel, OdometryMotionModel
 from jaxloc.sensors import BeamModel, LikelihoodFieldModel, select_beams
 
 EXPERIMENTS = ("default", "carmen", "carmen_global", "wean")
@@ -372,6 +372,29 @@ def _load_carmen(cfg: DictConfig):
     return log, grid
 
 
+def carmen_controls(cfg: DictConfig, log, motion):
+    """Odometry controls for a log: increments, optionally with a seeded fraction of the
+    scan gaps' odometry removed (``experiment.odometry_dropout``, a robustness study on
+    development logs), and with the missing-odometry random walk when
+    ``missing_odometry.enabled``. Returns ``(controls, motion_model, num_dropped)``."""
+    dropout = float(cfg.experiment.get("odometry_dropout", 0.0))
+    if not 0.0 <= dropout < 1.0:
+        raise ConfigError(f"experiment.odometry_dropout must be in [0, 1), got {dropout}")
+    increments = np.array(log.odometry_increments)
+    missing = np.array(log.odometry_missing, dtype=bool)
+    dropped = np.random.default_rng(cfg.seed).random(len(increments)) < dropout
+    dropped[0] = False
+    increments[dropped] = 0.0
+    missing |= dropped
+    if not cfg.missing_odometry.enabled:
+        return jnp.asarray(increments), motion, int(dropped.sum())
+    try:
+        wrapped = MissingOdometryMotionModel.create(motion, list(cfg.missing_odometry.walk_std))
+    except ValueError as error:
+        raise ConfigError(f"missing_odometry: {error}") from None
+    return (jnp.asarray(increments), jnp.asarray(missing)), wrapped, int(dropped.sum())
+
+
 def carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     from jaxloc import plotting
 
@@ -379,13 +402,14 @@ def carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     motion, sensor = build_models(cfg)
     observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
     sensor = prepare_sensor(sensor, grid)
+    controls, motion, dropped = carmen_controls(cfg, log, motion)
     pf = build_filter(cfg, motion, sensor)
     tracked = run_tracking(
         cfg,
         pf,
         jax.random.key(cfg.seed),
         log.poses[0],
-        jnp.asarray(log.odometry_increments),
+        controls,
         observations,
         grid,
         cfg.num_particles,
@@ -401,6 +425,8 @@ def carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
         compile_time_s=tracked.compile_time_s,
         odometry_position_rmse_m=summarise(log.odometry, log.poses)["position_rmse_m"],
         degenerate_steps=int(np.sum(tracked.infos.degenerate)),
+        odometry_missing_steps=int(np.sum(log.odometry_missing)),
+        odometry_dropped_steps=dropped,
         log_evidence=float(tracked.state.log_evidence),
     )
     io.write_tum(out.path("trajectory_estimate.tum"), log.timestamps, np.asarray(estimate))

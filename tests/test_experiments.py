@@ -113,3 +113,28 @@ def test_outputs_are_all_or_nothing(tmp_path):
         handle.write("x")
     out.discard()
     assert os.listdir(tmp_path) == []
+
+
+def test_carmen_controls_dropout_and_missing_odometry():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    log = SimpleNamespace(
+        odometry_increments=np.ones((200, 3), np.float32),
+        odometry_missing=np.zeros(200, bool),
+    )
+    cfg = config(
+        "experiment=carmen", "experiment.odometry_dropout=0.5", "missing_odometry.enabled=true"
+    )
+    motion, _ = runner.build_models(cfg)
+    (increments, missing), wrapped, dropped = runner.carmen_controls(cfg, log, motion)
+    assert 60 < dropped < 140 and int(missing.sum()) == dropped
+    assert float(increments[np.asarray(missing)].sum()) == 0.0
+    assert wrapped.base is motion
+    plain, same, _ = runner.carmen_controls(config("experiment=carmen"), log, motion)
+    assert same is motion and plain.shape == (200, 3)
+    with pytest.raises(ValueError, match="odometry_dropout"):
+        runner.carmen_controls(
+            config("experiment=carmen", "experiment.odometry_dropout=1.5"), log, motion
+        )

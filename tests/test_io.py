@@ -637,3 +637,23 @@ def test_read_tum_rejects_malformed_files(tmp_path, text, message):
         io.read_tum(path)
     with pytest.raises(ValueError, match="not found"):
         io.read_tum(tmp_path / "missing.tum")
+
+
+def test_honest_increments_flags_gaps_without_odometry():
+    from jaxloc.io.carmen import honest_increments
+
+    scans = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    # ODOM lines: anchor after scan 0 + one reading; only the anchor after scan 1; nothing
+    # between scans 2 and 3.
+    odom = np.array([[0.0, 0.0, 0.0], [0.9, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    gap = np.array([1, 1, 2])
+    increments, missing = honest_increments(scans, odom, gap, return_missing=True)
+    np.testing.assert_array_equal(missing, [False, False, True, True])
+    np.testing.assert_allclose(increments[1], [0.9, 0.0, 0.0])
+    np.testing.assert_allclose(increments[2:], 0.0)
+
+
+def test_development_logs_have_no_missing_odometry(data_dir):
+    log = io.load_carmen(os.path.join(data_dir, "carmen", "intel-corrected.log.gz"))
+    assert log.odometry_missing.shape == (log.num_scans,)
+    assert not log.odometry_missing.any()

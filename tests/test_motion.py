@@ -145,3 +145,30 @@ def test_bad_alphas_raise(kwargs):
         OdometryMotionModel.create(**kwargs)
     with pytest.raises(ValueError, match="alpha"):
         VelocityMotionModel.create(alphas=(0.1, 0.1, -1, 0.1, 0.1, 0.1))
+
+
+def test_missing_odometry_wrapper(odometry, sample_and_score):
+    from jaxloc.motion import MissingOdometryMotionModel
+
+    model = MissingOdometryMotionModel.create(odometry, walk_std=(0.4, 0.3, 0.2))
+    start = jnp.tile(jnp.array([[1.0, 2.0, 0.5]]), (N, 1))
+    increment = jnp.array([0.5, 0.1, 0.3])
+    # Odometry present: exactly the wrapped model (same key split aside, same law).
+    present, log_prob = sample_and_score(
+        model, jax.random.key(0), start, (increment, jnp.bool_(False))
+    )
+    rot1, trans, rot2 = decompose_odometry(increment)
+    assert (
+        abs(float(-log_prob.mean()) - gaussian_entropy(odometry.noise_std(rot1, trans, rot2)))
+        < 0.02
+    )
+    # Odometry missing: a robot-frame random walk with the given std, consistent with log_prob.
+    walked, log_prob = sample_and_score(
+        model, jax.random.key(1), start, (increment, jnp.bool_(True))
+    )
+    step = np.asarray(geometry.relative_pose(start, walked))
+    np.testing.assert_allclose(step.std(0), [0.4, 0.3, 0.2], rtol=0.02)
+    np.testing.assert_allclose(step.mean(0), 0.0, atol=0.01)
+    assert abs(float(-log_prob.mean()) - gaussian_entropy((0.4, 0.3, 0.2))) < 0.02
+    with pytest.raises(ValueError, match="walk_std"):
+        MissingOdometryMotionModel.create(odometry, walk_std=(0.1, 0.0, 0.1))

@@ -102,6 +102,8 @@ class CarmenLog:
         name: file stem without ``-corrected.log[.gz]``, e.g. ``"intel"``.
         max_range: the no-return threshold used (metres): log maximum minus 0.5 m.
         path: the file that was read.
+        odometry_missing: ``[S]`` bool, scan gaps without any odometry reading (their
+            increment is zero but the robot may have moved); row 0 is False.
     """
 
     ranges: np.ndarray
@@ -113,6 +115,7 @@ class CarmenLog:
     name: str
     max_range: float
     path: str = ""
+    odometry_missing: np.ndarray | None = None
 
     @property
     def num_scans(self) -> int:
@@ -188,7 +191,8 @@ def honest_increments(
     odom_poses: np.ndarray,
     odom_gap: np.ndarray,
     tolerance: float = ANCHOR_TOLERANCE,
-) -> np.ndarray:
+    return_missing: bool = False,
+):
     """Odometry increments ``[S, 3]`` that do not leak the corrected poses.
 
     Args:
@@ -207,14 +211,20 @@ def honest_increments(
         * otherwise (an ordinary log): last ODOM before FLASER ``k - 1`` to last ODOM before
           FLASER ``k``; zero if the gap holds no ODOM; if no ODOM precedes FLASER ``k - 1``,
           from the first to the last ODOM of the gap.
+
+        With ``return_missing=True`` also ``missing [S]`` bool: gap ``k`` holds no odometry
+        reading at all (no ODOM line, or only the anchor), so its zero increment means
+        "unknown motion", not "stood still" (orebro: 219 of 236 gaps).
     """
     scan_poses = np.asarray(scan_poses, dtype=np.float64)
     odom_poses = np.asarray(odom_poses, dtype=np.float64).reshape(-1, 3)
     odom_gap = np.asarray(odom_gap, dtype=np.int64).reshape(-1)
     num_scans = scan_poses.shape[0]
     increments = np.zeros((num_scans, 3), dtype=np.float64)
+    missing = np.zeros((num_scans,), dtype=bool)
     if num_scans < 2 or odom_poses.shape[0] == 0:
-        return increments
+        missing[1:] = True
+        return (increments, missing) if return_missing else increments
     gaps = np.arange(1, num_scans)
     first = np.searchsorted(odom_gap, gaps, side="left")  # first ODOM of gap k
     end = np.searchsorted(odom_gap, gaps, side="right")  # one past its last ODOM
@@ -236,7 +246,8 @@ def honest_increments(
     safe_last = np.clip(last, 0, odom_poses.shape[0] - 1)
     motion = relative_poses(odom_poses[safe_start], odom_poses[safe_last])
     increments[1:] = np.where(has_motion[:, None], motion, 0.0)
-    return increments
+    missing[1:] = (count == 0) | (anchored & (count == 1))
+    return (increments, missing) if return_missing else increments
 
 
 def _read_text(path: str | os.PathLike, what: str) -> str:
@@ -393,7 +404,7 @@ def load_carmen(path: str | os.PathLike) -> CarmenLog:
     poses = flaser[:, num_beams : num_beams + 3]
     timestamps = flaser[:, num_beams + 6].copy()
 
-    increments = honest_increments(poses, odom, odom_gap)
+    increments, missing = honest_increments(poses, odom, odom_gap, return_missing=True)
     odometry = chain_increments(poses[0], increments)
     return CarmenLog(
         ranges=ranges.astype(np.float32),
@@ -405,6 +416,7 @@ def load_carmen(path: str | os.PathLike) -> CarmenLog:
         name=_dataset_name(path),
         max_range=threshold,
         path=path,
+        odometry_missing=missing,
     )
 
 

@@ -1,7 +1,13 @@
 """Motion models ``p(x' | x, u)``: each has ``sample(key, poses, control)`` and
 ``log_prob(new_poses, poses, control)``."""
 
+from jaxloc.motion.missing import MissingOdometryMotionModel
 from jaxloc.motion.odometry import OdometryMotionModel, decompose_odometry
 from jaxloc.motion.velocity import VelocityMotionModel
 
-__all__ = ["OdometryMotionModel", "VelocityMotionModel", "decompose_odometry"]
+__all__ = [
+    "MissingOdometryMotionModel",
+    "OdometryMotionModel",
+    "VelocityMotionModel",
+    "decompose_odometry",
+]

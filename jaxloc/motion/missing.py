@@ -1,0 +1,81 @@
+"""Odometry that is sometimes missing: a random walk where no reading exists.
+
+Some logs have scan gaps without any odometry reading (orebro: 219 of 236); their
+increment is zero, yet the robot may have moved. Feeding that zero to the odometry
+model pins the particles in place (its noise vanishes with the motion) and the
+filter loses the robot. :class:`MissingOdometryMotionModel` wraps any motion model:
+its control is ``(increment, missing)``; where ``missing`` is true the particles take
+a zero-mean Gaussian random-walk step in the robot frame,
+
+    x' = x (+) (e_x, e_y, e_theta),   e ~ N(0, diag(walk_std^2)),
+
+and elsewhere the wrapped model applies unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from jaxtyping import Array, Bool, Float, PRNGKeyArray
+
+from jaxloc import geometry
+
+__all__ = ["MissingOdometryMotionModel"]
+
+
+@struct.dataclass
+class MissingOdometryMotionModel:
+    """``base`` motion model plus a random walk for steps without odometry.
+
+    Example:
+        >>> model = MissingOdometryMotionModel.create(OdometryMotionModel.create())
+        >>> model.sample(key, particles, (increment, jnp.bool_(True)))   # random walk
+    """
+
+    base: Any
+    log_walk_std: Float[Array, "3"]
+
+    @classmethod
+    def create(cls, base, walk_std=(0.5, 0.5, 0.6)) -> MissingOdometryMotionModel:
+        values = [float(v) for v in walk_std]
+        if len(values) != 3 or any((not math.isfinite(v)) or v <= 0 for v in values):
+            raise ValueError(
+                f"missing-odometry walk_std must be 3 positive numbers, got {walk_std}"
+            )
+        return cls(base, jnp.log(jnp.asarray(values, jnp.float32)))
+
+    @property
+    def walk_std(self) -> Float[Array, "3"]:
+        return jnp.exp(self.log_walk_std)
+
+    def sample(
+        self,
+        key: PRNGKeyArray,
+        poses: Float[Array, "N 3"],
+        control: tuple[Float[Array, "3"], Bool[Array, ""]],
+    ) -> Float[Array, "N 3"]:
+        increment, missing = control
+        key_base, key_walk = jax.random.split(key)
+        moved = self.base.sample(key_base, poses, increment)
+        steps = jax.random.normal(key_walk, poses.shape, poses.dtype) * self.walk_std[None, :]
+        walked = geometry.compose(poses, steps)
+        return jnp.where(missing, walked, moved)
+
+    def log_prob(
+        self,
+        new_poses: Float[Array, "N 3"],
+        poses: Float[Array, "N 3"],
+        control: tuple[Float[Array, "3"], Bool[Array, ""]],
+    ) -> Float[Array, "N"]:
+        increment, missing = control
+        step = geometry.relative_pose(poses, new_poses) / self.walk_std[None, :]
+        walk = (
+            -0.5 * jnp.sum(step * step, axis=-1)
+            - jnp.sum(self.log_walk_std)
+            - 1.5 * math.log(2 * math.pi)
+        )
+        return jnp.where(missing, walk, self.base.log_prob(new_poses, poses, increment))
