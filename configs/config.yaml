@@ -26,6 +26,8 @@ missing_odometry:
   # Chosen on intel with 50 % of its odometry removed (the robot moves ~0.7 m and
   # ~0.4 rad between scans there).
   walk_std: [0.5, 0.5, 0.6]
+  # Guess a missing increment as the last one read (else zero).
+  constant_velocity: false
 
 sensor:
   _target_: jaxloc.sensors.LikelihoodFieldModel.create

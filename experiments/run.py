@@ -388,6 +388,10 @@ def carmen_controls(cfg: DictConfig, log, motion):
     missing |= dropped
     if not cfg.missing_odometry.enabled:
         return jnp.asarray(increments), motion, int(dropped.sum())
+    if cfg.missing_odometry.constant_velocity:
+        # Guess a missing increment as the last one that was read (constant velocity).
+        last_read = np.maximum.accumulate(np.where(missing, 0, np.arange(len(missing))))
+        increments = increments[last_read]
     try:
         wrapped = MissingOdometryMotionModel.create(motion, list(cfg.missing_odometry.walk_std))
     except ValueError as error:

@@ -4,10 +4,11 @@ Some logs have scan gaps without any odometry reading (orebro: 219 of 236); thei
 increment is zero, yet the robot may have moved. Feeding that zero to the odometry
 model pins the particles in place (its noise vanishes with the motion) and the
 filter loses the robot. :class:`MissingOdometryMotionModel` wraps any motion model:
-its control is ``(increment, missing)``; where ``missing`` is true the particles take
-a zero-mean Gaussian random-walk step in the robot frame,
+its control is ``(increment, missing)``; where ``missing`` is true the increment is a
+guess (zero, or e.g. the last known increment: constant velocity) and the particles
+follow it with a Gaussian random-walk step in the robot frame,
 
-    x' = x (+) (e_x, e_y, e_theta),   e ~ N(0, diag(walk_std^2)),
+    x' = x (+) u (+) (e_x, e_y, e_theta),   e ~ N(0, diag(walk_std^2)),
 
 and elsewhere the wrapped model applies unchanged.
 """
@@ -62,7 +63,8 @@ class MissingOdometryMotionModel:
         key_base, key_walk = jax.random.split(key)
         moved = self.base.sample(key_base, poses, increment)
         steps = jax.random.normal(key_walk, poses.shape, poses.dtype) * self.walk_std[None, :]
-        walked = geometry.compose(poses, steps)
+        guessed = geometry.compose(poses, jnp.broadcast_to(increment, poses.shape))
+        walked = geometry.compose(guessed, steps)
         return jnp.where(missing, walked, moved)
 
     def log_prob(
@@ -72,7 +74,8 @@ class MissingOdometryMotionModel:
         control: tuple[Float[Array, "3"], Bool[Array, ""]],
     ) -> Float[Array, "N"]:
         increment, missing = control
-        step = geometry.relative_pose(poses, new_poses) / self.walk_std[None, :]
+        guessed = geometry.compose(poses, jnp.broadcast_to(increment, poses.shape))
+        step = geometry.relative_pose(guessed, new_poses) / self.walk_std[None, :]
         walk = (
             -0.5 * jnp.sum(step * step, axis=-1)
             - jnp.sum(self.log_walk_std)
