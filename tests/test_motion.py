@@ -162,11 +162,13 @@ def test_missing_odometry_wrapper(odometry, sample_and_score):
         abs(float(-log_prob.mean()) - gaussian_entropy(odometry.noise_std(rot1, trans, rot2)))
         < 0.02
     )
-    # Odometry missing: a robot-frame random walk with the given std, consistent with log_prob.
+    # Odometry missing: the guessed increment, then a robot-frame random walk with the
+    # given std, consistent with log_prob.
     walked, log_prob = sample_and_score(
         model, jax.random.key(1), start, (increment, jnp.bool_(True))
     )
-    step = np.asarray(geometry.relative_pose(start, walked))
+    guessed = geometry.compose(start, jnp.broadcast_to(increment, start.shape))
+    step = np.asarray(geometry.relative_pose(guessed, walked))
     np.testing.assert_allclose(step.std(0), [0.4, 0.3, 0.2], rtol=0.02)
     np.testing.assert_allclose(step.mean(0), 0.0, atol=0.01)
     assert abs(float(-log_prob.mean()) - gaussian_entropy((0.4, 0.3, 0.2))) < 0.02
