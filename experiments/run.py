@@ -331,6 +331,29 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
     result["success_rate"] = result["global"]["success_rate"]
     result["median_steps_to_converge"] = result["global"]["median_steps_to_converge"]
 
+    # Kidnapping: the filter believes the robot starts where it really is half-way
+    # through the tour; augmented MCL must notice and re-localize it.
+    kidnap = {}
+    wrong_start = truth[num_steps // 2]
+    for label, use_recovery in (("with_recovery", True), ("without_recovery", False)):
+        kidnap_cfg = OmegaConf.merge(cfg, {"recovery": {"enabled": use_recovery}})
+        pf_kidnap = build_filter(kidnap_cfg, motion, sensor)
+        kidnapped = run_tracking(
+            cfg,
+            pf_kidnap,
+            key_track,
+            wrong_start,
+            increments,
+            observations,
+            grid,
+            cfg.num_particles,
+            f"kidnapped ({label.replace('_', ' ')})",
+        )
+        step = int(metrics.convergence_step(kidnapped.infos.mean, truth))
+        kidnap[label] = {"recovered": step >= 0, "steps_to_recover": step if step >= 0 else None}
+    kidnap["start_error_m"] = float(jnp.linalg.norm(wrong_start[:2] - truth[0, :2]))
+    result["kidnap"] = kidnap
+
     times = np.arange(num_steps) * float(exp.dt)
     io.write_tum(out.path("trajectory_estimate.tum"), times, np.asarray(estimate))
     io.write_tum(out.path("trajectory_truth.tum"), times, np.asarray(truth))

@@ -101,7 +101,8 @@ def test_default_experiment_writes_all_outputs(tmp_path):
     } <= files
     assert not [f for f in files if f.startswith(".staging")]
     metrics = json.load(open(tmp_path / "metrics.json"))
-    assert TRACKING_KEYS | {"success_rate", "median_steps_to_converge"} <= set(metrics)
+    assert TRACKING_KEYS | {"success_rate", "median_steps_to_converge", "kidnap"} <= set(metrics)
+    assert set(metrics["kidnap"]) == {"with_recovery", "without_recovery", "start_error_m"}
     # Tracking from the known start in a simulated world stays well localized.
     assert metrics["position_rmse_m"] < 0.3
     assert metrics["position_rmse_m"] < metrics["odometry_position_rmse_m"]
