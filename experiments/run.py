@@ -534,8 +534,7 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
         np.trace(np.moveaxis(found.infos.covariance, 1, 0)[..., :2, :2], axis1=-2, axis2=-1)
     )
     converged = spread <= float(exp.converged_spread_m)
-    stays = np.flip(np.cumprod(np.flip(converged, axis=1), axis=1), axis=1).astype(bool)
-    steps = np.where(stays[:, -1], np.argmax(stays, axis=1), -1)
+    steps = np.asarray(jax.vmap(metrics.first_step_staying)(jnp.asarray(converged)))
     final = estimates[:, -1]
     agree = np.linalg.norm(final[:, None, :2] - final[None, :, :2], axis=-1)
     # Consistency with the map: mean distance from the final scan's end points to the nearest wall.

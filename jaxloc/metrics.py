@@ -28,6 +28,7 @@ __all__ = [
     "tracking_summary",
     "convergence_step",
     "agreement_step",
+    "first_step_staying",
     "DIVERGED_THRESHOLD_M",
 ]
 
@@ -86,10 +87,15 @@ def convergence_step(
     heading_tolerance_deg: float = CONVERGED_HEADING_DEG,
 ) -> Int[Array, ""]:
     """First step from which the estimate stays within tolerance to the end, else ``-1``."""
-    ok = converged_mask(estimate, reference, position_tolerance, heading_tolerance_deg)
-    stays = jnp.flip(jnp.cumprod(jnp.flip(ok).astype(jnp.int32))).astype(bool)
-    first = jnp.argmax(stays)
-    return jnp.where(stays[-1], first, -1).astype(jnp.int32)
+    return first_step_staying(
+        converged_mask(estimate, reference, position_tolerance, heading_tolerance_deg)
+    )
+
+
+def first_step_staying(ok: Bool[Array, "T"]) -> Int[Array, ""]:
+    """First index from which ``ok`` holds to the end, ``-1`` if it fails at the end."""
+    stays = jnp.flip(jnp.cumprod(jnp.flip(jnp.asarray(ok)).astype(jnp.int32))).astype(bool)
+    return jnp.where(stays[-1], jnp.argmax(stays), -1).astype(jnp.int32)
 
 
 def agreement_step(
@@ -100,6 +106,4 @@ def agreement_step(
     pairwise distance) to the end; ``-1`` if they disagree at the end."""
     xy = jnp.asarray(estimates)[..., :2]
     pairwise = jnp.linalg.norm(xy[:, None, :, :] - xy[None, :, :, :], axis=-1)  # [B, B, T]
-    ok = jnp.max(pairwise, axis=(0, 1)) <= position_tolerance
-    stays = jnp.flip(jnp.cumprod(jnp.flip(ok).astype(jnp.int32))).astype(bool)
-    return jnp.where(stays[-1], jnp.argmax(stays), -1).astype(jnp.int32)
+    return first_step_staying(jnp.max(pairwise, axis=(0, 1)) <= position_tolerance)
