@@ -91,9 +91,9 @@ def _pose_estimator(particles, log_weights):
 
 
 def _normalise(log_weights):
+    """Normalised log-weights and log-normaliser; NaN counts as zero weight."""
     log_weights = jnp.where(jnp.isnan(log_weights), -jnp.inf, log_weights)
-    total = jax.nn.logsumexp(log_weights)
-    return log_weights - total, total
+    return resampling_lib.normalize_log_weights(log_weights)
 
 
 def particle_filter(

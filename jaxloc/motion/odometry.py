@@ -59,7 +59,8 @@ def _noise_magnitude(rot: Float[Array, "..."]) -> Float[Array, "..."]:
     return jnp.minimum(jnp.abs(rot), jnp.abs(geometry.wrap_angle(rot - jnp.pi)))
 
 
-def _softplus_inverse(x: Float[Array, "..."]) -> Float[Array, "..."]:
+def softplus_inverse(x: Float[Array, "..."]) -> Float[Array, "..."]:
+    """The unconstrained value whose softplus is ``x > 0``."""
     return x + jnp.log(-jnp.expm1(-x))
 
 
@@ -101,7 +102,7 @@ class OdometryMotionModel:
         for name, value in (("min_rot_std", min_rot_std), ("min_trans_std", min_trans_std)):
             if not value > 0.0:
                 raise ValueError(f"odometry {name} must be > 0, got {value}")
-        raw = _softplus_inverse(jnp.asarray(values, dtype=jnp.float32))
+        raw = softplus_inverse(jnp.asarray(values, dtype=jnp.float32))
         return cls(raw, float(min_rot_std), float(min_trans_std), float(min_translation))
 
     @property

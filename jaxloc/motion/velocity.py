@@ -31,6 +31,7 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import geometry
+from jaxloc.motion.odometry import softplus_inverse
 
 __all__ = ["VelocityMotionModel"]
 
@@ -42,10 +43,6 @@ def _sinc(x: Float[Array, "..."]) -> Float[Array, "..."]:
     small = jnp.abs(x) < 1e-4
     x_safe = jnp.where(small, 1.0, x)
     return jnp.where(small, 1.0 - x * x / 6.0, jnp.sin(x_safe) / x_safe)
-
-
-def _softplus_inverse(x):
-    return x + jnp.log(-jnp.expm1(-x))
 
 
 @struct.dataclass
@@ -65,7 +62,7 @@ class VelocityMotionModel:
                 raise ValueError(f"velocity alpha{i + 1} must be a positive number, got {a}")
         if not min_std > 0.0:
             raise ValueError(f"velocity min_std must be > 0, got {min_std}")
-        return cls(_softplus_inverse(jnp.asarray(values, dtype=jnp.float32)), float(min_std))
+        return cls(softplus_inverse(jnp.asarray(values, dtype=jnp.float32)), float(min_std))
 
     @property
     def alphas(self) -> Float[Array, "6"]:
