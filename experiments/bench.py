@@ -691,7 +691,13 @@ def _result(
 # ============================================================================ benchmarks
 
 
-def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
+def _score(model, scan, poses, grid):
+    """What the sensor benchmarks time: one model's log-likelihood of a particle set."""
+    return model.log_likelihood(scan, poses, grid)
+
+
+def bench_likelihood_field(grid, log, sizes: Sizes, say) -> tuple[dict, dict]:
+    """The likelihood field computed directly and with its per-cell table cached."""
     model = LikelihoodFieldModel.create(max_range=30.0)
     index = 300
     scan = scan_of(log, index, sizes.lf_beams, model.max_range, keep_no_return=False)
@@ -700,64 +706,45 @@ def bench_likelihood_field(grid, log, sizes: Sizes, say) -> dict:
     p = LFParams.from_model(model)
     ranges, angles, mask = scan_to_numpy(scan)
     jparticles = jnp.asarray(particles)
-
-    def fn(model, scan, poses, grid):
-        return model.log_likelihood(scan, poses, grid)
-
-    compiled, compile_s = compile_jit(fn, model, scan, jparticles, grid)
-    jax_s, jax_times, np_s, np_times = paired_times(
-        lambda: compiled(model, scan, jparticles, grid),
-        lambda: np_likelihood_field(p, g, ranges, angles, mask, particles),
-        sizes.repetitions,
-        sizes.warmup,
-    )
     work = sizes.lf_particles * sizes.lf_beams
-    alone_s, _ = median_time(
-        lambda: compiled(model, scan, jparticles, grid), sizes.repetitions, sizes.warmup
-    )
-    say(f"  likelihood field: jax {jax_s * 1e3:.3f} ms, numpy {np_s * 1e3:.3f} ms")
-    direct = _result(
-        "likelihood_field",
-        jax_s,
-        np_s,
-        work,
-        "beam evals/s",
-        compile_s,
-        {"particles": sizes.lf_particles, "beams": sizes.lf_beams, "scored": int(mask.sum())},
-        jax_times,
-        np_times,
-    )
-    cached = model.precompute(grid)
-    table = np_likelihood_table(p, g)
-    compiled, compile_s = compile_jit(fn, cached, scan, jparticles, grid)
-    jax_s, jax_times, np_s, np_times = paired_times(
-        lambda: compiled(cached, scan, jparticles, grid),
-        lambda: np_likelihood_field(p, g, ranges, angles, mask, particles, table=table),
-        sizes.repetitions,
-        sizes.warmup,
-    )
-    cached_alone_s, _ = median_time(
-        lambda: compiled(cached, scan, jparticles, grid), sizes.repetitions, sizes.warmup
-    )
-    say(f"  likelihood field (cached table): jax {jax_s * 1e3:.3f} ms, numpy {np_s * 1e3:.3f} ms")
-    table_result = _result(
+    run_sizes = {
+        "particles": sizes.lf_particles,
+        "beams": sizes.lf_beams,
+        "scored": int(mask.sum()),
+    }
+
+    def measure(name, jax_model, table, note):
+        compiled, compile_s = compile_jit(_score, jax_model, scan, jparticles, grid)
+        jax_s, jax_times, np_s, np_times = paired_times(
+            lambda: compiled(jax_model, scan, jparticles, grid),
+            lambda: np_likelihood_field(p, g, ranges, angles, mask, particles, table=table),
+            sizes.repetitions,
+            sizes.warmup,
+        )
+        # Interleaving with NumPy evicts the map from the caches; also time JAX alone.
+        alone_s, _ = median_time(
+            lambda: compiled(jax_model, scan, jparticles, grid), sizes.repetitions, sizes.warmup
+        )
+        say(
+            f"  {name}: jax {jax_s * 1e3:.3f} ms (alone {alone_s * 1e3:.3f}), "
+            f"numpy {np_s * 1e3:.3f} ms"
+        )
+        result = _result(
+            name, jax_s, np_s, work, "beam evals/s", compile_s, run_sizes, jax_times, np_times, note
+        )
+        result["jax_alone_median_s"] = alone_s
+        result["throughput"]["jax_alone"] = work / alone_s
+        result["met_alone"] = bool(work / alone_s >= TARGETS[name][1])
+        return result
+
+    direct = measure("likelihood_field", model, None, "")
+    cached = measure(
         "likelihood_field_cached",
-        jax_s,
-        np_s,
-        work,
-        "beam evals/s",
-        compile_s,
-        {"particles": sizes.lf_particles, "beams": sizes.lf_beams, "scored": int(mask.sum())},
-        jax_times,
-        np_times,
-        note="per-cell log-density table cached on both sides (LikelihoodFieldModel.precompute)",
+        model.precompute(grid),
+        np_likelihood_table(p, g),
+        "per-cell log-density table cached on both sides (LikelihoodFieldModel.precompute)",
     )
-    # Interleaving with NumPy evicts the map from the caches; also report JAX run alone.
-    for result, alone in ((direct, alone_s), (table_result, cached_alone_s)):
-        result["jax_alone_median_s"] = alone
-        result["throughput"]["jax_alone"] = work / alone
-        result["met_alone"] = bool(work / alone >= TARGETS["likelihood_field"][1])
-    return direct, table_result
+    return direct, cached
 
 
 def bench_beam(grid, log, sizes: Sizes, say) -> dict:
@@ -769,11 +756,7 @@ def bench_beam(grid, log, sizes: Sizes, say) -> dict:
     p = BeamParams.from_model(model)
     ranges, angles, mask = scan_to_numpy(scan)
     jparticles = jnp.asarray(particles)
-
-    def fn(model, scan, poses, grid):
-        return model.log_likelihood(scan, poses, grid)
-
-    compiled, compile_s = compile_jit(fn, model, scan, jparticles, grid)
+    compiled, compile_s = compile_jit(_score, model, scan, jparticles, grid)
     jax_s, jax_times, np_s, np_times = paired_times(
         lambda: compiled(model, scan, jparticles, grid),
         lambda: np_beam_log_likelihood(p, g, ranges, angles, mask, particles),
