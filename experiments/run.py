@@ -50,10 +50,12 @@ def _instantiate(node: DictConfig, what: str):
 
 def check_top_level(cfg: DictConfig) -> None:
     """Validate the top-level overrides (the contract): seed, num_particles, max_beams."""
-    for key in ("num_particles", "max_beams"):
+    for key in ("num_particles", "max_beams", "chunk_size"):
         value = cfg[key]
         if not isinstance(value, int) or value < 1:
             raise ConfigError(f"{key} must be a positive integer, got {value!r}")
+    if not isinstance(cfg.snapshot_every, int) or cfg.snapshot_every < 0:
+        raise ConfigError(f"snapshot_every must be an integer >= 0, got {cfg.snapshot_every!r}")
     if not isinstance(cfg.seed, int):
         raise ConfigError(f"seed must be an integer, got {cfg.seed!r}")
     if cfg.experiment.name not in EXPERIMENTS:
@@ -203,11 +205,11 @@ class Outputs:
         shutil.rmtree(self.staging, ignore_errors=True)
 
 
-def _timestamps_or_index(timestamps, count):
-    return np.arange(count, dtype=np.float64) if timestamps is None else timestamps
-
-
 # ------------------------------------------------------------------ experiments
+
+
+def _chunk_options(cfg, label: str) -> dict:
+    return {"chunk_size": int(cfg.chunk_size), "progress": bool(cfg.progress), "description": label}
 
 
 def run_tracking(cfg, pf, key, start_pose, controls, observations, world, num_particles, label):
@@ -221,9 +223,7 @@ def run_tracking(cfg, pf, key, start_pose, controls, observations, world, num_pa
         controls,
         observations,
         world,
-        chunk_size=int(cfg.chunk_size),
-        progress=bool(cfg.progress),
-        description=label,
+        **_chunk_options(cfg, label),
         snapshot_every=int(cfg.snapshot_every),
     )
 
@@ -235,15 +235,7 @@ def run_global(cfg, pf, key, controls, observations, world, num_seeds, num_parti
     particles = jax.vmap(lambda k: maps.sample_free_poses(k, world, num_particles))(init_keys)
     state = batched.init(init_keys, particles)
     return filters.run_chunked(
-        batched,
-        key_run,
-        state,
-        controls,
-        observations,
-        world,
-        chunk_size=int(cfg.chunk_size),
-        progress=bool(cfg.progress),
-        description=label,
+        batched, key_run, state, controls, observations, world, **_chunk_options(cfg, label)
     )
 
 

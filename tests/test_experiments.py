@@ -34,6 +34,8 @@ def config(*overrides):
         (["max_beams=-3"], "max_beams"),
         (["filter.ess_threshold=1.5"], "ess_threshold"),
         (["experiment.name=nonsense"], "unknown experiment"),
+        (["chunk_size=0"], "chunk_size"),
+        (["snapshot_every=-1"], "snapshot_every"),
     ],
 )
 def test_bad_top_level_values_raise(overrides, match):
