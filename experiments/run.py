@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from jaxloc import filters, geometry, io, maps, metrics, sim
 from jaxloc.motion import MissingOdometryMotionModel, OdometryMotionModel
-from jaxloc.sensors import BeamModel, LikelihoodFieldModel, select_beams
+from jaxloc.sensors import BeamModel, LikelihoodFieldModel, beam_endpoints, select_beams
 
 EXPERIMENTS = ("default", "carmen", "carmen_global", "wean")
 
@@ -531,8 +531,6 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
     agree = np.linalg.norm(final[:, None, :2] - final[None, :, :2], axis=-1)
     # Consistency with the map: mean distance from the final scan's end points to the nearest wall.
     last_scan = jax.tree_util.tree_map(lambda x: x[-1], observations)
-    from jaxloc.sensors import beam_endpoints
-
     sensor_poses = geometry.compose(jnp.asarray(final), jnp.asarray(sensor.laser_pose)[None, :])
     ends = beam_endpoints(
         sensor_poses, jnp.where(last_scan.mask, last_scan.ranges, 0.0), last_scan.beam_angles
