@@ -30,7 +30,15 @@ from jaxloc import filters, geometry, io, maps, metrics, sim
 from jaxloc.motion import MissingOdometryMotionModel, OdometryMotionModel
 from jaxloc.sensors import BeamModel, LikelihoodFieldModel, beam_endpoints, select_beams
 
-EXPERIMENTS = ("default", "carmen", "carmen_global", "wean")
+EXPERIMENTS = (
+    "default",
+    "carmen",
+    "carmen_global",
+    "wean",
+    "calibrate_beam",
+    "calibrate_carmen",
+    "montecarlo",
+)
 
 
 class ConfigError(ValueError):
@@ -570,6 +578,24 @@ RUNNERS = {
     "carmen_global": carmen_global_experiment,
     "wean": wean_experiment,
 }
+
+
+def _lazy(module: str, function: str):
+    """A runner imported on first use (those modules import this one)."""
+
+    def runner(cfg, out):
+        import importlib
+
+        return getattr(importlib.import_module(module), function)(cfg, out)
+
+    return runner
+
+
+RUNNERS.update(
+    calibrate_beam=_lazy("experiments.calibration", "calibrate_beam_experiment"),
+    calibrate_carmen=_lazy("experiments.calibration", "calibrate_carmen_experiment"),
+    montecarlo=_lazy("experiments.montecarlo", "montecarlo_experiment"),
+)
 
 
 def print_summary(name: str, result: dict, run_dir: str) -> None:

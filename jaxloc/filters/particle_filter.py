@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
 
+from jaxloc.filters import differentiable
 from jaxloc.filters import resampling as resampling_lib
 from jaxloc.filters.estimates import weighted_covariance, weighted_mean
 from jaxloc.filters.kld import KLDSampling
@@ -99,7 +100,7 @@ def _normalise(log_weights):
 def particle_filter(
     motion_model: Any,
     sensor_model: Any,
-    resampler: str | Callable = "systematic",
+    resampler: Any = "systematic",
     ess_threshold: float = 0.5,
     recovery: AugmentedMCL | None = None,
     kld: KLDSampling | None = None,
@@ -110,8 +111,10 @@ def particle_filter(
     Args:
         motion_model: has ``sample(key, particles [N, D], control) -> [N, D]``.
         sensor_model: has ``log_likelihood(observation, particles [N, D], world) -> [N]``.
-        resampler: a name of :data:`jaxloc.filters.resampling.RESAMPLERS` or a function
-            ``(key, log_weights [N], num_samples) -> ancestors [num_samples]``.
+        resampler: a :class:`jaxloc.filters.differentiable.ParticleResampler` (e.g.
+            ``StopGradient()``, ``Soft(0.5)``, ``OptimalTransport()``), a name that
+            :func:`~jaxloc.filters.differentiable.as_resampler` knows, or an index
+            function ``(key, log_weights [N], num_samples) -> ancestors [num_samples]``.
         ess_threshold: resample when ``ESS < ess_threshold * N_live``; in ``(0, 1]``.
         recovery: augmented-MCL injection of free-space particles (needs SE(2)
             particles and a world its sampler understands).
@@ -122,10 +125,7 @@ def particle_filter(
     Returns:
         ``ParticleFilter(init, step)`` of pure functions.
     """
-    if isinstance(resampler, str):
-        resampler = resampling_lib.get_resampler(resampler)
-    if not callable(resampler):
-        raise ValueError(f"resampler must be a name or a function, got {resampler!r}")
+    resampler = differentiable.as_resampler(resampler)
     if not 0.0 < float(ess_threshold) <= 1.0:
         raise ValueError(f"ess_threshold must be in (0, 1], got {ess_threshold}")
     estimator = estimator or _pose_estimator
@@ -181,8 +181,8 @@ def particle_filter(
             do_resample = ~degenerate
         else:
             do_resample = (ess < ess_threshold * num_live) & ~degenerate
-        ancestors = resampler(key_resample, log_weights, n)
-        new_particles = particles[ancestors]
+        resampled = resampler.resample(key_resample, particles, log_weights, n)
+        new_particles, ancestors = resampled.particles, resampled.ancestors
         num_injected = jnp.zeros((), jnp.int32)
         if recovery is not None:
             key_coin, key_pose = jax.random.split(key_inject)
@@ -197,10 +197,17 @@ def particle_filter(
             new_particles = new_particles[order]
             ancestors = ancestors[order]
             new_live = kld.live_count(new_particles)
-            new_log_weights = jnp.where(index < new_live, -jnp.log(new_live), -jnp.inf)
+            if resampler.uniform_weights:
+                # Exactly -log(live) in value; the stop-gradient term (zero in value)
+                # rides along, so the score survives KLD sampling.
+                carried = resampled.log_weights[order] + jnp.log(n).astype(log_weights.dtype)
+                new_log_weights = jnp.where(index < new_live, carried - jnp.log(new_live), -jnp.inf)
+            else:
+                masked = jnp.where(index < new_live, resampled.log_weights[order], -jnp.inf)
+                new_log_weights, _ = _normalise(masked)
         else:
             new_live = jnp.asarray(n, jnp.int32)
-            new_log_weights = jnp.full((n,), -jnp.log(n), log_weights.dtype)
+            new_log_weights = resampled.log_weights
 
         particles = jnp.where(do_resample, new_particles, particles)
         log_weights = jnp.where(do_resample, new_log_weights.astype(log_weights.dtype), log_weights)

@@ -1,0 +1,1 @@
+"""Fitting model parameters with optax; losses; the classical EM baseline."""

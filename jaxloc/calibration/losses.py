@@ -1,0 +1,130 @@
+"""Calibration losses: supervised measurement likelihood, filter evidence, tracking error.
+
+Three ways to learn a model, from most to least supervision:
+
+(a) :func:`measurement_nll`: the negative log-likelihood of the observations at
+    known poses, ``-(1/T) sum_t log p(z_t | x_t, world)``; needs ground-truth
+    (or corrected) poses, no filter.
+(b) :func:`negative_log_evidence`: ``-(1/T) log Z_hat`` with
+    ``Z_hat = prod_t sum_i w_i^(t-1) p(z_t | x_i^t)`` the particle filter's
+    estimate of ``p(z_1:T | u_1:T)``; needs only odometry and scans. With the
+    stop-gradient resampler the gradient of ``Z_hat`` is unbiased.
+(c) :func:`tracking_loss`: the mean squared error of the filter's weighted-mean
+    estimate against reference poses, differentiated end to end through a
+    differentiable resampler (soft, Gumbel-softmax or optimal transport),
+    ``(1/T) sum_t ||p_t - p*_t||^2 + heading_weight * angdiff(theta_t, theta*_t)^2``.
+
+Every loss takes the models themselves (pytrees of unconstrained parameters),
+so ``jax.grad`` w.r.t. a model gives the gradient for an optax step. A
+likelihood-field model with a cached table (``precompute``) is scored without
+the table here, because the table is a function of the very parameters being
+learned (:func:`uncached`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PRNGKeyArray, Scalar
+
+from jaxloc import geometry
+from jaxloc.filters import particle_filter, run
+
+__all__ = ["measurement_nll", "negative_log_evidence", "tracking_loss", "uncached"]
+
+
+def uncached(sensor: Any) -> Any:
+    """The sensor without a precomputed lookup table (its parameters then reach the
+    likelihood directly, so gradients flow to them)."""
+    if getattr(sensor, "table", None) is not None:
+        return sensor.replace(table=None)
+    return sensor
+
+
+def measurement_nll(
+    sensor: Any,
+    observations: Any,
+    poses: Float[Array, "T 3"],
+    world: Any = None,
+) -> Float[Scalar, ""]:
+    """``-(1/T) sum_t log p(z_t | x_t, world)`` at known poses.
+
+    Args:
+        sensor: a sensor model with ``log_likelihood(observation, poses [N, 3], world)``.
+        observations: a pytree with a leading time axis ``T`` (e.g. a ``LaserScan``).
+        poses: ``[T, 3]`` known (or corrected) poses.
+        world: the map the sensor scores against.
+    """
+    sensor = uncached(sensor)
+    poses = jnp.asarray(poses)
+
+    def one(observation, pose):
+        return sensor.log_likelihood(observation, pose[None, :], world)[0]
+
+    return -jnp.mean(jax.vmap(one)(observations, poses))
+
+
+def negative_log_evidence(
+    motion: Any,
+    sensor: Any,
+    key: PRNGKeyArray,
+    particles: Float[Array, "N D"],
+    controls: Any,
+    observations: Any,
+    world: Any = None,
+    resampler: Any = "stop_gradient",
+    ess_threshold: float = 1.0,
+    estimator=None,
+) -> Float[Scalar, ""]:
+    """``-(1/T) log Z_hat``: the particle filter's negative log-evidence per step.
+
+    Args:
+        motion, sensor: the models (the parameters being learned).
+        key: randomness of the filter; the same key gives the same particles.
+        particles: ``[N, D]`` initial particles (uniform weights).
+        controls, observations: pytrees with a leading time axis ``T``.
+        resampler: as for :func:`jaxloc.filters.particle_filter`; the default
+            stop-gradient estimator leaves the forward pass unchanged.
+        ess_threshold: 1.0 resamples every step.
+        estimator: the filter's ``(particles, log_weights) -> (mean, cov)``;
+            irrelevant to the loss, but must suit the state (default SE(2)).
+    """
+    pf = particle_filter(
+        motion, uncached(sensor), resampler, ess_threshold=ess_threshold, estimator=estimator
+    )
+    final, _, _ = run(pf, key, pf.init(key, particles), controls, observations, world)
+    num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
+    return -final.log_evidence / num_steps
+
+
+def tracking_loss(
+    motion: Any,
+    sensor: Any,
+    key: PRNGKeyArray,
+    particles: Float[Array, "N 3"],
+    controls: Any,
+    observations: Any,
+    reference: Float[Array, "T 3"],
+    world: Any = None,
+    resampler: Any = None,
+    ess_threshold: float = 1.0,
+    heading_weight: float = 1.0,
+) -> Float[Scalar, ""]:
+    """Mean squared pose error of the filter's estimate against ``reference``.
+
+    ``(1/T) sum_t ||p_t - p*_t||^2 + heading_weight * angle_difference(theta_t, theta*_t)^2``
+    with ``p_t`` the weighted mean position (before resampling) at step ``t``.
+    ``resampler`` defaults to soft resampling with ``alpha = 0.5``.
+    """
+    from jaxloc.filters.differentiable import Soft
+
+    pf = particle_filter(
+        motion, uncached(sensor), resampler or Soft(0.5), ess_threshold=ess_threshold
+    )
+    _, infos, _ = run(pf, key, pf.init(key, particles), controls, observations, world)
+    reference = jnp.asarray(reference)
+    position = jnp.sum((infos.mean[:, :2] - reference[:, :2]) ** 2, axis=1)
+    heading = geometry.angle_difference(infos.mean[:, 2], reference[:, 2]) ** 2
+    return jnp.mean(position + heading_weight * heading)
