@@ -593,7 +593,7 @@ def _lazy(module: str, function: str):
 
 RUNNERS.update(
     calibrate_beam=_lazy("experiments.calibration", "calibrate_beam_experiment"),
-    calibrate_carmen=_lazy("experiments.calibration", "calibrate_carmen_experiment"),
+    calibrate_carmen=_lazy("experiments.calibrate_carmen", "calibrate_carmen_experiment"),
     montecarlo=_lazy("experiments.montecarlo", "montecarlo_experiment"),
 )
 

@@ -141,3 +141,73 @@ def test_carmen_controls_dropout_and_missing_odometry():
         runner.carmen_controls(
             config("experiment=carmen", "experiment.odometry_dropout=1.5"), log, motion
         )
+
+
+CALIBRATE_BEAM_KEYS = {
+    "param_recovery_max_rel_error",
+    "rmse_before_m",
+    "rmse_after_m",
+    "gd_final_nll",
+    "em_final_nll",
+    "gd_wall_time_s",
+    "em_wall_time_s",
+}
+
+
+def test_calibrate_beam_experiment_small(tmp_path):
+    from experiments import calibration
+
+    cfg = config(
+        "experiment=calibrate_beam",
+        "progress=false",
+        "experiment.world.rooms_per_side=2",
+        "experiment.world.resolution=0.1",
+        "experiment.num_beams=30",
+        "experiment.gd.steps=150",
+        "experiment.em.iterations=50",
+        "experiment.tracking_particles=100",
+        "experiment.motion_fit.steps=2",
+        "experiment.motion_fit.num_steps=10",
+        "experiment.motion_fit.num_particles=16",
+        "experiment.motion_fit.batch=1",
+        "experiment.end_to_end.enabled=false",
+    )
+    out = runner.Outputs(str(tmp_path))
+    result = calibration.calibrate_beam_experiment(cfg, out)
+    out.write_json("metrics.json", result)
+    out.commit()
+    assert {"calibration.png", "tracking.png", "metrics.json"} <= set(os.listdir(tmp_path))
+    metrics = json.load(open(tmp_path / "metrics.json"))
+    assert CALIBRATE_BEAM_KEYS <= set(metrics)
+    # Both estimators improve on the start; gradient descent optimises the exact
+    # likelihood, so it ends at or below EM's fixed point (a small tolerance for Adam).
+    assert metrics["gd_final_nll"] < metrics["start_nll"]
+    assert metrics["em_final_nll"] < metrics["start_nll"]
+    assert metrics["gd_final_nll"] <= metrics["em_final_nll"] + 1e-3
+    weights = [
+        metrics["fitted"]["gradient_descent"][k] for k in ("z_hit", "z_short", "z_max", "z_rand")
+    ]
+    assert abs(sum(weights) - 1.0) < 1e-5
+    assert len(metrics["motion"]["learned_alphas"]) == 4
+    assert "end_to_end" not in metrics
+
+
+def test_calibrate_beam_bad_values_raise_one_line(tmp_path):
+    from experiments import calibration
+
+    for override, match in (
+        ("experiment.gd.steps=0", "gd.steps"),
+        ("experiment.start_beam.sigma_hit=-1", "start_beam"),
+        ("experiment.start_beam.max_range=3.0", "max_range"),
+    ):
+        cfg = config(
+            "experiment=calibrate_beam",
+            "progress=false",
+            "experiment.world.resolution=0.1",
+            "experiment.world.rooms_per_side=2",
+            "experiment.num_beams=10",
+            override,
+        )
+        with pytest.raises(ValueError, match=match) as info:
+            calibration.calibrate_beam_experiment(cfg, runner.Outputs(str(tmp_path / "x")))
+        assert "\n" not in str(info.value)

@@ -1,7 +1,15 @@
 """Particle filtering: the ``(init, step)`` filter, resampling, estimates, recovery, KLD."""
 
-from jaxloc.filters import resampling
+from jaxloc.filters import differentiable, resampling
+from jaxloc.filters.differentiable import (
+    GumbelSoftmax,
+    Plain,
+    Soft,
+    StopGradient,
+    as_resampler,
+)
 from jaxloc.filters.estimates import heaviest_cluster_mean, weighted_covariance, weighted_mean
+from jaxloc.filters.kalman import kalman_filter, kalman_filter_from_models
 from jaxloc.filters.kld import KLDSampling, kld_sample_size
 from jaxloc.filters.particle_filter import (
     ChunkedRun,
@@ -16,6 +24,14 @@ from jaxloc.filters.particle_filter import (
 from jaxloc.filters.recovery import AugmentedMCL, RecoveryState
 
 __all__ = [
+    "GumbelSoftmax",
+    "Plain",
+    "Soft",
+    "StopGradient",
+    "as_resampler",
+    "differentiable",
+    "kalman_filter",
+    "kalman_filter_from_models",
     "AugmentedMCL",
     "ChunkedRun",
     "KLDSampling",

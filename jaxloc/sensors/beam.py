@@ -149,11 +149,17 @@ class BeamModel:
     def expected_ranges(
         self, poses: Float[Array, "N 3"], beam_angles: Float[Array, "M"], world: maps.OccupancyGrid
     ) -> Float[Array, "N M"]:
-        """Ray-cast ranges ``z*`` from the laser of each particle."""
+        """Ray-cast ranges ``z*`` from the laser of each particle.
+
+        With ``raycaster="exact"`` (a DDA ``while_loop``) no gradient flows back to
+        the poses (they pass through ``stop_gradient``), so the model can sit inside
+        a filter that is differentiated w.r.t. other parameters; gradients w.r.t. the
+        poses need ``raycaster="differentiable"``.
+        """
         sensor_poses = laser_poses(poses, self.laser_pose)
         if self.raycaster == "differentiable":
             return maps.raycast_differentiable(world, sensor_poses, beam_angles, self.max_range)
-        return maps.raycast(world, sensor_poses, beam_angles, self.max_range)
+        return maps.raycast(world, jax.lax.stop_gradient(sensor_poses), beam_angles, self.max_range)
 
     def log_likelihood(
         self, observation: LaserScan, poses: Float[Array, "N 3"], world: maps.OccupancyGrid

@@ -1,0 +1,813 @@
+"""Benchmark of the bootstrap and differentiable particle filter on synthetic models.
+
+:func:`run_dpf_benchmarks` is called by :mod:`experiments.bench`; it can also run alone:
+``python -m experiments.bench_dpf [--quick] [--output PATH]``.
+
+What is measured (times are medians over repetitions after compilation and warm-up,
+``time.perf_counter`` around ``jax.block_until_ready``; a *step* is all ``B`` sequences
+advancing by one time step, so ``ms/step = run time / T``):
+
+1. ``filter``: :func:`jaxloc.filters.particle_filter` (systematic resampling every step,
+   ``ess_threshold=1``, weighted mean and covariance estimate) inside
+   :func:`jaxloc.filters.run`, ``jax.vmap`` over ``B`` sequences and ``jax.jit`` over
+   the whole run, against a vectorised NumPy implementation of the same filter (all
+   ``B`` particle sets in one ``[B, N, D]`` array; systematic resampling of all sets by
+   one ``np.searchsorted`` on row-offset cumulative weights). Two models:
+
+   * ``linear``: a 2-D constant-velocity model (``D = 4``: position, velocity),
+     :class:`~jaxloc.motion.linear.LinearGaussianMotionModel` and a position sensor
+     :class:`~jaxloc.sensors.linear.LinearGaussianSensor` (``K = 2``);
+   * ``landmark_cv``: the constant-velocity motion model of ``linear`` with the
+     landmark range sensor (``L = 8``), Euclidean estimate;
+   * ``landmark``: SE(2) poses, :class:`~jaxloc.motion.OdometryMotionModel` and
+     :class:`~jaxloc.sensors.landmarks.LandmarkRangeModel` with ``L = 8`` landmarks;
+     SE(2) estimate (circular mean of the heading), as the filter's default.
+
+   Target: JAX ``>= 4x`` NumPy per step at ``N = 10,000``.
+2. ``gradient``: ``jax.grad`` of the summed log-evidence of the ``B`` runs w.r.t. all
+   model parameters with ``resampler=StopGradient()`` (Scibior & Wood 2021), against
+   the forward run of the same function. Target: gradient ``<= 2x`` forward.
+3. ``ot_resampling``: one entropic optimal-transport resampling
+   (``as_resampler("ot")``, if :mod:`jaxloc.filters.optimal_transport` is present) of
+   ``B`` particle sets of ``N`` SE(2) particles (``vmap``). Target ``< 100 ms``.
+
+Everything is float32; inputs are seeded. NumPy runs single-threaded element-wise
+code (``np.einsum`` without BLAS, so no OpenBLAS threads spin next to XLA's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxloc import filters
+from jaxloc.filters import differentiable
+from jaxloc.motion import OdometryMotionModel
+from jaxloc.motion.linear import LinearGaussianMotionModel
+from jaxloc.sensors.landmarks import LandmarkRangeModel
+from jaxloc.sensors.linear import LinearGaussianSensor
+
+__all__ = ["DPFSizes", "FULL", "QUICK", "format_dpf_table", "run_dpf_benchmarks"]
+
+F32 = np.float32
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclasses.dataclass(frozen=True)
+class DPFSizes:
+    batch: int = 16
+    steps: int = 200
+    particles: tuple[int, ...] = (1_000, 10_000)
+    gradient_particles: int = 1_000
+    ot_particles: int = 1_000
+    landmarks: int = 8
+    gradient_problems: tuple[str, ...] = ("linear", "landmark", "landmark_cv")
+    repetitions: int = 3
+    warmup: int = 1
+
+
+FULL = DPFSizes()
+QUICK = DPFSizes(
+    batch=4,
+    steps=20,
+    particles=(500,),
+    gradient_particles=200,
+    ot_particles=200,
+    repetitions=3,
+    gradient_problems=("landmark",),
+)
+
+TARGETS = {
+    "filter": ("numpy / jax per step >= 4 at the largest N", 4.0),
+    "gradient": ("gradient / forward <= 2", 2.0),
+    "ot_resampling": ("one OT resampling < 100 ms", 0.1),
+}
+
+DT = 0.1
+
+
+# ============================================================================ problems
+
+
+@dataclasses.dataclass
+class Problem:
+    """One benchmark problem: JAX models, NumPy constants and ``B`` seeded sequences."""
+
+    name: str
+    motion: Any
+    sensor: Any
+    world: np.ndarray | None
+    controls: np.ndarray  # [B, T, C]
+    observations: np.ndarray  # [B, T, K]
+    initial_mean: np.ndarray  # [D]
+    initial_std: np.ndarray  # [D]
+    estimator: Callable | None  # None: the filter's SE(2) default
+    start: np.ndarray | None = None  # [B, D]: per-sequence offset of the initial particles
+
+    @property
+    def dim(self) -> int:
+        return self.initial_mean.shape[0]
+
+    def initial_particles(self, num: int, seed: int) -> np.ndarray:
+        batch = self.controls.shape[0]
+        rng = np.random.default_rng(seed)
+        noise = rng.standard_normal((batch, num, self.dim)).astype(F32)
+        return (self.initial_mean[None, None, :] + self.initial_std[None, None, :] * noise).astype(
+            F32
+        )
+
+
+def plain_estimator(particles, log_weights):
+    """Weighted mean and covariance of Euclidean particles."""
+    w = jax.nn.softmax(log_weights)
+    mean = jnp.sum(w[:, None] * particles, axis=0)
+    residual = particles - mean[None, :]
+    return mean, jnp.einsum("n,ni,nj->ij", w, residual, residual)
+
+
+def linear_problem(batch: int, steps: int, seed: int = 0) -> Problem:
+    """Constant velocity in 2-D, position observed: ``x = (px, py, vx, vy)``."""
+    a = np.eye(4)
+    a[0, 2] = a[1, 3] = DT
+    q_std = np.array([0.01, 0.01, 0.1, 0.1])
+    h = np.zeros((2, 4))
+    h[0, 0] = h[1, 1] = 1.0
+    r_std = np.array([0.2, 0.2])
+    motion = LinearGaussianMotionModel.create(a, noise_std=q_std)
+    sensor = LinearGaussianSensor.create(h, noise_std=r_std)
+    rng = np.random.default_rng(seed)
+    mean0, std0 = np.array([0.0, 0.0, 1.0, 0.5]), np.array([0.5, 0.5, 0.3, 0.3])
+    x = mean0[None, :] + std0[None, :] * rng.standard_normal((batch, 4))
+    observations = np.empty((batch, steps, 2))
+    for t in range(steps):
+        x = x @ a.T + q_std[None, :] * rng.standard_normal((batch, 4))
+        observations[:, t] = x @ h.T + r_std[None, :] * rng.standard_normal((batch, 2))
+    controls = np.zeros((batch, steps, 4), F32)  # additive offsets b_t = 0
+    return Problem(
+        "linear",
+        motion,
+        sensor,
+        None,
+        controls,
+        observations.astype(F32),
+        mean0.astype(F32),
+        std0.astype(F32),
+        plain_estimator,
+    )
+
+
+def _compose_increment(poses: np.ndarray, increment: np.ndarray) -> np.ndarray:
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    return np.stack(
+        [
+            poses[:, 0] + c * increment[:, 0] - s * increment[:, 1],
+            poses[:, 1] + s * increment[:, 0] + c * increment[:, 1],
+            np.arctan2(
+                np.sin(poses[:, 2] + increment[:, 2]), np.cos(poses[:, 2] + increment[:, 2])
+            ),
+        ],
+        axis=-1,
+    )
+
+
+def landmark_problem(batch: int, steps: int, num_landmarks: int, seed: int = 1) -> Problem:
+    """A robot driving arcs among ``num_landmarks`` landmarks on a circle of radius 8 m;
+    odometry increments with small noise, ranges with 0.2 m noise."""
+    motion = OdometryMotionModel.create(alphas=(0.01, 0.01, 0.01, 0.01))
+    range_std = 0.2
+    sensor = LandmarkRangeModel.create(range_std=range_std)
+    angles = np.linspace(0.0, 2.0 * np.pi, num_landmarks, endpoint=False)
+    landmarks = 8.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    rng = np.random.default_rng(seed)
+    poses = np.zeros((batch, 3))
+    poses[:, 0] = rng.uniform(-2.0, 2.0, batch)
+    poses[:, 1] = rng.uniform(-2.0, 2.0, batch)
+    start = poses.copy()
+    controls = np.empty((batch, steps, 3))
+    observations = np.empty((batch, steps, num_landmarks))
+    turn_rate = rng.uniform(-0.05, 0.05, batch)
+    for t in range(steps):
+        true_increment = np.stack(
+            [np.full(batch, 0.1), np.zeros(batch), turn_rate + 0.03 * np.sin(0.05 * t)], axis=1
+        )
+        poses = _compose_increment(poses, true_increment)
+        controls[:, t] = true_increment + rng.standard_normal((batch, 3)) * [0.005, 0.002, 0.003]
+        distance = np.linalg.norm(poses[:, None, :2] - landmarks[None, :, :], axis=-1)
+        observations[:, t] = distance + range_std * rng.standard_normal(distance.shape)
+    return Problem(
+        "landmark",
+        motion,
+        sensor,
+        landmarks.astype(F32),
+        controls.astype(F32),
+        observations.astype(F32),
+        np.zeros(3, F32),
+        np.array([0.3, 0.3, 0.1], F32),
+        None,
+        start.astype(F32),  # each sequence starts near its own pose
+    )
+
+
+def landmark_cv_problem(batch: int, steps: int, num_landmarks: int, seed: int = 2) -> Problem:
+    """Constant velocity in 2-D (``x = (px, py, vx, vy)``, the linear motion model) with
+    range measurements to ``num_landmarks`` landmarks (0.2 m noise)."""
+    linear = linear_problem(batch, 1, seed)
+    a = np.asarray(linear.motion.transition, np.float64)
+    q_std = np.array([0.01, 0.01, 0.05, 0.05])
+    motion = LinearGaussianMotionModel.create(a, noise_std=q_std)
+    range_std = 0.2
+    sensor = LandmarkRangeModel.create(range_std=range_std)
+    angles = np.linspace(0.0, 2.0 * np.pi, num_landmarks, endpoint=False)
+    landmarks = 8.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    rng = np.random.default_rng(seed)
+    mean0, std0 = np.array([0.0, 0.0, 0.3, 0.2]), np.array([0.5, 0.5, 0.1, 0.1])
+    x = mean0[None, :] + std0[None, :] * rng.standard_normal((batch, 4))
+    observations = np.empty((batch, steps, num_landmarks))
+    for t in range(steps):
+        x = x @ a.T + q_std[None, :] * rng.standard_normal((batch, 4))
+        distance = np.linalg.norm(x[:, None, :2] - landmarks[None, :, :], axis=-1)
+        observations[:, t] = distance + range_std * rng.standard_normal(distance.shape)
+    return Problem(
+        "landmark_cv",
+        motion,
+        sensor,
+        landmarks.astype(F32),
+        np.zeros((batch, steps, 4), F32),
+        observations.astype(F32),
+        mean0.astype(F32),
+        std0.astype(F32),
+        plain_estimator,
+    )
+
+
+def initial_particles(problem: Problem, num: int, seed: int) -> np.ndarray:
+    particles = problem.initial_particles(num, seed)
+    if problem.start is not None:
+        particles = particles + problem.start[:, None, :]
+        particles[..., 2] = np.arctan2(np.sin(particles[..., 2]), np.cos(particles[..., 2]))
+    return particles.astype(F32)
+
+
+# ============================================================================ JAX side
+
+
+def jax_run_fn(problem: Problem, resampler: Any = "systematic"):
+    """``(models, keys [B], particles [B, N, D], controls, observations, world) ->
+    (log_evidence [B], means [B, T, D])``, the ``B`` runs under ``vmap``."""
+
+    def run_one(models, key, particles, controls, observations, world):
+        motion, sensor = models
+        pf = filters.particle_filter(
+            motion, sensor, resampler, ess_threshold=1.0, estimator=problem.estimator
+        )
+        state = pf.init(key, particles)
+        final, infos, _ = filters.run(pf, key, state, controls, observations, world)
+        return final.log_evidence, infos.mean
+
+    def run_batch(models, keys, particles, controls, observations, world):
+        return jax.vmap(run_one, in_axes=(None, 0, 0, 0, 0, None))(
+            models, keys, particles, controls, observations, world
+        )
+
+    return run_batch
+
+
+def jax_gradient_fn(problem: Problem):
+    """``jax.grad`` w.r.t. the models of the summed log-evidence (stop-gradient resampling)."""
+    forward = jax_run_fn(problem, differentiable.StopGradient())
+
+    def loss(models, *args):
+        return jnp.sum(forward(models, *args)[0])
+
+    return forward, jax.grad(loss)
+
+
+# ============================================================================ NumPy side
+
+
+def np_logsumexp_rows(values: np.ndarray) -> np.ndarray:
+    top = np.max(values, axis=1, keepdims=True)
+    top = np.where(np.isfinite(top), top, F32(0.0))
+    return (top[:, 0] + np.log(np.sum(np.exp(values - top), axis=1))).astype(F32)
+
+
+def np_systematic_batch(weights: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """Systematic resampling of ``B`` sets at once: ``weights [B, N]`` (rows sum to 1),
+    ``uniforms [B]``; ancestors ``[B, N]``.
+
+    Row ``b``'s normalised cumulative weights are shifted by ``b`` so that the rows
+    concatenate into one sorted array; one ``np.searchsorted`` finds all ancestors."""
+    batch, num = weights.shape
+    cumulative = np.cumsum(weights, axis=1, dtype=np.float64)
+    cumulative /= cumulative[:, -1:]
+    rows = np.arange(batch, dtype=np.float64)[:, None]
+    points = (np.arange(num, dtype=np.float64)[None, :] + uniforms[:, None]) / num
+    flat = np.searchsorted((cumulative + rows).reshape(-1), (points + rows).reshape(-1), "right")
+    ancestors = flat.reshape(batch, num) - np.arange(batch)[:, None] * num
+    return np.clip(ancestors, 0, num - 1)
+
+
+def np_wrap(angle):
+    return np.arctan2(np.sin(angle), np.cos(angle))
+
+
+def np_range_log_likelihood(observation, particles, world, range_std) -> np.ndarray:
+    """``sum_l log N(z_l; ||p_bn - l||, s^2)``, ``[B, N]`` (all ranges observed)."""
+    dx = particles[..., 0:1] - world[None, None, :, 0]
+    dy = particles[..., 1:2] - world[None, None, :, 1]
+    distance = np.sqrt(dx * dx + dy * dy)
+    residual = (observation[:, None, :] - distance) / range_std
+    const = F32(world.shape[0] * (-math.log(range_std) - 0.5 * _LOG_2PI))
+    return F32(-0.5) * np.einsum("bnl,bnl->bn", residual, residual) + const
+
+
+class NumpyLinear:
+    """The NumPy twin of the JAX filter on the linear problem."""
+
+    def __init__(self, problem: Problem):
+        self.a = np.asarray(problem.motion.transition, F32)
+        self.q_std = np.asarray(problem.motion.noise_std, F32)
+        self.h = np.asarray(problem.sensor.observation_matrix, F32)
+        self.r_std = np.asarray(problem.sensor.noise_std, F32)
+        self.const = F32(-np.sum(np.log(self.r_std)) - 0.5 * self.h.shape[0] * _LOG_2PI)
+
+    def sample(self, rng, particles, control):
+        noise = rng.standard_normal(particles.shape, dtype=F32)
+        moved = np.einsum("bnd,ed->bne", particles, self.a)
+        return moved + control[:, None, :] + self.q_std * noise
+
+    def log_likelihood(self, observation, particles, world):
+        del world
+        predicted = np.einsum("bnd,kd->bnk", particles, self.h)
+        residual = (observation[:, None, :] - predicted) / self.r_std
+        return F32(-0.5) * np.einsum("bnk,bnk->bn", residual, residual) + self.const
+
+    def estimate(self, particles, weights):
+        mean = np.einsum("bn,bnd->bd", weights, particles)
+        residual = particles - mean[:, None, :]
+        return mean, np.einsum("bn,bnd,bne->bde", weights, residual, residual)
+
+
+class NumpyLandmark:
+    """The NumPy twin of the JAX filter on the landmark problem (odometry motion model,
+    Prob. Rob. table 5.6, with the library's floors and backward-motion rule)."""
+
+    def __init__(self, problem: Problem):
+        motion = problem.motion
+        self.alphas = np.asarray(motion.alphas, F32)
+        self.min_rot_std, self.min_trans_std = motion.min_rot_std, motion.min_trans_std
+        self.min_translation = motion.min_translation
+        self.range_std = F32(np.asarray(problem.sensor.range_std))
+
+    def decompose(self, control):
+        dx, dy, dtheta = control[:, 0], control[:, 1], control[:, 2]
+        trans_sq = dx * dx + dy * dy
+        moving = trans_sq > F32(self.min_translation**2)
+        trans = np.where(moving, np.sqrt(trans_sq), np.sqrt(trans_sq + F32(1e-30)))
+        rot1 = np.where(moving, np.arctan2(dy, dx), F32(0.0))
+        rot2 = np_wrap(dtheta - rot1)
+
+        def magnitude(rot):
+            return np.minimum(np.abs(rot), np.abs(np_wrap(rot - F32(np.pi))))
+
+        a1, a2, a3, a4 = self.alphas
+        r1, r2, t2 = magnitude(rot1), magnitude(rot2), trans * trans
+        s_rot1 = np.sqrt(a1 * r1 * r1 + a2 * t2 + F32(self.min_rot_std**2))
+        s_trans = np.sqrt(a3 * t2 + a4 * (r1 * r1 + r2 * r2) + F32(self.min_trans_std**2))
+        s_rot2 = np.sqrt(a1 * r2 * r2 + a2 * t2 + F32(self.min_rot_std**2))
+        return [np.asarray(v, F32)[:, None] for v in (rot1, trans, rot2, s_rot1, s_trans, s_rot2)]
+
+    def sample(self, rng, particles, control):
+        rot1, trans, rot2, s_rot1, s_trans, s_rot2 = self.decompose(control)
+        noise = rng.standard_normal(particles.shape, dtype=F32)
+        rot1_hat = rot1 + s_rot1 * noise[..., 0]
+        trans_hat = trans + s_trans * noise[..., 1]
+        rot2_hat = rot2 + s_rot2 * noise[..., 2]
+        heading = particles[..., 2] + rot1_hat
+        return np.stack(
+            [
+                particles[..., 0] + trans_hat * np.cos(heading),
+                particles[..., 1] + trans_hat * np.sin(heading),
+                np_wrap(heading + rot2_hat),
+            ],
+            axis=-1,
+        )
+
+    def log_likelihood(self, observation, particles, world):
+        return np_range_log_likelihood(observation, particles, world, self.range_std)
+
+    def estimate(self, particles, weights):
+        xy = np.einsum("bn,bni->bi", weights, particles[..., :2])
+        theta = np.arctan2(
+            np.einsum("bn,bn->b", weights, np.sin(particles[..., 2])),
+            np.einsum("bn,bn->b", weights, np.cos(particles[..., 2])),
+        )
+        mean = np.concatenate([xy, theta[:, None]], axis=1).astype(F32)
+        residual = particles - mean[:, None, :]
+        residual[..., 2] = np_wrap(residual[..., 2])
+        return mean, np.einsum("bn,bni,bnj->bij", weights, residual, residual)
+
+
+class NumpyLandmarkCV(NumpyLinear):
+    """The NumPy twin on the constant-velocity landmark problem."""
+
+    def __init__(self, problem: Problem):
+        self.a = np.asarray(problem.motion.transition, F32)
+        self.q_std = np.asarray(problem.motion.noise_std, F32)
+        self.range_std = F32(np.asarray(problem.sensor.range_std))
+
+    def log_likelihood(self, observation, particles, world):
+        return np_range_log_likelihood(observation, particles, world, self.range_std)
+
+
+def np_filter_run(model, particles, controls, observations, world, rng):
+    """Bootstrap filter over ``T`` steps for ``B`` sets ``[B, N, D]``: predict, weight,
+    normalise, ESS, estimate, systematic resampling every step.
+
+    Returns ``(log_evidence [B], means [B, T, D])``."""
+    batch, num, dim = particles.shape
+    steps = controls.shape[1]
+    log_weights = np.full((batch, num), -np.log(num), F32)
+    log_evidence = np.zeros((batch,), F32)
+    means = np.empty((batch, steps, dim), F32)
+    batch_index = np.arange(batch)[:, None]
+    for t in range(steps):
+        particles = model.sample(rng, particles, controls[:, t])
+        log_likelihood = model.log_likelihood(observations[:, t], particles, world)
+        log_likelihood = np.where(np.isnan(log_likelihood), F32(-np.inf), log_likelihood)
+        combined = log_weights + log_likelihood
+        increment = np_logsumexp_rows(combined)
+        weights = np.exp(combined - increment[:, None])
+        ess = 1.0 / np.sum(weights * weights, axis=1)
+        del ess  # computed as the library does; the benchmark does not use it
+        means[:, t], _ = model.estimate(particles, weights)
+        log_evidence += increment
+        ancestors = np_systematic_batch(weights, rng.random(batch))
+        particles = particles[batch_index, ancestors]
+        log_weights = np.full((batch, num), -np.log(num), F32)
+    return log_evidence, means
+
+
+# ============================================================================ timing
+
+
+def _block(value):
+    return jax.block_until_ready(value)
+
+
+def _timed(fn) -> float:
+    start = time.perf_counter()
+    _block(fn())
+    return time.perf_counter() - start
+
+
+def paired_times(jax_fn, numpy_fn, repetitions: int, warmup: int):
+    """Medians of ``jax_fn`` and ``numpy_fn``, alternated (same background load)."""
+    for _ in range(warmup):
+        _block(jax_fn())
+        numpy_fn()
+    jax_times, numpy_times = [], []
+    for _ in range(repetitions):
+        jax_times.append(_timed(jax_fn))
+        numpy_times.append(_timed(numpy_fn))
+    return float(np.median(jax_times)), jax_times, float(np.median(numpy_times)), numpy_times
+
+
+def median_time(fn, repetitions: int, warmup: int):
+    for _ in range(warmup):
+        _block(fn())
+    times = [_timed(fn) for _ in range(repetitions)]
+    return float(np.median(times)), times
+
+
+def compile_jit(fn: Callable, *args):
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    return compiled, time.perf_counter() - start
+
+
+# ============================================================================ benchmarks
+
+
+def _jax_args(problem: Problem, num: int, seed: int):
+    batch = problem.controls.shape[0]
+    keys = jax.random.split(jax.random.key(seed), batch)
+    world = None if problem.world is None else jnp.asarray(problem.world)
+    return (
+        (problem.motion, problem.sensor),
+        keys,
+        jnp.asarray(initial_particles(problem, num, seed)),
+        jnp.asarray(problem.controls),
+        jnp.asarray(problem.observations),
+        world,
+    )
+
+
+def _numpy_model(problem: Problem):
+    factories = {"linear": NumpyLinear, "landmark": NumpyLandmark, "landmark_cv": NumpyLandmarkCV}
+    return factories[problem.name](problem)
+
+
+def bench_filter(problem: Problem, num: int, sizes: DPFSizes, say) -> dict:
+    steps = problem.controls.shape[1]
+    args = _jax_args(problem, num, seed=num)
+    compiled, compile_s = compile_jit(jax_run_fn(problem), *args)
+    np_model = _numpy_model(problem)
+    np_particles = initial_particles(problem, num, seed=num)
+    rng = np.random.default_rng(num)
+    np_out = {}
+
+    def numpy_fn():
+        np_out["value"] = np_filter_run(
+            np_model, np_particles, problem.controls, problem.observations, problem.world, rng
+        )
+
+    jax_s, jax_times, np_s, np_times = paired_times(
+        lambda: compiled(*args), numpy_fn, sizes.repetitions, sizes.warmup
+    )
+    jax_log_z, _ = compiled(*args)
+    result = {
+        "particles": num,
+        "batch": problem.controls.shape[0],
+        "steps": steps,
+        "jax_ms_per_step": jax_s / steps * 1e3,
+        "numpy_ms_per_step": np_s / steps * 1e3,
+        "ratio_numpy_over_jax": np_s / jax_s,
+        "compile_s": compile_s,
+        "jax_times_s": jax_times,
+        "numpy_times_s": np_times,
+        # Same filter, independent randomness: the mean log-evidences agree closely.
+        "jax_mean_log_evidence": float(np.mean(np.asarray(jax_log_z))),
+        "numpy_mean_log_evidence": float(np.mean(np_out["value"][0])),
+    }
+    say(
+        f"  filter {problem.name} N={num}: jax {result['jax_ms_per_step']:.3f} ms/step, "
+        f"numpy {result['numpy_ms_per_step']:.3f} ms/step, "
+        f"ratio {result['ratio_numpy_over_jax']:.2f}x (compile {compile_s:.1f} s)"
+    )
+    return result
+
+
+def bench_gradient(problem: Problem, num: int, sizes: DPFSizes, say) -> dict:
+    steps = problem.controls.shape[1]
+    args = _jax_args(problem, num, seed=100 + num)
+    forward, gradient = jax_gradient_fn(problem)
+    compiled_forward, forward_compile = compile_jit(forward, *args)
+    compiled_gradient, gradient_compile = compile_jit(gradient, *args)
+    gradient_s, gradient_times, forward_s, forward_times = paired_times(
+        lambda: compiled_gradient(*args),
+        lambda: _block(compiled_forward(*args)),
+        sizes.repetitions,
+        sizes.warmup,
+    )
+    grads = compiled_gradient(*args)
+    finite = all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grads))
+    result = {
+        "particles": num,
+        "batch": problem.controls.shape[0],
+        "steps": steps,
+        "forward_ms_per_step": forward_s / steps * 1e3,
+        "gradient_ms_per_step": gradient_s / steps * 1e3,
+        "ratio_gradient_over_forward": gradient_s / forward_s,
+        "forward_compile_s": forward_compile,
+        "gradient_compile_s": gradient_compile,
+        "forward_times_s": forward_times,
+        "gradient_times_s": gradient_times,
+        "gradient_finite": finite,
+    }
+    say(
+        f"  gradient {problem.name} N={num}: forward {result['forward_ms_per_step']:.3f} "
+        f"ms/step, gradient {result['gradient_ms_per_step']:.3f} ms/step, "
+        f"ratio {result['ratio_gradient_over_forward']:.2f}x"
+    )
+    return result
+
+
+def bench_ot(problem: Problem, sizes: DPFSizes, say) -> dict:
+    num, batch = sizes.ot_particles, problem.controls.shape[0]
+    try:
+        import jaxloc.filters.optimal_transport  # noqa: F401
+
+        resampler = differentiable.as_resampler("ot")
+    except ImportError as error:
+        say(f"  ot_resampling: skipped ({error})")
+        return {"skipped": f"jaxloc.filters.optimal_transport not available: {error}"}
+    particles = jnp.asarray(initial_particles(problem, num, seed=7))
+    rng = np.random.default_rng(7)
+    log_weights = jnp.asarray(rng.standard_normal((batch, num)).astype(F32) * 2.0)
+    log_weights = jax.nn.log_softmax(log_weights, axis=1)
+    keys = jax.random.split(jax.random.key(7), batch)
+
+    def resample(keys, particles, log_weights):
+        out = jax.vmap(lambda k, p, w: resampler.resample(k, p, w, num))(
+            keys, particles, log_weights
+        )
+        return out.particles, out.log_weights
+
+    try:
+        compiled, compile_s = compile_jit(resample, keys, particles, log_weights)
+        seconds, times = median_time(
+            lambda: compiled(keys, particles, log_weights), sizes.repetitions, sizes.warmup
+        )
+        finite = bool(jnp.all(jnp.isfinite(compiled(keys, particles, log_weights)[0])))
+    except Exception as error:  # a draft module may not work yet: report, do not crash
+        say(f"  ot_resampling: failed ({type(error).__name__}: {error})")
+        return {"failed": f"{type(error).__name__}: {error}"}
+    result = {
+        "particles": num,
+        "batch": batch,
+        "resampler": type(resampler).__name__
+        + "".join(
+            f" {name}={getattr(resampler, name)}"
+            for name in ("epsilon", "num_iterations")
+            if hasattr(resampler, name)
+        ),
+        "ms_per_resampling": seconds * 1e3,
+        "compile_s": compile_s,
+        "times_s": times,
+        "finite": finite,
+        "met": seconds < TARGETS["ot_resampling"][1],
+    }
+    say(f"  ot_resampling N={num} B={batch}: {seconds * 1e3:.2f} ms")
+    return result
+
+
+def bench_elementwise(num_elements: int, say) -> dict:
+    """Per-element cost of the operations an SE(2) filter step leans on, JAX (jitted,
+    inside a ``fori_loop``) vs NumPy, on ``num_elements`` float32 values (diagnostic)."""
+    x = jax.random.uniform(jax.random.key(0), (num_elements,), jnp.float32, -3.0, 3.0)
+    x_np = np.asarray(x)
+    loops = 20
+    ops = {
+        "sin": (jnp.sin, np.sin),
+        "atan2": (lambda v: jnp.arctan2(v, v + 0.5), lambda v: np.arctan2(v, v + F32(0.5))),
+        "wrap_angle = atan2(sin, cos)": (
+            lambda v: jnp.arctan2(jnp.sin(v), jnp.cos(v)),
+            lambda v: np.arctan2(np.sin(v), np.cos(v)),
+        ),
+        "exp": (jnp.exp, np.exp),
+    }
+    out = {}
+    for name, (jax_op, np_op) in ops.items():
+        looped = jax.jit(
+            lambda v, op=jax_op: jax.lax.fori_loop(0, loops, lambda i, y: op(y) * 0.5, v)
+        )
+        jax_s, _ = median_time(lambda f=looped: f(x), 3, 1)
+        np_s, _ = median_time(lambda op=np_op: [op(x_np) for _ in range(loops)], 3, 1)
+        out[name] = {
+            "jax_ns_per_element": jax_s / loops / num_elements * 1e9,
+            "numpy_ns_per_element": np_s / loops / num_elements * 1e9,
+        }
+    normal = jax.jit(lambda k: jax.random.normal(k, (num_elements,), jnp.float32))
+    key = jax.random.key(1)
+    jax_s, _ = median_time(lambda: normal(key), 5, 1)
+    rng = np.random.default_rng(0)
+    np_s, _ = median_time(lambda: rng.standard_normal(num_elements, dtype=F32), 5, 1)
+    out["normal (threefry / ziggurat)"] = {
+        "jax_ns_per_element": jax_s / num_elements * 1e9,
+        "numpy_ns_per_element": np_s / num_elements * 1e9,
+    }
+    for name, r in out.items():
+        say(
+            f"  elementwise {name}: jax {r['jax_ns_per_element']:.2f} ns, "
+            f"numpy {r['numpy_ns_per_element']:.2f} ns per element"
+        )
+    return out
+
+
+def run_dpf_benchmarks(quick: bool, say: Callable[[str], None] | None = None) -> dict:
+    """Run the particle-filter benchmarks; returns a JSON-serialisable results dict.
+
+    ``quick``: tiny sizes (< 60 s). Prints a table to stdout and progress to ``say``
+    (default: stderr).
+    """
+    if say is None:
+        say = lambda text: print(text, file=sys.stderr, flush=True)
+    sizes = QUICK if quick else FULL
+    start = time.perf_counter()
+    problems = [
+        linear_problem(sizes.batch, sizes.steps),
+        landmark_problem(sizes.batch, sizes.steps, sizes.landmarks),
+        landmark_cv_problem(sizes.batch, sizes.steps, sizes.landmarks),
+    ]
+    filter_results: dict = {}
+    gradient_results: dict = {}
+    for problem in problems:
+        filter_results[problem.name] = {
+            f"N={num}": bench_filter(problem, num, sizes, say) for num in sizes.particles
+        }
+    for problem in problems:
+        if problem.name not in sizes.gradient_problems:
+            continue
+        gradient_results[problem.name] = bench_gradient(
+            problem, sizes.gradient_particles, sizes, say
+        )
+    ot = bench_ot(problems[1], sizes, say)
+    elementwise = bench_elementwise(sizes.batch * max(sizes.particles), say)
+
+    largest = f"N={max(sizes.particles)}"
+    met = {
+        "filter": {
+            name: bool(r[largest]["ratio_numpy_over_jax"] >= TARGETS["filter"][1])
+            for name, r in filter_results.items()
+        },
+        "gradient": {
+            name: bool(r["ratio_gradient_over_forward"] <= TARGETS["gradient"][1])
+            for name, r in gradient_results.items()
+        },
+        "ot_resampling": ot.get("met"),
+    }
+    results = {
+        "mode": "quick" if quick else "full",
+        "sizes": dataclasses.asdict(sizes),
+        "filter": filter_results,
+        "gradient": gradient_results,
+        "ot_resampling": ot,
+        "elementwise": elementwise,
+        "targets": {name: {"description": d, "value": v} for name, (d, v) in TARGETS.items()},
+        "met": met,
+        "wall_time_s": time.perf_counter() - start,
+        "load_average_1_5_15min": list(os.getloadavg()),
+        "dtype": "float32",
+    }
+    print(format_dpf_table(results))
+    return results
+
+
+def format_dpf_table(results: dict) -> str:
+    lines = []
+    header = (
+        f"{'particle filter':<22}{'N':>8}{'B':>4}{'T':>5}{'jax ms/step':>13}"
+        f"{'numpy ms/step':>15}{'ratio':>9}{'compile':>10}"
+    )
+    lines += [header, "-" * len(header)]
+    for name, by_size in results["filter"].items():
+        for r in by_size.values():
+            lines.append(
+                f"{name:<22}{r['particles']:>8}{r['batch']:>4}{r['steps']:>5}"
+                f"{r['jax_ms_per_step']:>13.3f}{r['numpy_ms_per_step']:>15.3f}"
+                f"{r['ratio_numpy_over_jax']:>8.2f}x{r['compile_s']:>9.1f}s"
+            )
+    lines.append(f"target: numpy/jax >= {TARGETS['filter'][1]:g}x at the largest N")
+    lines.append("")
+    header = (
+        f"{'gradient (StopGradient)':<24}{'N':>6}{'forward ms/step':>17}"
+        f"{'grad ms/step':>14}{'grad/fwd':>10}{'compile':>10}"
+    )
+    lines += [header, "-" * len(header)]
+    for name, r in results["gradient"].items():
+        lines.append(
+            f"{name:<24}{r['particles']:>6}{r['forward_ms_per_step']:>17.3f}"
+            f"{r['gradient_ms_per_step']:>14.3f}{r['ratio_gradient_over_forward']:>9.2f}x"
+            f"{r['gradient_compile_s']:>9.1f}s"
+        )
+    lines.append(f"target: gradient/forward <= {TARGETS['gradient'][1]:g}x")
+    lines.append("")
+    ot = results["ot_resampling"]
+    if "ms_per_resampling" in ot:
+        lines.append(
+            f"OT resampling ({ot['resampler']}), N={ot['particles']}, B={ot['batch']}: "
+            f"{ot['ms_per_resampling']:.2f} ms (target < 100 ms: "
+            f"{'met' if ot['met'] else 'not met'})"
+        )
+    else:
+        lines.append(f"OT resampling: {ot.get('skipped') or ot.get('failed')}")
+    if "elementwise" in results:
+        lines.append("")
+        lines.append(
+            f"{'element-wise op (diagnostic)':<32}{'jax ns/elem':>12}{'numpy ns/elem':>15}"
+        )
+        for name, r in results["elementwise"].items():
+            lines.append(
+                f"{name:<32}{r['jax_ns_per_element']:>12.2f}{r['numpy_ns_per_element']:>15.2f}"
+            )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes (smoke test, < 60 s)")
+    parser.add_argument("--output", default=None, help="optional JSON report path")
+    args = parser.parse_args(argv)
+    jax.config.update("jax_numpy_rank_promotion", "raise")
+    results = run_dpf_benchmarks(args.quick)
+    if args.output:
+        with open(args.output, "w") as stream:
+            json.dump(results, stream, indent=2)
+            stream.write("\n")
+    return results
+
+
+if __name__ == "__main__":
+    main()

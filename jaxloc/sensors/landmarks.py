@@ -1,0 +1,176 @@
+"""Range measurements to known point landmarks (Prob. Rob. section 6.6, ranges only).
+
+For a particle whose position is ``p_i = (x_i, y_i)`` (the first two coordinates: an
+SE(2) pose ``[N, 3]`` or a position ``[N, 2]``) and landmarks ``l_j [L, 2]``, the
+range to landmark ``j`` is ``z_j = ||p_i - l_j|| + v_j``, ``v_j ~ N(0, s^2)`` i.i.d.,
+``s = exp(log_range_std)``. The log-likelihood of a scan of ranges is
+
+    log p(z | x_i) = sum_{j observed} [ -1/2 ((z_j - ||p_i - l_j||) / s)^2 - log s
+                                        - 1/2 log 2 pi ].
+
+A range is *missing* (not scored) where ``mask`` is false or the range is NaN; the
+observation may be a plain ``[L]`` array (NaN: missing) or a :class:`LandmarkRanges`
+``(ranges, mask)``, whose mask then travels through ``lax.scan`` with the ranges.
+
+The landmarks are the ``world`` argument of ``log_likelihood`` (``[L, 2]``) or, when
+``world`` is ``None``, the model's own ``landmarks`` field.
+
+Example:
+    >>> model = LandmarkRangeModel.create(range_std=0.2)
+    >>> landmarks = jnp.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    >>> z = model.sample(jax.random.key(0), jnp.array([1.0, 2.0, 0.3]), landmarks)   # [3]
+    >>> model.log_likelihood(z, jnp.zeros((100, 3)), landmarks).shape
+    (100,)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jaxtyping import Array, Bool, Float, PRNGKeyArray
+
+from jaxloc.motion.linear import check_matrix
+from jaxloc.sensors._common import check_positive
+
+__all__ = ["LandmarkRangeModel", "LandmarkRanges", "landmark_distances"]
+
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class LandmarkRanges(NamedTuple):
+    """Ranges to the ``L`` landmarks and which of them were measured (``[L]`` each)."""
+
+    ranges: Float[Array, "L"]
+    mask: Bool[Array, "L"]
+
+
+def landmark_distances(
+    particles: Float[Array, "N D"], landmarks: Float[Array, "L 2"]
+) -> Float[Array, "N L"]:
+    """``||p_i - l_j||`` from the first two coordinates of each particle, ``[N, L]``.
+
+    The square root has a finite (zero) gradient where a particle sits on a landmark.
+    """
+    dx = particles[:, 0:1] - landmarks[None, :, 0]
+    dy = particles[:, 1:2] - landmarks[None, :, 1]
+    squared = dx * dx + dy * dy
+    positive = squared > 0.0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+
+
+def _check_landmarks(landmarks) -> None:
+    if landmarks.ndim != 2 or landmarks.shape[1] != 2 or landmarks.shape[0] < 1:
+        raise ValueError(f"landmarks must have shape [L, 2] with L >= 1, got {landmarks.shape}")
+
+
+@struct.dataclass
+class LandmarkRangeModel:
+    """Gaussian range noise to known landmarks; build with :meth:`create`.
+
+    Fields: ``log_range_std`` (scalar, learnable) and optional ``landmarks [L, 2]``
+    (used when ``log_likelihood`` gets no ``world``).
+    """
+
+    log_range_std: Float[Array, ""]
+    landmarks: Float[Array, "L 2"] | None = None
+
+    @classmethod
+    def create(cls, range_std: float = 0.1, landmarks=None, dtype=jnp.float32):
+        """Build from ``range_std > 0`` and optional ``landmarks [L, 2]``.
+
+        Raises:
+            ValueError: ``range_std <= 0`` (or not finite), landmarks not ``[L, 2]`` or
+            not finite.
+        """
+        std = check_positive("landmark range_std", range_std)
+        stored = None
+        if landmarks is not None:
+            array = check_matrix("landmarks", landmarks, (None, 2))
+            _check_landmarks(array)
+            stored = jnp.asarray(array, dtype)
+        return cls(jnp.asarray(np.log(std), dtype), stored)
+
+    @property
+    def range_std(self) -> Float[Array, ""]:
+        return jnp.exp(self.log_range_std)
+
+    def _landmarks(self, world) -> Float[Array, "L 2"]:
+        landmarks = self.landmarks if world is None else world
+        if landmarks is None:
+            raise ValueError(
+                "LandmarkRangeModel needs landmark positions: pass world=[L, 2] or create "
+                "the model with landmarks="
+            )
+        landmarks = jnp.asarray(landmarks)
+        _check_landmarks(landmarks)
+        return landmarks
+
+    def log_likelihood(
+        self,
+        observation: Float[Array, "L"] | LandmarkRanges,
+        particles: Float[Array, "N D"],
+        world: Float[Array, "L 2"] | None = None,
+        mask: Bool[Array, "L"] | None = None,
+    ) -> Float[Array, "N"]:
+        """``sum_j observed log N(z_j; ||p_i - l_j||, s^2)`` for every particle, ``[N]``.
+
+        Args:
+            observation: ranges ``[L]`` (NaN: missing) or :class:`LandmarkRanges`.
+            particles: ``[N, D]`` with ``D >= 2``; the first two coordinates are used.
+            world: landmarks ``[L, 2]``; ``None`` uses the model's ``landmarks``.
+            mask: optional ``[L]`` booleans, false for a missing range.
+        """
+        if isinstance(observation, LandmarkRanges):
+            ranges = jnp.asarray(observation.ranges, particles.dtype)
+            observed = jnp.asarray(observation.mask, bool)
+        else:
+            ranges = jnp.asarray(observation, particles.dtype)
+            observed = jnp.ones(ranges.shape, bool)
+        if mask is not None:
+            observed = observed & jnp.asarray(mask, bool)
+        landmarks = self._landmarks(world).astype(particles.dtype)
+        if particles.ndim != 2 or particles.shape[1] < 2:
+            raise ValueError(f"particles must be [N, D] with D >= 2, got {particles.shape}")
+        if ranges.shape != (landmarks.shape[0],) or observed.shape != ranges.shape:
+            raise ValueError(
+                f"ranges (and mask) must have shape [{landmarks.shape[0]}] (one per landmark), "
+                f"got {ranges.shape} and {observed.shape}"
+            )
+        observed = observed & ~jnp.isnan(ranges)
+        safe_ranges = jnp.where(observed, ranges, 0.0)
+        residual = (safe_ranges[None, :] - landmark_distances(particles, landmarks)) / (
+            self.range_std
+        )
+        log_density = -0.5 * residual * residual - self.log_range_std - _HALF_LOG_2PI
+        return jnp.sum(jnp.where(observed[None, :], log_density, 0.0), axis=-1)
+
+    def sample(
+        self,
+        key: PRNGKeyArray,
+        state: Float[Array, "D"],
+        landmarks: Float[Array, "L 2"] | None = None,
+    ) -> Float[Array, "L"]:
+        """Simulated ranges ``||p - l_j|| + s eps_j``, ``eps ~ N(0, I_L)`` (reparameterised)."""
+        landmarks = self._landmarks(landmarks)
+        state = jnp.asarray(state, landmarks.dtype)
+        if state.ndim != 1 or state.shape[0] < 2:
+            raise ValueError(f"state must be [D] with D >= 2, got {state.shape}")
+        distance = landmark_distances(state[None, :], landmarks)[0]
+        eps = jax.random.normal(key, distance.shape, dtype=distance.dtype)
+        return distance + self.range_std * eps
+
+    def simulate(
+        self,
+        key: PRNGKeyArray,
+        states: Float[Array, "T D"],
+        landmarks: Float[Array, "L 2"] | None = None,
+    ) -> Float[Array, "T L"]:
+        """:meth:`sample` along a trajectory ``[T, D]`` with independent keys: ``[T, L]``."""
+        landmarks = self._landmarks(landmarks)
+        keys = jax.random.split(key, states.shape[0])
+        return jax.vmap(lambda k, s: self.sample(k, s, landmarks))(keys, states)
