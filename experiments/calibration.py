@@ -87,24 +87,39 @@ def simulate(cfg: DictConfig, key):
     return world.grid, truth, increments, ranges, beam_angles
 
 
-def track_models(cfg, sensors, key, truth, increments, ranges, beam_angles, grid, num_particles):
-    """Pose tracking with several parameter sets of one sensor model in one compile:
-    the models are stacked into a batched pytree and the whole filter is vmapped over
-    them (same particles, same key). Returns the position summaries and the
-    estimates ``[M, T, 3]``."""
+def track_models(
+    cfg, sensors, key, truth, increments, ranges, beam_angles, grid, num_particles, num_seeds=1
+):
+    """Pose tracking with several parameter sets of one sensor model in one compile.
+
+    The models are stacked into a batched pytree and the whole filter is vmapped over
+    them and over ``num_seeds`` seeds (every model sees the same seeds: a paired
+    comparison). Returns, per model, the position summary averaged over seeds (with
+    the per-seed RMSEs) and the first seed's estimates ``[M, T, 3]``.
+    """
     observations = laser_observations(ranges, beam_angles, cfg, sensors[0])
     motion = OdometryMotionModel.create(alphas=list(cfg.experiment.true_motion_alphas))
-    particles = tracking_particles(key, truth[0], num_particles, list(cfg.filter.init_std))
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *sensors)
     resampler, ess = cfg.filter.resampler, float(cfg.filter.ess_threshold)
+    std = list(cfg.filter.init_std)
 
-    def one(sensor):
+    def one(sensor, seed_key):
         pf = filters.particle_filter(motion, sensor, resampler, ess)
-        _, infos, _ = filters.run(pf, key, pf.init(key, particles), increments, observations, grid)
+        particles = tracking_particles(seed_key, truth[0], num_particles, std)
+        state = pf.init(seed_key, particles)
+        _, infos, _ = filters.run(pf, seed_key, state, increments, observations, grid)
         return infos.mean
 
-    estimates = np.asarray(jax.jit(jax.vmap(one))(stacked))
-    return [summarise(e, truth) for e in estimates], estimates
+    keys = jax.random.split(key, num_seeds)
+    batched = jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None))
+    estimates = np.asarray(jax.jit(batched)(stacked, keys))  # [M, S, T, 3]
+    summaries = []
+    for per_model in estimates:
+        runs = [summarise(e, truth) for e in per_model]
+        summary = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+        summary["position_rmse_m_per_seed"] = [r["position_rmse_m"] for r in runs]
+        summaries.append(summary)
+    return summaries, estimates[:, 0]
 
 
 def _fit_beam(cfg, start, ranges, expected):
@@ -333,6 +348,8 @@ def calibrate_beam_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "rmse_after_m": tracking["gradient_descent"]["position_rmse_m"],
         "rmse_em_m": tracking["em"]["position_rmse_m"],
         "rmse_true_params_m": tracking["true"]["position_rmse_m"],
+        "tracking": tracking,
+        "tracking_seeds": int(exp.tracking_seeds),
         "gd_final_nll": gd_nll,
         "em_final_nll": em_nll,
         "true_params_nll": float(nll(true_beam, flat_ranges, flat_expected)),

@@ -19,6 +19,8 @@ Example:
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -36,9 +38,15 @@ __all__ = [
 
 
 def wrap_angle(angle: Float[Array, "..."]) -> Float[Array, "..."]:
-    """Wrap angles to ``[-pi, pi]`` as ``atan2(sin a, cos a)``; d/da = 1 everywhere."""
+    """Wrap angles to ``[-pi, pi]``: ``a - 2 pi round(a / 2 pi)``; d/da = 1 everywhere.
+
+    The same map as ``atan2(sin a, cos a)`` (to float rounding), without the
+    transcendental functions, which cost about 7x more per element on XLA's CPU
+    backend and sit on the hot path of every motion and estimator step.
+    """
     angle = jnp.asarray(angle)
-    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
+    two_pi = 2.0 * math.pi
+    return angle - two_pi * jnp.round(angle / two_pi)
 
 
 def angle_difference(a: Float[Array, "..."], b: Float[Array, "..."]) -> Float[Array, "..."]:

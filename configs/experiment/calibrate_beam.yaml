@@ -41,8 +41,10 @@ experiment:
   tolerance:
     relative: 0.05
     weight_absolute: 0.01
-  # Pose tracking with the start and the learned beam model (N particles).
+  # Pose tracking with the start and the learned beam model (N particles), averaged
+  # over paired seeds (single runs differ by ~0.01 m from resampling alone).
   tracking_particles: 500
+  tracking_seeds: 4
   # Odometry alphas learned by maximising the filter log-evidence (stop-gradient
   # resampling), the scans scored by a bilinear likelihood field (differentiable in
   # the pose, so the pathwise gradient through the particles is kept).
