@@ -40,6 +40,15 @@ What is measured (each time is the median of ``>= 7`` repetitions after warm-up,
    Also the motion sampling (and the full step) with ``rbg`` / ``unsafe_rbg`` keys
    instead of the default threefry.
 
+6. ``calibration``: the gradient of the MCL filter's ``-log Z_hat`` (stop-gradient
+   resampling) against its forward pass (target: at most 2x), and the time of one
+   beam-model calibration iteration, Adam on the exact NLL vs EM (table 6.2).
+7. ``differentiable_filtering`` (:mod:`experiments.bench_dpf`): bootstrap filters
+   on a linear-Gaussian and a landmark-range model at ``N = 1,000`` and ``10,000``,
+   ``B = 16`` sequences, ``T = 200`` against a vectorised NumPy filter (target at
+   ``N = 10,000``: ``>= 4x``), gradient vs forward, and optimal-transport
+   resampling at ``N = 1,000``, ``B = 16`` (target ``< 100 ms`` per step).
+
 Everything is float32 except where noted. ``jax_numpy_rank_promotion`` is set to
 ``"raise"``, as in the tests.
 """
@@ -897,6 +906,99 @@ def bench_resampling(sizes: Sizes, say) -> dict:
     )
 
 
+def bench_calibration(grid, log, sizes: Sizes, say) -> dict:
+    """Gradient vs forward of the full MCL filter, and time per calibration iteration.
+
+    - ``mcl_gradient``: ``-log Z_hat`` of the MCL filter of ``mcl_step`` (odometry
+      motion, likelihood field scored without its table so the gradient reaches
+      ``sigma`` and the weights, systematic resampling every step) over the same
+      ``T`` intel scans, and its gradient w.r.t. the motion alphas and the sensor
+      parameters with the stop-gradient resampler. Target: gradient <= 2x forward.
+    - ``beam_gd_iteration`` / ``beam_em_iteration``: one Adam step on the beam
+      model's exact NLL and one EM iteration (Prob. Rob. table 6.2), both on the
+      same ``50,000`` simulated beams (``calibrate_beam``'s data size).
+    """
+    import optax
+
+    from jaxloc import calibration
+    from jaxloc.filters.differentiable import StopGradient
+
+    motion, lf, controls, scans, particles = _mcl_inputs(grid, log, sizes)
+    particles = jnp.asarray(particles)
+    key = jax.random.key(0)
+
+    def neg_log_evidence(models):
+        return calibration.negative_log_evidence(
+            models[0], models[1], key, particles, controls, scans, grid, StopGradient()
+        )
+
+    forward, forward_compile = compile_jit(neg_log_evidence, (motion, lf))
+    gradient, gradient_compile = compile_jit(jax.grad(neg_log_evidence), (motion, lf))
+    forward_s, forward_times = median_time(lambda: forward((motion, lf)), sizes.repetitions, 1)
+    gradient_s, gradient_times = median_time(lambda: gradient((motion, lf)), sizes.repetitions, 1)
+    steps = sizes.mcl_steps
+    ratio = gradient_s / forward_s
+    say(
+        f"  MCL log-evidence: forward {forward_s / steps * 1e3:.3f} ms/step, gradient "
+        f"{gradient_s / steps * 1e3:.3f} ms/step ({ratio:.2f}x)"
+    )
+    mcl = {
+        "forward_ms_per_step": forward_s / steps * 1e3,
+        "gradient_ms_per_step": gradient_s / steps * 1e3,
+        "gradient_over_forward": ratio,
+        "target": {"kind": "at most", "value": 2.0},
+        "met": bool(ratio <= 2.0),
+        "compile_s": {"forward": forward_compile, "gradient": gradient_compile},
+        "sizes": {"particles": sizes.mcl_particles, "beams": sizes.mcl_beams, "steps": steps},
+        "forward_times_s": forward_times,
+        "gradient_times_s": gradient_times,
+    }
+
+    num_beams = 50_000 if sizes.diagnostics else 5_000
+    rng = np.random.default_rng(7)
+    true = BeamModel.create(0.75, 0.12, 0.05, 0.08, sigma_hit=0.1, lambda_short=1.0, max_range=15.0)
+    z_star = jnp.asarray(rng.uniform(0.5, 14.0, num_beams), jnp.float32)
+    z = true.sample_ranges(jax.random.key(1), z_star)
+    start = BeamModel.create(0.4, 0.2, 0.2, 0.2, sigma_hit=0.4, lambda_short=3.0, max_range=15.0)
+    optimizer = optax.adam(0.05)
+
+    def gd_step(model, opt_state):
+        loss, grads = jax.value_and_grad(calibration.beam_nll)(model, z, z_star)
+        updates, opt_state = optimizer.update(grads, opt_state, model)
+        return optax.apply_updates(model, updates), opt_state, loss
+
+    opt_state = optimizer.init(start)
+    gd, gd_compile = compile_jit(gd_step, start, opt_state)
+    iterations = 20
+
+    def em_run(model):
+        return calibration.em_beam_intrinsics(model, z, z_star, num_iterations=iterations, tol=0.0)
+
+    em, em_compile = compile_jit(em_run, start)
+    gd_s, gd_times = median_time(lambda: gd(start, opt_state), sizes.repetitions, 1)
+    em_s, em_times = median_time(lambda: em(start), sizes.repetitions, 1)
+    em_s /= iterations
+    say(
+        f"  beam calibration, {num_beams} beams: Adam step {gd_s * 1e3:.3f} ms, EM iteration "
+        f"{em_s * 1e3:.3f} ms"
+    )
+    return {
+        "mcl_gradient": mcl,
+        "beam_gd_iteration": {
+            "ms": gd_s * 1e3,
+            "compile_s": gd_compile,
+            "beams": num_beams,
+            "times_s": gd_times,
+        },
+        "beam_em_iteration": {
+            "ms": em_s * 1e3,
+            "compile_s": em_compile,
+            "beams": num_beams,
+            "times_s": [t / iterations for t in em_times],
+        },
+    }
+
+
 def bench_breakdown(grid, log, sizes: Sizes, full_step_s: float, np_full_step_s: float, say):
     """Per-step cost of each part of the MCL step, each jitted alone and scanned over
     the same steps, plus the motion sampling under other PRNG implementations."""
@@ -1108,6 +1210,21 @@ def format_breakdown(b: dict) -> str:
     return "\n".join(lines)
 
 
+def format_calibration(c: dict) -> str:
+    mcl = c["mcl_gradient"]
+    lines = [
+        "calibration                          value        target",
+        f"MCL -log Z forward (ms/step)          {mcl['forward_ms_per_step']:8.3f}",
+        f"MCL gradient, stop-gradient (ms/step) {mcl['gradient_ms_per_step']:8.3f}",
+        f"gradient / forward                    {mcl['gradient_over_forward']:8.2f}x    <= 2x "
+        f"({'met' if mcl['met'] else 'not met'})",
+        f"beam-model Adam step (ms, {c['beam_gd_iteration']['beams']} beams)  "
+        f"{c['beam_gd_iteration']['ms']:8.3f}",
+        f"beam-model EM iteration (ms)          {c['beam_em_iteration']['ms']:8.3f}",
+    ]
+    return "\n".join(lines)
+
+
 def machine_info() -> dict:
     return {
         "cpu_count": os.cpu_count(),
@@ -1168,16 +1285,26 @@ def main(argv=None) -> dict:
         results["mcl_step"]["numpy_median_s"],
         say,
     )
+    calibration_results = bench_calibration(grid, log, sizes, say)
+    from experiments import bench_dpf
+
+    dpf = bench_dpf.run_dpf_benchmarks(args.quick, say=say)
     elapsed = time.perf_counter() - start
     table = format_table(results)
     print(table)
     print()
     print(format_breakdown(breakdown))
+    print()
+    print(format_calibration(calibration_results))
+    print()
+    print(bench_dpf.format_dpf_table(dpf))
     payload = {
         "mode": "quick" if args.quick else "full",
         "sizes": dataclasses.asdict(sizes),
         "benchmarks": results,
         "breakdown": breakdown,
+        "calibration": calibration_results,
+        "differentiable_filtering": dpf,
         "compile_s": {name: r["compile_s"] for name, r in results.items()},
         "machine": {**machine_info(), "load_average_at_start": load_before},
         "dtype": "float32",
