@@ -642,4 +642,7 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    # ``python -m experiments.run`` runs this file as ``__main__``; the experiment
+    # modules import ``experiments.run``, which must be this module (one ConfigError).
+    sys.modules.setdefault("experiments.run", sys.modules[__name__])
     main()
