@@ -266,6 +266,7 @@ def _fit_end_to_end(cfg, grid, truth, increments, ranges, beam_angles, key) -> d
         beam_angles,
         grid,
         num_particles,
+        _positive_int(cfg.experiment.tracking_seeds, "tracking_seeds"),
     )
     rmse = {"before": before["position_rmse_m"], "after": after["position_rmse_m"]}
     return {
@@ -332,6 +333,7 @@ def calibrate_beam_experiment(cfg: DictConfig, out: Outputs) -> dict:
         beam_angles,
         grid,
         num_particles,
+        _positive_int(exp.tracking_seeds, "tracking_seeds"),
     )
     tracking = dict(zip(labels, summaries, strict=True))
 
