@@ -1,0 +1,53 @@
+# @package _global_
+# Learning laser-model parameters from the CARMEN development logs (intel, aces, csail)
+# at their corrected poses, then pose tracking on the held-out logs with four parameter
+# sets: `default` (the hand-tuned likelihood field of configs/config.yaml), `em_beam`
+# (beam model by EM, Prob. Rob. table 6.2), `gd_beam` (beam model by Adam on the exact
+# beam NLL, same start and data) and `gd_likelihood_field` (likelihood field by Adam on
+# the measurement NLL, from the config defaults). Filter settings as experiment=carmen.
+experiment:
+  name: calibrate_carmen
+  # Training logs: development logs only (a held-out log here is a ConfigError).
+  train_datasets: [intel, aces, csail]
+  # At most this many scans per training log, evenly spaced over the log (the three
+  # development logs have 910 / 440 / 406 scans, so 1500 uses all of them).
+  max_train_scans: 1500
+  # Held-out logs to track (report only; never tuned on).
+  eval_datasets:
+    [freiburg-079, freiburg-101, orebro, fhw, edmonton, belgioioso, acapulco,
+     infinite-corridor, freiburg-campus]
+  # Development logs also tracked for reference (training data; [] to skip).
+  dev_eval_datasets: ${experiment.train_datasets}
+  # Track only the first this many scans of every evaluated log (null: all; for tests).
+  max_eval_scans: null
+  # Tempering factor 1/k for correlated beams, for every parameter set. Static, not
+  # learned (the per-beam NLL assumes independent beams and cannot set it): the value
+  # hand-tuned on the development logs for the likelihood field (configs/config.yaml).
+  temperature: ${sensor.temperature}
+  # Beam model: the start of both EM and gradient descent (readable values).
+  start_beam:
+    z_hit: 0.8
+    z_short: 0.1
+    z_max: 0.05
+    z_rand: 0.05
+    sigma_hit: 0.2
+    lambda_short: 0.5
+    min_range: ${sensor.min_range}
+    max_width: 0.05
+  # Beam-model speed (measured on intel before choosing, shared 2-core CPU under load:
+  # exact ray casting, 60 beams, max_range 40 m, N = 2000 took ~72 ms per filter step,
+  # i.e. ~16 min per beam parameter set over the 13,100 held-out + dev scans, ~32 min for
+  # both). To keep the whole run near 15-20 min the beam model runs with N = 500 particles
+  # and max_range 20 m (readings >= 20 m are no-returns, scored by the max term), for
+  # fitting and tracking alike, so the fitted z_max / z_rand weights match the model that
+  # is tracked. The likelihood-field sets keep num_particles and sensor.max_range. All
+  # settings are recorded in metrics.json (`tracking_settings`).
+  beam_max_range: 20.0
+  beam_num_particles: 500
+  # EM (table 6.2): at most this many iterations, stop when the NLL per beam changes
+  # by less than em_tol nats.
+  em_iterations: 200
+  em_tol: 1.0e-7
+  # Gradient descent (optax Adam) for both learned models.
+  gd_steps: 1500
+  gd_learning_rate: 0.02

@@ -1,0 +1,524 @@
+"""``experiment=calibrate_carmen``: learn laser-model parameters on the development logs,
+track the held-out logs with them.
+
+Training data: the development CARMEN logs (``experiment.train_datasets``, a subset of
+intel, aces, csail) at their SLAM-corrected poses, at most ``experiment.max_train_scans``
+evenly spaced scans per log, beams selected as the runner does
+(:func:`experiments.run.laser_observations`). For the beam model the expected ranges
+``z*`` are ray-cast at the corrected laser poses with the model's own
+:meth:`~jaxloc.sensors.BeamModel.expected_ranges` (mounting ``laser_pose`` honoured).
+
+Three fitted parameter sets, plus the hand-tuned one:
+
+* ``em_beam``: :func:`jaxloc.calibration.em_beam_intrinsics` (Prob. Rob. table 6.2)
+  from ``experiment.start_beam``;
+* ``gd_beam``: :func:`jaxloc.calibration.fit` (optax Adam) on
+  :func:`jaxloc.calibration.beam_nll` from the same start and on the same beams;
+* ``gd_likelihood_field``: ``fit`` on :func:`jaxloc.calibration.measurement_nll` of the
+  config's :class:`~jaxloc.sensors.LikelihoodFieldModel` (hit / rand logits and sigma),
+  the scan-weighted mean over the training logs (the cached table is never used in the
+  loss; tracking uses :func:`experiments.run.prepare_sensor` per map);
+* ``default``: the config sensor as it is.
+
+The tempering factor ``experiment.temperature`` is static and the same for every set
+(the NLL per beam assumes independent beams and cannot choose it). Every set then
+tracks every log of ``experiment.eval_datasets`` (held out) and
+``experiment.dev_eval_datasets`` (reference) with the filter of ``experiment=carmen``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from omegaconf import DictConfig, OmegaConf
+
+from experiments.run import (
+    ConfigError,
+    Outputs,
+    _load_carmen,
+    build_filter,
+    build_models,
+    carmen_controls,
+    laser_observations,
+    prepare_sensor,
+    run_tracking,
+    summarise,
+)
+from jaxloc import calibration, io
+from jaxloc.sensors import BeamModel, LikelihoodFieldModel
+
+__all__ = ["calibrate_carmen_experiment", "DEVELOPMENT_LOGS", "HELD_OUT_LOGS", "SETS"]
+
+DEVELOPMENT_LOGS = ("intel", "aces", "csail")
+"""CARMEN logs that may be used for training and tuning (../shared/data/README.md)."""
+
+HELD_OUT_LOGS = (
+    "freiburg-079",
+    "freiburg-101",
+    "orebro",
+    "fhw",
+    "edmonton",
+    "belgioioso",
+    "acapulco",
+    "infinite-corridor",
+    "freiburg-campus",
+)
+"""Evaluation logs: reported on, never trained or tuned on."""
+
+SETS = ("default", "em_beam", "gd_beam", "gd_likelihood_field")
+"""The four parameter sets, in report order."""
+
+TRACKED_DIVERGED_FRACTION = 0.05
+"""A log counts as tracked when fewer than this fraction of its steps are > 0.5 m off."""
+
+
+# ------------------------------------------------------------------ configuration
+
+
+def _positive_int(exp: DictConfig, key: str) -> int:
+    value = exp[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"experiment.{key} must be a positive integer, got {value!r}")
+    return value
+
+
+def _positive_float(exp: DictConfig, key: str) -> float:
+    value = exp[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"experiment.{key} must be a positive number, got {value!r}")
+    if not math.isfinite(float(value)) or float(value) <= 0.0:
+        raise ConfigError(f"experiment.{key} must be a positive number, got {value!r}")
+    return float(value)
+
+
+def _dataset_list(exp: DictConfig, key: str, allowed: tuple[str, ...], role: str, empty_ok: bool):
+    value = exp[key]
+    names = list(value) if OmegaConf.is_list(value) else None
+    if names is None or not all(isinstance(n, str) for n in names):
+        raise ConfigError(f"experiment.{key} must be a list of CARMEN dataset names, got {value!r}")
+    if not names and not empty_ok:
+        raise ConfigError(f"experiment.{key} must name at least one dataset")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"experiment.{key} lists a dataset twice: {names}")
+    for name in names:
+        if name not in io.CARMEN_DATASETS:
+            raise ConfigError(
+                f"experiment.{key}: unknown CARMEN dataset {name!r}; known: "
+                f"{', '.join(io.CARMEN_DATASETS)}"
+            )
+        if name not in allowed:
+            raise ConfigError(
+                f"experiment.{key}: {name!r} is not a {role} log; allowed: {', '.join(allowed)}"
+            )
+    return names
+
+
+def check_config(cfg: DictConfig) -> dict:
+    """Validate ``experiment.*`` of this experiment; returns the parsed settings.
+
+    Training may only use development logs and evaluation only held-out logs, so a
+    held-out log can never reach the fit.
+
+    Raises:
+        ConfigError: one line naming the bad field.
+    """
+    exp = cfg.experiment
+    settings = {
+        "train": _dataset_list(exp, "train_datasets", DEVELOPMENT_LOGS, "development", False),
+        "eval": _dataset_list(exp, "eval_datasets", HELD_OUT_LOGS, "held-out", False),
+        "dev_eval": _dataset_list(exp, "dev_eval_datasets", DEVELOPMENT_LOGS, "development", True),
+        "max_train_scans": _positive_int(exp, "max_train_scans"),
+        "temperature": _positive_float(exp, "temperature"),
+        "beam_max_range": _positive_float(exp, "beam_max_range"),
+        "beam_num_particles": _positive_int(exp, "beam_num_particles"),
+        "em_iterations": _positive_int(exp, "em_iterations"),
+        "gd_steps": _positive_int(exp, "gd_steps"),
+        "gd_learning_rate": _positive_float(exp, "gd_learning_rate"),
+    }
+    tol = exp.em_tol
+    if isinstance(tol, bool) or not isinstance(tol, int | float) or not float(tol) >= 0.0:
+        raise ConfigError(f"experiment.em_tol must be a number >= 0, got {tol!r}")
+    settings["em_tol"] = float(tol)
+    max_eval = exp.max_eval_scans
+    if max_eval is not None and (
+        isinstance(max_eval, bool) or not isinstance(max_eval, int) or max_eval < 2
+    ):
+        raise ConfigError(
+            f"experiment.max_eval_scans must be null or an integer >= 2, got {max_eval!r}"
+        )
+    settings["max_eval_scans"] = max_eval
+    if not OmegaConf.is_dict(exp.start_beam):
+        raise ConfigError(f"experiment.start_beam must be a mapping, got {exp.start_beam!r}")
+    try:
+        settings["start_beam"] = BeamModel.create(
+            **OmegaConf.to_container(exp.start_beam, resolve=True),
+            max_range=settings["beam_max_range"],
+            temperature=settings["temperature"],
+        )
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"experiment.start_beam: {error}") from None
+    return settings
+
+
+def _config_for(cfg: DictConfig, dataset: str) -> DictConfig:
+    return OmegaConf.merge(cfg, {"dataset": dataset})
+
+
+# ------------------------------------------------------------------ training data
+
+
+def _subsample(num_scans: int, max_scans: int) -> np.ndarray:
+    """At most ``max_scans`` evenly spaced scan indices of ``range(num_scans)``."""
+    if num_scans <= max_scans:
+        return np.arange(num_scans)
+    return np.unique(np.round(np.linspace(0, num_scans - 1, max_scans)).astype(np.int64))
+
+
+def _expected_ranges(model: BeamModel, poses, scans, grid):
+    """``z* [S, M]`` ray-cast from each corrected pose along its scan's selected beams."""
+
+    @jax.jit
+    def cast(pose_chunk, angle_chunk):
+        return jax.vmap(lambda p, a: model.expected_ranges(p[None, :], a, grid)[0])(
+            pose_chunk, angle_chunk
+        )
+
+    chunk = 256
+    parts = []
+    for start in range(0, poses.shape[0], chunk):
+        stop = min(start + chunk, poses.shape[0])
+        pose_chunk = jnp.asarray(poses[start:stop])
+        angle_chunk = scans.beam_angles[start:stop]
+        pad = chunk - (stop - start)
+        if pad:  # one compiled shape: pad the last chunk with its last scan
+            pose_chunk = jnp.concatenate([pose_chunk, jnp.repeat(pose_chunk[-1:], pad, 0)])
+            angle_chunk = jnp.concatenate([angle_chunk, jnp.repeat(angle_chunk[-1:], pad, 0)])
+        parts.append(np.asarray(cast(pose_chunk, angle_chunk))[: stop - start])
+    return np.concatenate(parts)
+
+
+def training_data(cfg: DictConfig, settings: dict, lf_sensor: LikelihoodFieldModel) -> dict:
+    """Beam-model arrays (flattened over scans and beams) and per-log likelihood-field data."""
+    beam = settings["start_beam"]
+    ranges, expected, masks, lf_logs, counts = [], [], [], [], {}
+    for name in settings["train"]:
+        log, grid = _load_carmen(_config_for(cfg, name))
+        pick = _subsample(log.num_scans, settings["max_train_scans"])
+        poses = np.asarray(log.poses[pick], np.float32)
+        beam_scans = laser_observations(log.ranges[pick], log.beam_angles, cfg, beam)
+        z_star = _expected_ranges(beam, poses, beam_scans, grid)
+        ranges.append(np.asarray(beam_scans.ranges).reshape(-1))
+        expected.append(z_star.reshape(-1))
+        masks.append(np.asarray(beam_scans.mask).reshape(-1))
+        lf_scans = laser_observations(log.ranges[pick], log.beam_angles, cfg, lf_sensor)
+        lf_logs.append((lf_scans, jnp.asarray(poses), grid))
+        counts[name] = int(pick.size)
+    mask = np.concatenate(masks)
+    expected_all = np.concatenate(expected)
+    mask &= np.isfinite(expected_all)
+    return {
+        "beam": (
+            jnp.asarray(np.concatenate(ranges), jnp.float32),
+            jnp.asarray(expected_all, jnp.float32),
+            jnp.asarray(mask),
+        ),
+        "lf": tuple(lf_logs),
+        "scans_per_log": counts,
+        "beams": int(mask.sum()),
+    }
+
+
+# ------------------------------------------------------------------ fitting
+
+
+def _beam_params(model: BeamModel) -> dict:
+    weights = np.asarray(model.weights, np.float64)
+    return {
+        "z_hit": float(weights[0]),
+        "z_short": float(weights[1]),
+        "z_max": float(weights[2]),
+        "z_rand": float(weights[3]),
+        "sigma_hit": float(model.sigma_hit),
+        "lambda_short": float(model.lambda_short),
+        "max_range": float(model.max_range),
+        "temperature": float(model.temperature),
+    }
+
+
+def _lf_params(model: LikelihoodFieldModel) -> dict:
+    weights = np.asarray(model.weights, np.float64)
+    return {
+        "z_hit": float(weights[0]),
+        "z_rand": float(weights[1]),
+        "sigma": float(model.sigma),
+        "max_range": float(model.max_range),
+        "temperature": float(model.temperature),
+    }
+
+
+def lf_loss(sensor: LikelihoodFieldModel, logs) -> jax.Array:
+    """Scan-weighted mean of :func:`measurement_nll` over the training logs (no table)."""
+    total = sum(int(poses.shape[0]) for _, poses, _ in logs)
+    loss = jnp.float32(0.0)
+    for scans, poses, grid in logs:
+        weight = jnp.float32(poses.shape[0] / total)
+        loss = loss + weight * calibration.measurement_nll(sensor, scans, poses, grid)
+    return loss
+
+
+def fit_models(cfg: DictConfig, settings: dict, data: dict, lf_start: LikelihoodFieldModel):
+    """EM and Adam on the beam model, Adam on the likelihood field; returns models and record."""
+    start = settings["start_beam"]
+    ranges, expected, mask = data["beam"]
+    num_iterations, tol = settings["em_iterations"], settings["em_tol"]
+    em = jax.jit(
+        lambda m, r, e, k: calibration.em_beam_intrinsics(
+            m, r, e, k, num_iterations=num_iterations, tol=tol
+        )
+    )
+    begin = time.perf_counter()
+    compiled = em.lower(start, ranges, expected, mask).compile()
+    em_compile = time.perf_counter() - begin
+    begin = time.perf_counter()
+    em_result = jax.block_until_ready(compiled(start, ranges, expected, mask))
+    em_wall = time.perf_counter() - begin
+
+    nll = jax.jit(calibration.beam_nll)
+    start_nll = float(nll(start, ranges, expected, mask))
+    em_nll = float(nll(em_result.model, ranges, expected, mask))
+
+    optimizer = optax.adam(settings["gd_learning_rate"])
+    gd = calibration.fit(
+        start,
+        lambda model, d: calibration.beam_nll(model, *d),
+        data["beam"],
+        optimizer,
+        settings["gd_steps"],
+        progress=bool(cfg.progress),
+        description="fit beam model (Adam)",
+    )
+    # The likelihood field is fitted untempered (a constant factor on the loss does not
+    # move its minimiser); the tracking temperature is put back afterwards.
+    lf_fit = calibration.fit(
+        calibration.uncached(lf_start).replace(temperature=1.0),
+        lf_loss,
+        data["lf"],
+        optax.adam(settings["gd_learning_rate"]),
+        settings["gd_steps"],
+        progress=bool(cfg.progress),
+        description="fit likelihood field (Adam)",
+    )
+    lf_beams = np.mean(
+        [float(np.sum(scans.mask)) / scans.mask.shape[0] for scans, _, _ in data["lf"]]
+    )
+    lf_start_nll = float(
+        jax.jit(lf_loss)(calibration.uncached(lf_start).replace(temperature=1.0), data["lf"])
+    )
+
+    temperature = settings["temperature"]
+    models = {
+        "default": lf_start,
+        "em_beam": em_result.model.replace(temperature=temperature),
+        "gd_beam": gd.params.replace(temperature=temperature),
+        "gd_likelihood_field": lf_fit.params.replace(temperature=temperature),
+    }
+    history = np.asarray(em_result.nll_history)
+    record = {
+        "start_nll": start_nll,
+        "em_final_nll": em_nll,
+        "gd_final_nll": float(gd.final_loss),
+        "gd_beats_em": bool(gd.final_loss <= em_nll),
+        "em_wall_time_s": em_wall,
+        "em_compile_time_s": em_compile,
+        "em_iterations": int(em_result.iterations),
+        "em_nll_history": [float(v) for v in history[np.isfinite(history)]],
+        "gd_wall_time_s": float(gd.wall_time_s),
+        "gd_compile_time_s": float(gd.compile_time_s),
+        "gd_iterations": int(settings["gd_steps"]),
+        "gd_skipped_steps": int(gd.skipped),
+        "gd_learning_rate": settings["gd_learning_rate"],
+        "gd_likelihood_field": {
+            "start_nll_per_scan": lf_start_nll,
+            "final_nll_per_scan": float(lf_fit.final_loss),
+            "final_nll_per_beam": float(lf_fit.final_loss) / float(lf_beams),
+            "wall_time_s": float(lf_fit.wall_time_s),
+            "compile_time_s": float(lf_fit.compile_time_s),
+            "iterations": int(settings["gd_steps"]),
+            "skipped_steps": int(lf_fit.skipped),
+        },
+        "nll_units": "nats, untempered: beam model per beam; likelihood field per scan and beam",
+    }
+    return models, record
+
+
+# ------------------------------------------------------------------ evaluation
+
+
+def track_log(cfg: DictConfig, name: str, models: dict, settings: dict) -> dict:
+    """Track one log with every parameter set; per set the ``summarise`` metrics and timing."""
+    run_cfg = _config_for(cfg, name)
+    log, grid = _load_carmen(run_cfg)
+    limit = settings["max_eval_scans"] or log.num_scans
+    steps = min(limit, log.num_scans)
+    motion, _ = build_models(run_cfg)
+    controls, motion, _ = carmen_controls(run_cfg, log, motion)
+    controls = jax.tree_util.tree_map(lambda x: x[:steps], controls)
+    reference = log.poses[:steps]
+    results = {}
+    for set_name, model in models.items():
+        is_beam = isinstance(model, BeamModel)
+        scans = laser_observations(log.ranges[:steps], log.beam_angles, run_cfg, model)
+        sensor = prepare_sensor(model, grid)
+        pf = build_filter(run_cfg, motion, sensor)
+        num_particles = settings["beam_num_particles"] if is_beam else int(cfg.num_particles)
+        tracked = run_tracking(
+            OmegaConf.merge(run_cfg, {"snapshot_every": 0}),
+            pf,
+            jax.random.key(cfg.seed),
+            reference[0],
+            controls,
+            scans,
+            grid,
+            num_particles,
+            f"{name} {set_name}",
+        )
+        summary = summarise(tracked.infos.mean, reference)
+        summary.update(
+            steps=int(steps),
+            num_particles=int(num_particles),
+            wall_time_s=float(tracked.wall_time_s),
+            compile_time_s=float(tracked.compile_time_s),
+            ms_per_step=1e3 * float(tracked.wall_time_s) / steps,
+            degenerate_steps=int(np.sum(tracked.infos.degenerate)),
+        )
+        results[set_name] = summary
+    return results
+
+
+def summary_counts(heldout: dict) -> dict:
+    """Per set: mean RMSE over the tracked held-out logs, their number, the median RMSE."""
+    counts = {}
+    logs = list(heldout)
+    tracked_by_all = [
+        n
+        for n in logs
+        if all(heldout[n][s]["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for s in SETS)
+    ]
+    for set_name in SETS:
+        rmse = np.array([heldout[n][set_name]["position_rmse_m"] for n in logs])
+        tracked = np.array(
+            [heldout[n][set_name]["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for n in logs]
+        )
+        common = np.array([heldout[n][set_name]["position_rmse_m"] for n in tracked_by_all])
+        counts[set_name] = {
+            "heldout_logs": len(logs),
+            "heldout_tracked_logs": int(tracked.sum()),
+            "heldout_mean_rmse_tracked_m": float(rmse[tracked].mean()) if tracked.any() else None,
+            "heldout_median_rmse_m": float(np.median(rmse)),
+            "heldout_mean_rmse_tracked_by_all_m": float(common.mean()) if common.size else None,
+        }
+    counts["tracked_by_all_sets"] = tracked_by_all
+    counts["tracked_threshold_diverged_fraction"] = TRACKED_DIVERGED_FRACTION
+    return counts
+
+
+def plot_heldout(heldout: dict, path: str) -> None:
+    """Grouped bar chart of held-out position RMSE per log and set (log scale)."""
+    from jaxloc import plotting
+
+    plt = plotting.plt
+    logs = list(heldout)
+    width = 0.8 / len(SETS)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(logs)), 4.5))
+    for k, set_name in enumerate(SETS):
+        values = [max(heldout[n][set_name]["position_rmse_m"], 1e-3) for n in logs]
+        ax.bar(np.arange(len(logs)) + (k - 1.5) * width, values, width, label=set_name)
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(logs)))
+    ax.set_xticklabels(logs, rotation=30, ha="right")
+    ax.set_ylabel("position RMSE (m, log scale)")
+    ax.set_title("held-out CARMEN logs: pose tracking RMSE per parameter set")
+    ax.axhline(0.5, color="grey", linewidth=0.8, linestyle="--")
+    ax.legend(fontsize=8)
+    plotting.save_figure(fig, path)
+
+
+def _finite(value):
+    """NaN / inf floats become ``None`` (strict JSON), recursively."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    """Fit EM / Adam beam models and an Adam likelihood field on the development logs,
+    then track every held-out (and development) log with them and the defaults."""
+    settings = check_config(cfg)
+    _, lf_start = build_models(cfg)
+    if not isinstance(lf_start, LikelihoodFieldModel):
+        raise ConfigError(
+            "sensor: calibrate_carmen needs the likelihood field as the default sensor "
+            "(sensor._target_=jaxloc.sensors.LikelihoodFieldModel.create), "
+            f"got {type(lf_start).__name__}"
+        )
+    lf_start = lf_start.replace(temperature=settings["temperature"])
+
+    begin = time.perf_counter()
+    data = training_data(cfg, settings, lf_start)
+    data_time = time.perf_counter() - begin
+    models, record = fit_models(cfg, settings, data, lf_start)
+
+    heldout = {name: track_log(cfg, name, models, settings) for name in settings["eval"]}
+    dev = {name: track_log(cfg, name, models, settings) for name in settings["dev_eval"]}
+
+    fitted = {
+        name: (_beam_params(m) if isinstance(m, BeamModel) else _lf_params(m))
+        for name, m in models.items()
+    }
+    fitted["start_beam"] = _beam_params(settings["start_beam"])
+    tracking_settings = {
+        name: {
+            "sensor": type(m).__name__,
+            "num_particles": settings["beam_num_particles"]
+            if isinstance(m, BeamModel)
+            else int(cfg.num_particles),
+            "max_range": float(m.max_range),
+            "max_beams": int(cfg.max_beams),
+            "temperature": float(m.temperature),
+            "alphas": [float(a) for a in cfg.motion.alphas],
+            "resampler": str(cfg.filter.resampler),
+            "ess_threshold": float(cfg.filter.ess_threshold),
+            "recovery": bool(cfg.recovery.enabled),
+        }
+        for name, m in models.items()
+    }
+    result = {
+        "heldout": heldout,
+        "dev": dev,
+        "fitted": fitted,
+        "summary": summary_counts(heldout) if heldout else {},
+        "tracking_settings": tracking_settings,
+        "temperature": settings["temperature"],
+        "temperature_note": "static, not learned; hand-tuned 1/k on the development logs",
+        "train_datasets": settings["train"],
+        "train_scans_per_log": data["scans_per_log"],
+        "train_beams": data["beams"],
+        "train_data_time_s": data_time,
+        "eval_datasets": settings["eval"],
+        "dev_eval_datasets": settings["dev_eval"],
+        "max_eval_scans": settings["max_eval_scans"],
+        "num_particles": int(cfg.num_particles),
+        **record,
+    }
+    result = _finite(result)
+    plot_heldout(heldout, out.path("heldout_rmse.png"))
+    return result

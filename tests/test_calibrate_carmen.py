@@ -1,0 +1,131 @@
+"""``experiment=calibrate_carmen``: config errors and one tiny end-to-end run on real logs."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from experiments import calibrate_carmen
+from experiments import run as runner
+
+CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
+
+# Small enough for a few tens of seconds: few particles and beams (fewer than 1,024 rays
+# per step keeps the ray caster's simple path), few scans and optimiser steps.
+TINY = [
+    "experiment=calibrate_carmen",
+    "progress=false",
+    "experiment.train_datasets=[intel]",
+    "experiment.eval_datasets=[freiburg-101]",
+    "experiment.dev_eval_datasets=[]",
+    "experiment.max_train_scans=30",
+    "experiment.max_eval_scans=20",
+    "experiment.gd_steps=10",
+    "experiment.em_iterations=5",
+    "experiment.beam_num_particles=16",
+    "num_particles=64",
+    "max_beams=20",
+    "chunk_size=20",
+]
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=os.path.abspath(CONFIGS), version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["experiment.train_datasets=[intel,fhw]"], "experiment.train_datasets: 'fhw'"),
+        (["experiment.eval_datasets=[atlantis]"], "experiment.eval_datasets: unknown"),
+        (["experiment.eval_datasets=[intel]"], "experiment.eval_datasets: 'intel'"),
+        (["experiment.eval_datasets=[]"], "experiment.eval_datasets"),
+        (["experiment.dev_eval_datasets=[orebro]"], "experiment.dev_eval_datasets"),
+        (["experiment.gd_steps=0"], "experiment.gd_steps"),
+        (["experiment.max_train_scans=-5"], "experiment.max_train_scans"),
+        (["experiment.beam_max_range=-1"], "experiment.beam_max_range"),
+        (["experiment.start_beam.z_hit=0.5"], "experiment.start_beam"),
+        (["experiment.max_eval_scans=1"], "experiment.max_eval_scans"),
+    ],
+)
+def test_bad_config_raises_one_line(overrides, match):
+    cfg = config("experiment=calibrate_carmen", *overrides)
+    with pytest.raises(runner.ConfigError, match=match) as info:
+        calibrate_carmen.check_config(cfg)
+    assert "\n" not in str(info.value)
+
+
+def test_held_out_logs_never_train(tmp_path):
+    # Through the runner's entry: the error comes before any data is read or fitted.
+    cfg = config("experiment=calibrate_carmen", "experiment.train_datasets=[freiburg-079]")
+    out = runner.Outputs(str(tmp_path))
+    with pytest.raises(runner.ConfigError, match="not a development log"):
+        runner.RUNNERS["calibrate_carmen"](cfg, out)
+    out.discard()
+    assert set(calibrate_carmen.DEVELOPMENT_LOGS).isdisjoint(calibrate_carmen.HELD_OUT_LOGS)
+
+
+def test_default_config_is_valid():
+    settings = calibrate_carmen.check_config(config("experiment=calibrate_carmen"))
+    assert settings["train"] == ["intel", "aces", "csail"]
+    assert settings["eval"] == list(calibrate_carmen.HELD_OUT_LOGS)
+    assert settings["dev_eval"] == settings["train"]
+    assert settings["temperature"] == pytest.approx(0.3)
+    assert settings["start_beam"].max_range == settings["beam_max_range"]
+
+
+def test_subsample_is_even_and_bounded():
+    assert calibrate_carmen._subsample(10, 20).tolist() == list(range(10))
+    pick = calibrate_carmen._subsample(1000, 5)
+    assert pick.tolist() == [0, 250, 500, 749, 999]
+
+
+def test_tiny_end_to_end_run(tmp_path, data_dir):
+    cfg = config(*TINY, f"data_root={data_dir}")
+    out = runner.Outputs(str(tmp_path))
+    result = runner.RUNNERS["calibrate_carmen"](cfg, out)
+    out.write_json("metrics.json", result)
+    out.commit()
+    assert {"metrics.json", "heldout_rmse.png"} <= set(os.listdir(tmp_path))
+    # Strict JSON: no NaN / Infinity literals.
+    metrics = json.loads(
+        open(tmp_path / "metrics.json").read(),
+        parse_constant=lambda c: pytest.fail(f"non-finite {c} in metrics.json"),
+    )
+    for key in (
+        "heldout",
+        "dev",
+        "fitted",
+        "summary",
+        "gd_final_nll",
+        "em_final_nll",
+        "gd_wall_time_s",
+        "em_wall_time_s",
+        "em_iterations",
+        "gd_iterations",
+        "tracking_settings",
+    ):
+        assert key in metrics, key
+    assert list(metrics["heldout"]) == ["freiburg-101"] and metrics["dev"] == {}
+    per_set = metrics["heldout"]["freiburg-101"]
+    assert set(per_set) == set(calibrate_carmen.SETS)
+    for values in per_set.values():
+        assert values["steps"] == 20
+        assert values["position_rmse_m"] >= 0.0 and 0.0 <= values["diverged_fraction"] <= 1.0
+        assert values["wall_time_s"] >= 0.0
+    for name in calibrate_carmen.SETS:
+        assert 0 <= metrics["summary"][name]["heldout_tracked_logs"] <= 1
+    assert metrics["tracking_settings"]["em_beam"]["num_particles"] == 16
+    assert metrics["tracking_settings"]["default"]["num_particles"] == 64
+    for name, params in metrics["fitted"].items():
+        keys = (
+            ("z_hit", "z_short", "z_max", "z_rand") if "z_short" in params else ("z_hit", "z_rand")
+        )
+        weights = np.array([params[k] for k in keys])
+        assert np.all(weights >= 0.0) and abs(weights.sum() - 1.0) < 1e-5, name
+        assert params["temperature"] == pytest.approx(0.3), name
+    assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
+    assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])
