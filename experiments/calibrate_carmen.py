@@ -18,6 +18,14 @@ Three fitted parameter sets, plus the hand-tuned one:
   config's :class:`~jaxloc.sensors.LikelihoodFieldModel` (hit / rand logits and sigma),
   the scan-weighted mean over the training logs (the cached table is never used in the
   loss; tracking uses :func:`experiments.run.prepare_sensor` per map);
+* ``evidence_likelihood_field``: the likelihood field learned *through the particle
+  filter* from odometry and scans alone: Adam on the negative log-evidence
+  :func:`jaxloc.calibration.negative_log_evidence` (stop-gradient resampling) of
+  random windows of ``experiment.filter_fit.window`` consecutive scans of every
+  training log, the filter started around the corrected pose at the window's start;
+* ``e2e_likelihood_field``: the same windows, Adam on the end-to-end tracking error
+  :func:`jaxloc.calibration.tracking_loss` against the corrected poses (soft
+  resampling, ``experiment.filter_fit.soft_alpha``);
 * ``default``: the config sensor as it is.
 
 The tempering factor ``experiment.temperature`` is static and the same for every set
@@ -70,7 +78,14 @@ HELD_OUT_LOGS = (
 )
 """Evaluation logs: reported on, never trained or tuned on."""
 
-SETS = ("default", "em_beam", "gd_beam", "gd_likelihood_field")
+SETS = (
+    "default",
+    "em_beam",
+    "gd_beam",
+    "gd_likelihood_field",
+    "evidence_likelihood_field",
+    "e2e_likelihood_field",
+)
 """The four parameter sets, in report order."""
 
 TRACKED_DIVERGED_FRACTION = 0.05
@@ -140,6 +155,20 @@ def check_config(cfg: DictConfig) -> dict:
         "gd_steps": _positive_int(exp, "gd_steps"),
         "gd_learning_rate": _positive_float(exp, "gd_learning_rate"),
     }
+    if not OmegaConf.is_dict(exp.get("filter_fit")):
+        raise ConfigError("experiment.filter_fit must be a mapping")
+    ff = exp.filter_fit
+    settings["filter_fit"] = {
+        "steps": _positive_int(ff, "steps"),
+        "learning_rate": _positive_float(ff, "learning_rate"),
+        "window": _positive_int(ff, "window"),
+        "num_particles": _positive_int(ff, "num_particles"),
+        "soft_alpha": _positive_float(ff, "soft_alpha"),
+    }
+    if settings["filter_fit"]["soft_alpha"] > 1.0:
+        raise ConfigError(
+            f"experiment.filter_fit.soft_alpha must be in (0, 1], got {ff.soft_alpha}"
+        )
     tol = exp.em_tol
     if isinstance(tol, bool) or not isinstance(tol, int | float) or not float(tol) >= 0.0:
         raise ConfigError(f"experiment.em_tol must be a number >= 0, got {tol!r}")
@@ -356,6 +385,105 @@ def fit_models(cfg: DictConfig, settings: dict, data: dict, lf_start: Likelihood
     return models, record
 
 
+def filter_fit(cfg: DictConfig, settings: dict, lf_start: LikelihoodFieldModel, loss_kind: str):
+    """The likelihood field learned through the particle filter on the training logs.
+
+    Each Adam step draws, per training log, a window of ``window`` consecutive scans
+    at a random offset (``fold_in(key, step)``), starts ``num_particles`` particles
+    around the corrected pose before the window (``filter.init_std``) and scores the
+    filter run: ``loss_kind="evidence"`` is ``-(1/W) log Z_hat`` (stop-gradient
+    resampling; no ground truth beyond the start), ``"tracking"`` the mean squared
+    pose error against the corrected poses (soft resampling). The loss is the mean
+    over logs. Only the mixture logits and ``log_sigma`` train; the temperature stays.
+    """
+    from jaxloc.filters.differentiable import Soft, StopGradient
+
+    ff = settings["filter_fit"]
+    window, num_particles = ff["window"], ff["num_particles"]
+    motion, _ = build_models(cfg)
+    std = jnp.asarray(list(cfg.filter.init_std), jnp.float32)
+    logs, lengths = [], []
+    for name in settings["train"]:
+        run_cfg = _config_for(cfg, name)
+        log, grid = _load_carmen(run_cfg)
+        if log.num_scans < window + 2:
+            raise ConfigError(
+                f"experiment.filter_fit.window={window} is longer than {name} "
+                f"({log.num_scans} scans)"
+            )
+        controls, _, _ = carmen_controls(run_cfg, log, motion)
+        if isinstance(controls, tuple):
+            raise ConfigError("calibrate_carmen: filter_fit needs missing_odometry.enabled=false")
+        scans = laser_observations(log.ranges, log.beam_angles, run_cfg, lf_start)
+        logs.append((controls, scans, jnp.asarray(log.poses, jnp.float32), grid))
+        lengths.append(int(log.num_scans))
+    resampler = StopGradient() if loss_kind == "evidence" else Soft(ff["soft_alpha"])
+
+    def loss(sensor, data, key):
+        total = jnp.float32(0.0)
+        for index, ((controls, scans, poses, grid), length) in enumerate(
+            zip(data, lengths, strict=True)
+        ):
+            log_key = jax.random.fold_in(key, index)
+            start = jax.random.randint(log_key, (), 0, length - window - 1)
+
+            def window_of(x, start=start):
+                return jax.lax.dynamic_slice_in_dim(x[1:], start, window)
+
+            pose0 = jax.lax.dynamic_index_in_dim(poses, start, keepdims=False)
+            noise = jax.random.normal(log_key, (num_particles, 3)) * std[None, :]
+            particles = pose0[None, :] + noise
+            window_controls = window_of(controls)
+            window_scans = jax.tree_util.tree_map(window_of, scans)
+            if loss_kind == "evidence":
+                total = total + calibration.negative_log_evidence(
+                    motion,
+                    sensor,
+                    log_key,
+                    particles,
+                    window_controls,
+                    window_scans,
+                    grid,
+                    resampler,
+                )
+            else:
+                total = total + calibration.tracking_loss(
+                    motion,
+                    sensor,
+                    log_key,
+                    particles,
+                    window_controls,
+                    window_scans,
+                    window_of(poses),
+                    grid,
+                    resampler,
+                )
+        return total / len(lengths)
+
+    result = calibration.fit(
+        calibration.uncached(lf_start),
+        loss,
+        tuple(logs),
+        optax.adam(ff["learning_rate"]),
+        ff["steps"],
+        key=jax.random.key(int(cfg.seed) + 17),
+        trainable=("mixture_logits", "log_sigma"),
+        progress=bool(cfg.progress),
+        description=f"likelihood field through the filter ({loss_kind})",
+    )
+    record = {
+        "loss": loss_kind,
+        "start_loss": float(result.losses[0]),
+        "final_loss": float(result.final_loss),
+        "loss_history": [float(v) for v in result.losses],
+        "wall_time_s": float(result.wall_time_s),
+        "compile_time_s": float(result.compile_time_s),
+        "skipped_steps": int(result.skipped),
+        **ff,
+    }
+    return result.params, record
+
+
 # ------------------------------------------------------------------ evaluation
 
 
@@ -437,7 +565,9 @@ def plot_heldout(heldout: dict, path: str) -> None:
     fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(logs)), 4.5))
     for k, set_name in enumerate(SETS):
         values = [max(heldout[n][set_name]["position_rmse_m"], 1e-3) for n in logs]
-        ax.bar(np.arange(len(logs)) + (k - 1.5) * width, values, width, label=set_name)
+        ax.bar(
+            np.arange(len(logs)) + (k - (len(SETS) - 1) / 2) * width, values, width, label=set_name
+        )
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(logs)))
     ax.set_xticklabels(logs, rotation=30, ha="right")
@@ -476,6 +606,12 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     data = training_data(cfg, settings, lf_start)
     data_time = time.perf_counter() - begin
     models, record = fit_models(cfg, settings, data, lf_start)
+    models["evidence_likelihood_field"], record["evidence_likelihood_field"] = filter_fit(
+        cfg, settings, lf_start, "evidence"
+    )
+    models["e2e_likelihood_field"], record["e2e_likelihood_field"] = filter_fit(
+        cfg, settings, lf_start, "tracking"
+    )
 
     heldout = {name: track_log(cfg, name, models, settings) for name in settings["eval"]}
     dev = {name: track_log(cfg, name, models, settings) for name in settings["dev_eval"]}

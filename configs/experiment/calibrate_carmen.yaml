@@ -51,3 +51,13 @@ experiment:
   # Gradient descent (optax Adam) for both learned models.
   gd_steps: 1500
   gd_learning_rate: 0.02
+  # The likelihood field learned through the particle filter (sets
+  # evidence_likelihood_field: -log Z_hat with stop-gradient resampling, and
+  # e2e_likelihood_field: tracking error with soft resampling), on random windows of
+  # `window` consecutive scans of every training log, `steps` Adam steps.
+  filter_fit:
+    steps: 150
+    learning_rate: 0.02
+    window: 100
+    num_particles: 500
+    soft_alpha: 0.5
