@@ -105,7 +105,7 @@ def transform_points(
     return jnp.stack([x, y], axis=-1)
 
 
-def _safe_atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]:
+def safe_atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]:
     """atan2 with a finite gradient at (0, 0), where it returns 0."""
     degenerate = (jnp.abs(x) + jnp.abs(y)) < 1e-30
     x_safe = jnp.where(degenerate, 1.0, x)
@@ -128,7 +128,7 @@ def circular_mean(
         weights = jnp.ones_like(angles)
     s = jnp.sum(weights * jnp.sin(angles), axis=axis)
     c = jnp.sum(weights * jnp.cos(angles), axis=axis)
-    return _safe_atan2(s, c)
+    return safe_atan2(s, c)
 
 
 def _normalised(weights: Float[Array, "N"] | None, n: int, dtype) -> Float[Array, "N"]:

@@ -134,6 +134,25 @@ def convex_combination(
     return mixed.at[:, dims].set(heading)
 
 
+# Schemes whose ancestors are non-decreasing (see :mod:`jaxloc.filters.resampling`;
+# residual ancestors are not sorted).
+_SORTED_SCHEMES = frozenset({"systematic", "stratified", "multinomial"})
+
+
+def _take_ancestors(values: Array, ancestors: Int32[Array, "M"], indices_sorted: bool) -> Array:
+    """``values[ancestors]`` along the first axis, ``[M, ...]``.
+
+    The same values as plain indexing; the flags only tell XLA what holds: the
+    resampling schemes return indices in ``[0, N)`` (so no clamping is needed) and,
+    for ``indices_sorted``, in non-decreasing order. The reverse-mode rule of the
+    gather is a scatter-add into ``[N, ...]``, which the sorted hint lets XLA's
+    CPU backend emit without the generic (serialised, conflict-handling) path.
+    """
+    return values.at[ancestors].get(
+        indices_are_sorted=indices_sorted, unique_indices=False, mode="promise_in_bounds"
+    )
+
+
 class Plain:
     """Classical resampling: copy ``x_a`` with ``a`` from ``scheme``; uniform weights.
 
@@ -146,11 +165,16 @@ class Plain:
     def __init__(self, scheme="systematic"):
         self.scheme = scheme
         self._index = _index_function(scheme)
+        self._sorted = isinstance(scheme, str) and scheme in _SORTED_SCHEMES
+
+    def _take(self, values, ancestors):
+        """``values[ancestors]``; see :func:`_take_ancestors`."""
+        return _take_ancestors(values, ancestors, self._sorted)
 
     def resample(self, key, particles, log_weights, num_samples):
         ancestors = self._index(key, log_weights, num_samples).astype(jnp.int32)
         uniform = jnp.full((num_samples,), -jnp.log(num_samples), log_weights.dtype)
-        return Resampled(particles[ancestors], uniform, ancestors)
+        return Resampled(self._take(particles, ancestors), uniform, ancestors)
 
     def __repr__(self):
         return f"{type(self).__name__}(scheme={self.scheme!r})"
@@ -163,7 +187,7 @@ class StopGradient(Plain):
 
     def resample(self, key, particles, log_weights, num_samples):
         out = super().resample(key, particles, log_weights, num_samples)
-        chosen = log_weights[out.ancestors]
+        chosen = self._take(log_weights, out.ancestors)
         return out._replace(log_weights=out.log_weights + (chosen - lax.stop_gradient(chosen)))
 
 

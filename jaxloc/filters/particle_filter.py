@@ -34,7 +34,7 @@ from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
 
 from jaxloc.filters import differentiable
 from jaxloc.filters import resampling as resampling_lib
-from jaxloc.filters.estimates import weighted_covariance, weighted_mean
+from jaxloc.filters.estimates import weighted_covariance, weighted_mean, weighted_pose_moments
 from jaxloc.filters.kld import KLDSampling
 from jaxloc.filters.recovery import AugmentedMCL, RecoveryState
 
@@ -88,6 +88,7 @@ class ParticleFilter(NamedTuple):
 
 
 def _pose_estimator(particles, log_weights):
+    """The default SE(2) estimate: :func:`weighted_mean` and :func:`weighted_covariance`."""
     return weighted_mean(particles, log_weights), weighted_covariance(particles, log_weights)
 
 
@@ -128,6 +129,7 @@ def particle_filter(
     resampler = differentiable.as_resampler(resampler)
     if not 0.0 < float(ess_threshold) <= 1.0:
         raise ValueError(f"ess_threshold must be in (0, 1], got {ess_threshold}")
+    default_estimator = estimator is None
     estimator = estimator or _pose_estimator
 
     def init(
@@ -170,8 +172,15 @@ def particle_filter(
 
         live = jnp.isfinite(log_weights)
         num_live = jnp.sum(live).astype(jnp.int32)
-        ess = resampling_lib.effective_sample_size(log_weights)
-        mean, covariance = estimator(particles, log_weights)
+        # The log-weights are normalised here (logsumexp = 0), so the weights are a plain
+        # exp (no second max/logsumexp pass), ESS = 1 / sum w^2 (the value of
+        # effective_sample_size up to rounding) and the default estimate reuses them.
+        weights = jnp.exp(log_weights)
+        ess = 1.0 / jnp.sum(weights * weights)
+        if default_estimator:
+            mean, covariance = weighted_pose_moments(particles, weights)
+        else:
+            mean, covariance = estimator(particles, log_weights)
 
         recovery_state = state.recovery
         if recovery is not None:

@@ -59,6 +59,11 @@ def _noise_magnitude(rot: Float[Array, "..."]) -> Float[Array, "..."]:
     return jnp.minimum(jnp.abs(rot), jnp.abs(geometry.wrap_angle(rot - jnp.pi)))
 
 
+def _flat_normal(key: PRNGKeyArray, rows: int, columns: int, dtype) -> Float[Array, "R C"]:
+    """``jax.random.normal(key, (rows, columns))``, bit for bit, drawn as ``[rows * columns]``."""
+    return jax.random.normal(key, (rows * columns,), dtype=dtype).reshape(rows, columns)
+
+
 def softplus_inverse(x: Float[Array, "..."]) -> Float[Array, "..."]:
     """The unconstrained value whose softplus is ``x > 0``."""
     return x + jnp.log(-jnp.expm1(-x))
@@ -127,7 +132,10 @@ class OdometryMotionModel:
         """Draw ``x' ~ p(x' | x, u)`` for every particle (table 5.6)."""
         rot1, trans, rot2 = decompose_odometry(control, self.min_translation)
         s_rot1, s_trans, s_rot2 = self.noise_std(rot1, trans, rot2)
-        noise = jax.random.normal(key, (poses.shape[0], 3), dtype=poses.dtype)
+        # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the
+        # flat element index either way), about 2x faster on the CPU, where a trailing
+        # axis of 3 keeps XLA from vectorising the rolled Threefry loop.
+        noise = _flat_normal(key, poses.shape[0], 3, poses.dtype)
         rot1_hat = rot1 + s_rot1 * noise[:, 0]
         trans_hat = trans + s_trans * noise[:, 1]
         rot2_hat = rot2 + s_rot2 * noise[:, 2]
