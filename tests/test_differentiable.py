@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from experiments.gradient_bias import evidence_gradients
 from jaxloc.filters import differentiable, particle_filter, run
 
 N = 16
@@ -279,57 +280,12 @@ def test_as_resampler_names_and_errors():
 # ------------------------------------------------------------------ against the Kalman filter
 
 
-def _linear_gaussian_problem():
-    from jaxloc.motion.linear import LinearGaussianMotionModel
-    from jaxloc.sensors.linear import LinearGaussianSensor
-
-    motion = LinearGaussianMotionModel.create(jnp.array([[0.9]]), noise_std=0.5)
-    sensor = LinearGaussianSensor.create(jnp.array([[1.0]]), noise_std=0.7)
-    rng = np.random.default_rng(0)
-    x, zs = 0.0, []
-    for _ in range(10):
-        x = 0.9 * x + 0.5 * rng.normal()
-        zs.append([x + 0.7 * rng.normal()])
-    return motion, sensor, jnp.asarray(zs, jnp.float32)
-
-
-def _moments(particles, log_weights):
-    w = jnp.exp(log_weights)
-    mean = w @ particles
-    centred = particles - mean[None, :]
-    return mean, (centred * w[:, None]).T @ centred
-
-
-def _evidence_gradients(resampler, num_particles, num_seeds):
-    """Per-seed d log Z_hat / d log(process std), and the exact Kalman value."""
-    from jaxloc.filters import kalman_filter_from_models
-
-    motion, sensor, observations = _linear_gaussian_problem()
-    controls = jnp.zeros((observations.shape[0], 1))
-
-    def log_evidence(log_std, key):
-        model = motion.replace(log_noise_std=log_std)
-        pf = particle_filter(model, sensor, resampler, ess_threshold=1.0, estimator=_moments)
-        particles = jax.random.normal(jax.random.fold_in(key, 1), (num_particles, 1))
-        final, _, _ = run(pf, key, pf.init(key, particles), controls, observations)
-        return final.log_evidence
-
-    keys = jax.random.split(jax.random.key(42), num_seeds)
-    grads = jax.jit(jax.vmap(jax.grad(log_evidence), in_axes=(None, 0)))(motion.log_noise_std, keys)
-    exact = jax.grad(
-        lambda s: kalman_filter_from_models(
-            motion.replace(log_noise_std=s), sensor, jnp.zeros(1), jnp.eye(1), observations
-        )[2]
-    )(motion.log_noise_std)
-    return np.asarray(grads)[:, 0].astype(np.float64), float(exact[0])
-
-
 def test_stop_gradient_matches_the_kalman_gradient_in_mean():
-    grads, exact = _evidence_gradients(differentiable.StopGradient(), 256, 400)
+    grads, exact = evidence_gradients(differentiable.StopGradient(), 256, 400)
     standard_error = grads.std(ddof=1) / np.sqrt(len(grads))
     assert abs(grads.mean() - exact) < 3 * standard_error, (grads.mean(), exact, standard_error)
     # The plain resampler drops the score term: biased, and visibly so here.
-    plain, _ = _evidence_gradients(differentiable.Plain(), 256, 400)
+    plain, _ = evidence_gradients(differentiable.Plain(), 256, 400)
     plain_se = plain.std(ddof=1) / np.sqrt(len(plain))
     assert abs(plain.mean() - exact) > 3 * plain_se, (plain.mean(), exact, plain_se)
 
@@ -340,7 +296,7 @@ def test_stop_gradient_matches_the_kalman_gradient_in_mean():
     ids=["soft", "gumbel"],
 )
 def test_relaxed_resampler_gradient_bias_is_reported(resampler, capsys):
-    grads, exact = _evidence_gradients(resampler, 128, 100)
+    grads, exact = evidence_gradients(resampler, 128, 100)
     assert np.all(np.isfinite(grads))
     standard_error = grads.std(ddof=1) / np.sqrt(len(grads))
     with capsys.disabled():

@@ -8,7 +8,12 @@ from jaxloc.filters.differentiable import (
     StopGradient,
     as_resampler,
 )
-from jaxloc.filters.estimates import heaviest_cluster_mean, weighted_covariance, weighted_mean
+from jaxloc.filters.estimates import (
+    heaviest_cluster_mean,
+    weighted_covariance,
+    weighted_mean,
+    weighted_pose_moments,
+)
 from jaxloc.filters.kalman import kalman_filter, kalman_filter_from_models
 from jaxloc.filters.kld import KLDSampling, kld_sample_size
 from jaxloc.filters.particle_filter import (
@@ -48,4 +53,5 @@ __all__ = [
     "run_chunked",
     "weighted_covariance",
     "weighted_mean",
+    "weighted_pose_moments",
 ]
