@@ -1296,8 +1296,7 @@ def main(argv=None) -> dict:
     print(format_breakdown(breakdown))
     print()
     print(format_calibration(calibration_results))
-    print()
-    print(bench_dpf.format_dpf_table(dpf))
+    # (run_dpf_benchmarks printed its own table already.)
     payload = {
         "mode": "quick" if args.quick else "full",
         "sizes": dataclasses.asdict(sizes),

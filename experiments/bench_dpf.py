@@ -637,7 +637,8 @@ def bench_ot(problem: Problem, sizes: DPFSizes, say) -> dict:
         "compile_s": compile_s,
         "times_s": times,
         "finite": finite,
-        "met": seconds < TARGETS["ot_resampling"][1],
+        # The target is stated at N = 1,000, B = 16; smaller (quick) sizes cannot meet it.
+        "met": seconds < TARGETS["ot_resampling"][1] if (num, batch) == (1000, 16) else None,
     }
     say(f"  ot_resampling N={num} B={batch}: {seconds * 1e3:.2f} ms")
     return result
@@ -779,7 +780,7 @@ def format_dpf_table(results: dict) -> str:
         lines.append(
             f"OT resampling ({ot['resampler']}), N={ot['particles']}, B={ot['batch']}: "
             f"{ot['ms_per_resampling']:.2f} ms (target < 100 ms: "
-            f"{'met' if ot['met'] else 'not met'})"
+            f"{ {True: 'met', False: 'not met', None: 'n/a at this size'}[ot['met']] })"
         )
     else:
         lines.append(f"OT resampling: {ot.get('skipped') or ot.get('failed')}")
