@@ -154,6 +154,8 @@ def check_config(cfg: DictConfig) -> dict:
         "em_iterations": _positive_int(exp, "em_iterations"),
         "gd_steps": _positive_int(exp, "gd_steps"),
         "gd_learning_rate": _positive_float(exp, "gd_learning_rate"),
+        "eval_seeds": _positive_int(exp, "eval_seeds"),
+        "beam_eval_seeds": _positive_int(exp, "beam_eval_seeds"),
     }
     if not OmegaConf.is_dict(exp.get("filter_fit")):
         raise ConfigError("experiment.filter_fit must be a mapping")
@@ -504,27 +506,49 @@ def track_log(cfg: DictConfig, name: str, models: dict, settings: dict) -> dict:
         sensor = prepare_sensor(model, grid)
         pf = build_filter(run_cfg, motion, sensor)
         num_particles = settings["beam_num_particles"] if is_beam else int(cfg.num_particles)
-        tracked = run_tracking(
-            OmegaConf.merge(run_cfg, {"snapshot_every": 0}),
-            pf,
-            jax.random.key(cfg.seed),
-            reference[0],
-            controls,
-            scans,
-            grid,
-            num_particles,
-            f"{name} {set_name}",
-        )
-        summary = summarise(tracked.infos.mean, reference)
-        summary.update(
+        num_seeds = settings["beam_eval_seeds"] if is_beam else settings["eval_seeds"]
+        runs = []
+        for seed in range(num_seeds):
+            tracked = run_tracking(
+                OmegaConf.merge(run_cfg, {"snapshot_every": 0}),
+                pf,
+                jax.random.key(int(cfg.seed) + seed),
+                reference[0],
+                controls,
+                scans,
+                grid,
+                num_particles,
+                f"{name} {set_name} seed {seed}",
+            )
+            summary = summarise(tracked.infos.mean, reference)
+            summary.update(
+                wall_time_s=float(tracked.wall_time_s),
+                compile_time_s=float(tracked.compile_time_s),
+                degenerate_steps=int(np.sum(tracked.infos.degenerate)),
+            )
+            runs.append(summary)
+        # Over seeds: the median RMSE (one lost seed does not swamp it), the mean
+        # diverged fraction (it does count), and every seed's values.
+        result = {
+            key: float(np.mean([r[key] for r in runs]))
+            for key in runs[0]
+            if key not in ("position_rmse_m", "wall_time_s", "compile_time_s")
+        }
+        result.update(
+            position_rmse_m=float(np.median([r["position_rmse_m"] for r in runs])),
+            position_rmse_m_per_seed=[r["position_rmse_m"] for r in runs],
+            diverged_fraction_per_seed=[r["diverged_fraction"] for r in runs],
+            tracked_seeds=int(
+                sum(r["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for r in runs)
+            ),
+            seeds=num_seeds,
             steps=int(steps),
             num_particles=int(num_particles),
-            wall_time_s=float(tracked.wall_time_s),
-            compile_time_s=float(tracked.compile_time_s),
-            ms_per_step=1e3 * float(tracked.wall_time_s) / steps,
-            degenerate_steps=int(np.sum(tracked.infos.degenerate)),
+            wall_time_s=float(sum(r["wall_time_s"] for r in runs)),
+            compile_time_s=float(sum(r["compile_time_s"] for r in runs)),
+            ms_per_step=1e3 * float(np.mean([r["wall_time_s"] for r in runs])) / steps,
         )
-        results[set_name] = summary
+        results[set_name] = result
     return results
 
 
@@ -543,8 +567,12 @@ def summary_counts(heldout: dict) -> dict:
             [heldout[n][set_name]["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for n in logs]
         )
         common = np.array([heldout[n][set_name]["position_rmse_m"] for n in tracked_by_all])
+        runs_tracked = sum(heldout[n][set_name]["tracked_seeds"] for n in logs)
+        runs_total = sum(heldout[n][set_name]["seeds"] for n in logs)
         counts[set_name] = {
             "heldout_logs": len(logs),
+            "heldout_tracked_runs": int(runs_tracked),
+            "heldout_runs": int(runs_total),
             "heldout_tracked_logs": int(tracked.sum()),
             "heldout_mean_rmse_tracked_m": float(rmse[tracked].mean()) if tracked.any() else None,
             "heldout_median_rmse_m": float(np.median(rmse)),

@@ -26,6 +26,7 @@ TINY = [
     "experiment.em_iterations=5",
     "experiment.beam_num_particles=16",
     "experiment.filter_fit.steps=2",
+    "experiment.eval_seeds=2",
     "experiment.filter_fit.window=10",
     "experiment.filter_fit.num_particles=16",
     "num_particles=64",

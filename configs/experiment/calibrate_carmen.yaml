@@ -18,6 +18,12 @@ experiment:
      infinite-corridor, freiburg-campus]
   # Development logs also tracked for reference (training data; [] to skip).
   dev_eval_datasets: ${experiment.train_datasets}
+  # Every log is tracked with this many seeds per likelihood-field set (seed,
+  # seed + 1, ...) and beam_eval_seeds per beam set (those cost ~10x more per step):
+  # metrics report the median RMSE over seeds, the mean diverged fraction and every
+  # seed's values (single runs on the hard logs swing by metres).
+  eval_seeds: 3
+  beam_eval_seeds: 1
   # Track only the first this many scans of every evaluated log (null: all; for tests).
   max_eval_scans: null
   # Tempering factor 1/k for correlated beams, for every parameter set. Static, not
