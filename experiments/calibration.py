@@ -288,7 +288,7 @@ def calibrate_beam_experiment(cfg: DictConfig, out: Outputs) -> dict:
     true_beam, start = _beam(exp.true_beam, "true_beam"), _beam(exp.start_beam, "start_beam")
     if true_beam.max_range != start.max_range:
         raise ConfigError("experiment.start_beam.max_range must equal true_beam.max_range")
-    for name in ("gd.steps", "em.iterations", "tracking_particles", "num_beams"):
+    for name in ("gd.steps", "em.iterations", "tracking_particles", "tracking_seeds", "num_beams"):
         _positive_int(OmegaConf.select(exp, name), name)
     for part in ("motion_fit", "end_to_end"):
         if exp[part].enabled:
