@@ -37,7 +37,11 @@ __all__ = ["measurement_nll", "negative_log_evidence", "tracking_loss", "uncache
 
 def uncached(sensor: Any) -> Any:
     """The sensor without a precomputed lookup table (its parameters then reach the
-    likelihood directly, so gradients flow to them)."""
+    likelihood directly, so gradients flow to them); wrappers such as
+    :class:`~jaxloc.sensors.Tempered` are unwrapped and rewrapped."""
+    inner = getattr(sensor, "sensor", None)
+    if inner is not None and hasattr(sensor, "replace"):
+        return sensor.replace(sensor=uncached(inner))
     if getattr(sensor, "table", None) is not None:
         return sensor.replace(table=None)
     return sensor

@@ -5,6 +5,7 @@ from jaxloc.sensors.landmarks import LandmarkRangeModel, LandmarkRanges
 from jaxloc.sensors.laser import LaserScan, select_beams, valid_beams
 from jaxloc.sensors.likelihood_field import LikelihoodFieldModel, beam_endpoints
 from jaxloc.sensors.linear import LinearGaussianSensor
+from jaxloc.sensors.tempered import Tempered
 
 __all__ = [
     "BeamModel",
@@ -13,6 +14,7 @@ __all__ = [
     "LaserScan",
     "LikelihoodFieldModel",
     "LinearGaussianSensor",
+    "Tempered",
     "beam_endpoints",
     "select_beams",
     "valid_beams",

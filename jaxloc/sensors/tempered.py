@@ -1,0 +1,68 @@
+"""A learnable tempering factor around any sensor model.
+
+Laser beams of one scan are not independent, so their summed log-likelihood is
+tempered, ``tau * sum_b log p(z_b)`` with ``tau ~ 1/k`` (Prob. Rob. section 6.3).
+In :class:`~jaxloc.sensors.BeamModel` and :class:`~jaxloc.sensors.LikelihoodFieldModel`
+``temperature`` is static configuration, because no per-beam likelihood can
+identify it. A filter-level loss can (the log-evidence or the tracking error depend
+on how sharply the particles are weighted), so this wrapper makes it a parameter:
+
+    log p_tau(z | x) = exp(log_tau) * log p_1(z | x)
+
+with the wrapped sensor's own temperature set to 1. ``log_tau`` is stored
+unconstrained (DESIGN.md convention 7), so optax can step it freely.
+
+Example:
+    >>> sensor = Tempered.create(LikelihoodFieldModel.create(temperature=0.3))
+    >>> sensor.log_likelihood(scan, particles, grid)          # = the 0.3-tempered model
+    >>> calibration.fit(sensor, loss, data, optax.adam(0.02), 100)   # learns log_tau too
+    >>> learned.to_sensor()      # back to a plain model with a static temperature
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax.numpy as jnp
+from flax import struct
+from jaxtyping import Array, Float
+
+from jaxloc.sensors._common import check_positive
+
+__all__ = ["Tempered"]
+
+
+@struct.dataclass
+class Tempered:
+    """``exp(log_temperature) * sensor.log_likelihood(...)``; build with :meth:`create`."""
+
+    sensor: Any
+    log_temperature: Float[Array, ""]
+
+    @classmethod
+    def create(cls, sensor: Any, temperature: float | None = None) -> Tempered:
+        """Wrap ``sensor`` (any model with a static ``temperature`` field); the
+        tempering starts at ``temperature`` (default: the sensor's own)."""
+        if not hasattr(sensor, "temperature") or not hasattr(sensor, "replace"):
+            raise ValueError(
+                f"Tempered: expected a sensor model with a temperature field, got "
+                f"{type(sensor).__name__}"
+            )
+        value = sensor.temperature if temperature is None else temperature
+        value = check_positive("Tempered temperature", value)
+        inner = sensor.replace(temperature=1.0)
+        return cls(inner, jnp.asarray(math.log(value), jnp.float32))
+
+    @property
+    def temperature(self) -> Float[Array, ""]:
+        return jnp.exp(self.log_temperature)
+
+    def log_likelihood(self, observation: Any, poses: Float[Array, "N D"], world: Any = None):
+        """``temperature * log p_1(z | x_i)``, ``[N]``."""
+        return self.temperature * self.sensor.log_likelihood(observation, poses, world)
+
+    def to_sensor(self) -> Any:
+        """The wrapped model with its static ``temperature`` set to the learned value
+        (call outside ``jit``; e.g. before caching a likelihood-field table)."""
+        return self.sensor.replace(temperature=float(self.temperature))
