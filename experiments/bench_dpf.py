@@ -462,40 +462,8 @@ def np_filter_run(model, particles, controls, observations, world, rng):
 # ============================================================================ timing
 
 
-def _block(value):
-    return jax.block_until_ready(value)
-
-
-def _timed(fn) -> float:
-    start = time.perf_counter()
-    _block(fn())
-    return time.perf_counter() - start
-
-
-def paired_times(jax_fn, numpy_fn, repetitions: int, warmup: int):
-    """Medians of ``jax_fn`` and ``numpy_fn``, alternated (same background load)."""
-    for _ in range(warmup):
-        _block(jax_fn())
-        numpy_fn()
-    jax_times, numpy_times = [], []
-    for _ in range(repetitions):
-        jax_times.append(_timed(jax_fn))
-        numpy_times.append(_timed(numpy_fn))
-    return float(np.median(jax_times)), jax_times, float(np.median(numpy_times)), numpy_times
-
-
-def median_time(fn, repetitions: int, warmup: int):
-    for _ in range(warmup):
-        _block(fn())
-    times = [_timed(fn) for _ in range(repetitions)]
-    return float(np.median(times)), times
-
-
-def compile_jit(fn: Callable, *args):
-    start = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    return compiled, time.perf_counter() - start
-
+# Shared with experiments/bench.py (which imports this module lazily, inside main).
+from experiments.bench import compile_jit, median_time, paired_times  # noqa: E402
 
 # ============================================================================ benchmarks
 

@@ -53,6 +53,7 @@ from experiments.run import (
     build_models,
     carmen_controls,
     laser_observations,
+    positive_int,
     prepare_sensor,
     run_tracking,
     summarise,
@@ -96,10 +97,7 @@ TRACKED_DIVERGED_FRACTION = 0.05
 
 
 def _positive_int(exp: DictConfig, key: str) -> int:
-    value = exp[key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(f"experiment.{key} must be a positive integer, got {value!r}")
-    return value
+    return positive_int(exp[key], f"experiment.{key}")
 
 
 def _positive_float(exp: DictConfig, key: str) -> float:
@@ -583,29 +581,6 @@ def summary_counts(heldout: dict) -> dict:
     return counts
 
 
-def plot_heldout(heldout: dict, path: str) -> None:
-    """Grouped bar chart of held-out position RMSE per log and set (log scale)."""
-    from jaxloc import plotting
-
-    plt = plotting.plt
-    logs = list(heldout)
-    width = 0.8 / len(SETS)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(logs)), 4.5))
-    for k, set_name in enumerate(SETS):
-        values = [max(heldout[n][set_name]["position_rmse_m"], 1e-3) for n in logs]
-        ax.bar(
-            np.arange(len(logs)) + (k - (len(SETS) - 1) / 2) * width, values, width, label=set_name
-        )
-    ax.set_yscale("log")
-    ax.set_xticks(np.arange(len(logs)))
-    ax.set_xticklabels(logs, rotation=30, ha="right")
-    ax.set_ylabel("position RMSE (m, log scale)")
-    ax.set_title("held-out CARMEN logs: pose tracking RMSE per parameter set")
-    ax.axhline(0.5, color="grey", linewidth=0.8, linestyle="--")
-    ax.legend(fontsize=8)
-    plotting.save_figure(fig, path)
-
-
 def _finite(value):
     """NaN / inf floats become ``None`` (strict JSON), recursively."""
     if isinstance(value, dict):
@@ -684,5 +659,7 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
         **record,
     }
     result = _finite(result)
-    plot_heldout(heldout, out.path("heldout_rmse.png"))
+    from jaxloc import plotting
+
+    plotting.plot_heldout_rmse(heldout, SETS, out.path("heldout_rmse.png"))
     return result

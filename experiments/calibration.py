@@ -28,6 +28,7 @@ from experiments.run import (
     ConfigError,
     Outputs,
     laser_observations,
+    positive_int,
     summarise,
     tracking_particles,
 )
@@ -47,9 +48,7 @@ def _beam(node, what: str) -> BeamModel:
 
 
 def _positive_int(value, what: str) -> int:
-    if not isinstance(value, int) or value < 1:
-        raise ConfigError(f"experiment.{what} must be a positive integer, got {value!r}")
-    return value
+    return positive_int(value, f"experiment.{what}")
 
 
 def _readable(model: BeamModel) -> dict:
@@ -376,7 +375,12 @@ def calibrate_beam_experiment(cfg: DictConfig, out: Outputs) -> dict:
             cfg, grid, truth, increments, ranges, beam_angles, key_e2e
         )
 
-    plot_curves(out.path("calibration.png"), gd.losses, np.asarray(em.nll_history), em_nll, result)
+    plotting.plot_calibration_curves(
+        out.path("calibration.png"),
+        gd.losses,
+        np.asarray(em.nll_history),
+        result["true_params_nll"],
+    )
     plotting.plot_trajectories(
         grid,
         out.path("tracking.png"),
@@ -388,31 +392,3 @@ def calibrate_beam_experiment(cfg: DictConfig, out: Outputs) -> dict:
         ),
     )
     return result
-
-
-def plot_curves(path, gd_losses, em_history, em_nll, result) -> None:
-    """NLL per beam against iteration for gradient descent and EM (log-scaled gap)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    em_history = em_history[np.isfinite(em_history)]
-    best = min(float(np.min(gd_losses)), float(np.min(em_history)), result["true_params_nll"])
-    fig, axis = plt.subplots(figsize=(6, 4))
-    axis.semilogy(
-        np.arange(1, len(gd_losses) + 1), gd_losses - best + 1e-6, label="gradient descent (Adam)"
-    )
-    axis.semilogy(
-        np.arange(1, len(em_history) + 1), em_history - best + 1e-6, label="EM (table 6.2)"
-    )
-    axis.axhline(
-        result["true_params_nll"] - best + 1e-6, color="k", ls=":", label="true parameters"
-    )
-    axis.set_xlabel("iteration")
-    axis.set_ylabel("NLL per beam - best (nats)")
-    axis.set_title("beam-model intrinsics at known poses")
-    axis.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -52,6 +52,7 @@ from experiments.run import (
     Outputs,
     build_filter,
     build_models,
+    positive_int,
     prepare_sensor,
 )
 from jaxloc import io, maps, metrics, sharding, sim  # noqa: E402
@@ -118,12 +119,6 @@ class MonteCarloResult(NamedTuple):
     sharded_devices: int  # devices holding the sharded batch
 
 
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def loop_trajectories(waypoints, laps: int, speed: float, dt: float):
     """The waypoint tour driven ``laps`` times, forwards and backwards.
 
@@ -148,7 +143,7 @@ def build_world(cfg: DictConfig):
     times for ``experiment.steps`` from any start: ``(grid, trajectories [2, S, 3],
     steps_per_lap)`` (see :func:`loop_trajectories`)."""
     exp = cfg.experiment
-    num_steps = _positive_int(exp.get("steps"), "experiment.steps")
+    num_steps = positive_int(exp.get("steps"), "experiment.steps")
     speed, dt = float(exp.speed), float(exp.dt)
     if not (speed > 0 and dt > 0):
         raise ConfigError(f"experiment.speed and experiment.dt must be positive, got {speed}, {dt}")
@@ -231,9 +226,9 @@ def run_batch(cfg: DictConfig, grid, trajectories, steps_per_lap: int) -> MonteC
     from tqdm.auto import tqdm
 
     exp = cfg.experiment
-    runs = _positive_int(cfg.get("runs"), "runs")
-    num_steps = _positive_int(exp.get("steps"), "experiment.steps")
-    num_beams = _positive_int(exp.get("num_beams"), "experiment.num_beams")
+    runs = positive_int(cfg.get("runs"), "runs")
+    num_steps = positive_int(exp.get("steps"), "experiment.steps")
+    num_beams = positive_int(exp.get("num_beams"), "experiment.num_beams")
     num_particles = int(cfg.num_particles)
     chunk_size = min(int(cfg.chunk_size), num_steps)
     if num_steps > trajectories.shape[1] - steps_per_lap:
@@ -350,64 +345,18 @@ def convergence(result: MonteCarloResult, position_m: float, heading_deg: float)
     return np.asarray(steps), np.asarray(final_position), np.asarray(final_heading)
 
 
-# ------------------------------------------------------------------ plots
-
-
-def plot_convergence_histogram(steps, num_steps: int, path: str, title: str = "") -> None:
-    """Histogram of the steps to converge of the successful runs (``steps >= 0``)."""
-    import matplotlib.pyplot as plt
-
-    from jaxloc import plotting
-
-    steps = np.asarray(steps)
-    done = steps[steps >= 0]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    bins = np.linspace(0, num_steps, min(num_steps, 50) + 1)
-    ax.hist(done, bins=bins, color="tab:blue", edgecolor="white")
-    if done.size:
-        ax.axvline(np.median(done), color="k", ls="--", lw=1, label=f"median {np.median(done):g}")
-        ax.legend()
-    ax.set_xlabel("steps to converge (successful runs)")
-    ax.set_ylabel("runs")
-    ax.set_xlim(0, num_steps)
-    ax.set_title(title or f"{done.size} of {steps.size} runs converged")
-    plotting.save_figure(fig, path)
-
-
-def plot_error_cdf(final_errors, path: str, threshold: float, title: str = "") -> None:
-    """Empirical CDF of the final position error over the runs (log x axis)."""
-    import matplotlib.pyplot as plt
-
-    from jaxloc import plotting
-
-    errors = np.sort(np.asarray(final_errors, np.float64))
-    fraction = np.arange(1, errors.size + 1) / max(errors.size, 1)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.step(np.maximum(errors, 1e-3), fraction, where="post", color="tab:red")
-    ax.axvline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} m")
-    ax.set_xscale("log")
-    ax.set_ylim(0, 1.02)
-    ax.set_xlabel("final position error [m]")
-    ax.set_ylabel("fraction of runs")
-    ax.set_title(title)
-    ax.legend(loc="lower right")
-    ax.grid(True, which="both", alpha=0.3)
-    plotting.save_figure(fig, path)
-
-
-# ------------------------------------------------------------------ the experiment
-
-
 def montecarlo_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    from jaxloc import plotting
+
     exp = cfg.experiment
-    runs = _positive_int(cfg.get("runs"), "runs")
+    runs = positive_int(cfg.get("runs"), "runs")
     position_m = float(exp.success.position_m)
     heading_deg = float(exp.success.heading_deg)
     if not (position_m > 0 and heading_deg > 0):
         raise ConfigError(
             f"experiment.success tolerances must be positive, got {position_m} m, {heading_deg} deg"
         )
-    num_steps = _positive_int(exp.get("steps"), "experiment.steps")
+    num_steps = positive_int(exp.get("steps"), "experiment.steps")
 
     dt = float(exp.dt)
     grid, trajectories, steps_per_lap = build_world(cfg)
@@ -468,13 +417,13 @@ def montecarlo_experiment(cfg: DictConfig, out: Outputs) -> dict:
     times = np.arange(num_steps) * dt
     io.write_tum(out.path("trajectory_estimate.tum"), times, result.estimates[0])
     io.write_tum(out.path("trajectory_truth.tum"), times, result.truth[0])
-    plot_convergence_histogram(
+    plotting.plot_convergence_histogram(
         steps,
         num_steps,
         out.path("convergence_hist.png"),
         f"steps to converge: {num_success}/{runs} runs succeeded (CI95 {low:.3f}-{high:.3f})",
     )
-    plot_error_cdf(
+    plotting.plot_error_cdf(
         final_position,
         out.path("final_error_cdf.png"),
         position_m,

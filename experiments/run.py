@@ -56,12 +56,17 @@ def _instantiate(node: DictConfig, what: str):
         raise ConfigError(f"{what}: {cause}") from None
 
 
+def positive_int(value, name: str) -> int:
+    """``value`` if it is an integer >= 1 (not a bool), else a one-line ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
 def check_top_level(cfg: DictConfig) -> None:
     """Validate the top-level overrides (the contract): seed, num_particles, max_beams."""
     for key in ("num_particles", "max_beams", "chunk_size"):
-        value = cfg[key]
-        if not isinstance(value, int) or value < 1:
-            raise ConfigError(f"{key} must be a positive integer, got {value!r}")
+        positive_int(cfg[key], key)
     if not isinstance(cfg.snapshot_every, int) or cfg.snapshot_every < 0:
         raise ConfigError(f"snapshot_every must be an integer >= 0, got {cfg.snapshot_every!r}")
     if not isinstance(cfg.seed, int):

@@ -83,3 +83,79 @@ def plot_errors(position_errors, heading_errors_deg, path, title=""):
     axes[1].set_xlabel("step")
     axes[0].set_title(title)
     save_figure(fig, path)
+
+
+def plot_convergence_histogram(steps, num_steps: int, path: str, title: str = "") -> None:
+    """Histogram of the steps to converge of the successful runs (``steps >= 0``)."""
+    steps = np.asarray(steps)
+    done = steps[steps >= 0]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    bins = np.linspace(0, num_steps, min(num_steps, 50) + 1)
+    ax.hist(done, bins=bins, color="tab:blue", edgecolor="white")
+    if done.size:
+        ax.axvline(np.median(done), color="k", ls="--", lw=1, label=f"median {np.median(done):g}")
+        ax.legend()
+    ax.set_xlabel("steps to converge (successful runs)")
+    ax.set_ylabel("runs")
+    ax.set_xlim(0, num_steps)
+    ax.set_title(title or f"{done.size} of {steps.size} runs converged")
+    save_figure(fig, path)
+
+
+def plot_error_cdf(final_errors, path: str, threshold: float, title: str = "") -> None:
+    """Empirical CDF of the final position error over the runs (log x axis)."""
+    errors = np.sort(np.asarray(final_errors, np.float64))
+    fraction = np.arange(1, errors.size + 1) / max(errors.size, 1)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.step(np.maximum(errors, 1e-3), fraction, where="post", color="tab:red")
+    ax.axvline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} m")
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("final position error [m]")
+    ax.set_ylabel("fraction of runs")
+    ax.set_title(title)
+    ax.legend(loc="lower right")
+    ax.grid(True, which="both", alpha=0.3)
+    save_figure(fig, path)
+
+
+# ------------------------------------------------------------------ the experiment
+
+
+def plot_calibration_curves(path, gd_losses, em_history, true_nll) -> None:
+    """NLL per beam against iteration for gradient descent and EM (log-scaled gap)."""
+    em_history = em_history[np.isfinite(em_history)]
+    best = min(float(np.min(gd_losses)), float(np.min(em_history)), true_nll)
+    fig, axis = plt.subplots(figsize=(6, 4))
+    axis.semilogy(
+        np.arange(1, len(gd_losses) + 1), gd_losses - best + 1e-6, label="gradient descent (Adam)"
+    )
+    axis.semilogy(
+        np.arange(1, len(em_history) + 1), em_history - best + 1e-6, label="EM (table 6.2)"
+    )
+    axis.axhline(true_nll - best + 1e-6, color="k", ls=":", label="true parameters")
+    axis.set_xlabel("iteration")
+    axis.set_ylabel("NLL per beam - best (nats)")
+    axis.set_title("beam-model intrinsics at known poses")
+    axis.legend()
+    save_figure(fig, path)
+
+
+def plot_heldout_rmse(heldout: dict, sets, path: str) -> None:
+    """Grouped bar chart of held-out position RMSE per log and set (log scale)."""
+    logs = list(heldout)
+    width = 0.8 / len(sets)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(logs)), 4.5))
+    for k, set_name in enumerate(sets):
+        values = [max(heldout[n][set_name]["position_rmse_m"], 1e-3) for n in logs]
+        ax.bar(
+            np.arange(len(logs)) + (k - (len(sets) - 1) / 2) * width, values, width, label=set_name
+        )
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(logs)))
+    ax.set_xticklabels(logs, rotation=30, ha="right")
+    ax.set_ylabel("position RMSE (m, log scale)")
+    ax.set_title("held-out CARMEN logs: pose tracking RMSE per parameter set")
+    ax.axhline(0.5, color="grey", linewidth=0.8, linestyle="--")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

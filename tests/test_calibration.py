@@ -88,6 +88,8 @@ def test_measurement_nll_is_the_sensor_likelihood(beam_data):
     )
     np.testing.assert_allclose(float(first3), -np.mean(manual), rtol=1e-5)
     assert np.isfinite(float(value))
+    with pytest.raises(ValueError, match="leading size"):
+        measurement_nll(true, scans, poses[:5], grid)
 
 
 def test_gradient_descent_recovers_the_beam_model(beam_data):

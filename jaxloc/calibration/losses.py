@@ -63,6 +63,12 @@ def measurement_nll(
     """
     sensor = uncached(sensor)
     poses = jnp.asarray(poses)
+    lengths = {x.shape[0] for x in jax.tree_util.tree_leaves(observations)}
+    if poses.ndim != 2 or lengths != {poses.shape[0]}:
+        raise ValueError(
+            f"measurement_nll: poses must be [T, 3] with T the observations' leading size; "
+            f"got poses {poses.shape}, observation leading sizes {sorted(lengths)}"
+        )
 
     def one(observation, pose):
         return sensor.log_likelihood(observation, pose[None, :], world)[0]
