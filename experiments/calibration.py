@@ -29,10 +29,11 @@ from experiments.run import (
     Outputs,
     laser_observations,
     positive_int,
+    simulate_world,
     summarise,
     tracking_particles,
 )
-from jaxloc import calibration, filters, maps, sim
+from jaxloc import calibration, filters, maps
 from jaxloc.filters.differentiable import Soft, StopGradient
 from jaxloc.motion import OdometryMotionModel
 from jaxloc.sensors import BeamModel, LikelihoodFieldModel
@@ -67,23 +68,8 @@ def _recovery(learned: dict, true: dict) -> dict:
 
 
 def simulate(cfg: DictConfig, key):
-    """World, true poses ``[T, 3]``, noisy odometry ``[T, 3]``, scans ``[T, B]``, angles."""
-    exp = cfg.experiment
-    key_world, key_odom, key_scan = jax.random.split(key, 3)
-    world = jax.jit(lambda k: sim.indoor_world(k, **OmegaConf.to_container(exp.world)))(key_world)
-    path_length = float(jnp.sum(jnp.linalg.norm(jnp.diff(world.waypoints, axis=0), axis=1)))
-    num_steps = int(path_length / (exp.speed * exp.dt)) + 1
-    truth = sim.waypoint_trajectory(world.waypoints, num_steps, exp.speed, exp.dt)
-    try:
-        true_motion = OdometryMotionModel.create(alphas=list(exp.true_motion_alphas))
-    except ValueError as error:
-        raise ConfigError(f"experiment.true_motion_alphas: {error}") from None
-    increments = sim.noisy_odometry(key_odom, truth, true_motion)
-    beam_angles = sim.laser_beam_angles(_positive_int(exp.num_beams, "num_beams"))
-    ranges = sim.simulate_scans(
-        key_scan, truth, world.grid, beam_angles, _beam(exp.true_beam, "true_beam")
-    )
-    return world.grid, truth, increments, ranges, beam_angles
+    """The default experiment's world and tour (:func:`experiments.run.simulate_world`)."""
+    return simulate_world(cfg.experiment, *jax.random.split(key, 3))
 
 
 def track_models(

@@ -273,25 +273,38 @@ def global_on_log(cfg, log, grid, num_seeds: int, label: str):
     return found, sensor, observations
 
 
+def simulate_world(exp: DictConfig, key_world, key_odom, key_scan):
+    """The simulated world of ``exp.world`` and one tour of it with the "true" models
+    ``exp.true_motion_alphas`` and ``exp.true_beam``: grid, true poses ``[T, 3]``,
+    noisy odometry increments ``[T, 3]``, scans ``[T, B]``, beam angles ``[B]``."""
+    world = jax.jit(lambda k: sim.indoor_world(k, **OmegaConf.to_container(exp.world)))(key_world)
+    path_length = float(jnp.sum(jnp.linalg.norm(jnp.diff(world.waypoints, axis=0), axis=1)))
+    num_steps = int(path_length / (exp.speed * exp.dt)) + 1
+    truth = sim.waypoint_trajectory(world.waypoints, num_steps, exp.speed, exp.dt)
+    try:
+        true_motion = OdometryMotionModel.create(alphas=list(exp.true_motion_alphas))
+    except ValueError as error:
+        raise ConfigError(f"experiment.true_motion_alphas: {error}") from None
+    increments = sim.noisy_odometry(key_odom, truth, true_motion)
+    beam_angles = sim.laser_beam_angles(positive_int(exp.num_beams, "experiment.num_beams"))
+    try:
+        true_beam = BeamModel.create(**OmegaConf.to_container(exp.true_beam))
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"experiment.true_beam: {error}") from None
+    ranges = sim.simulate_scans(key_scan, truth, world.grid, beam_angles, true_beam)
+    return world.grid, truth, increments, ranges, beam_angles
+
+
 def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
     from jaxloc import plotting
 
     exp = cfg.experiment
     key = jax.random.key(cfg.seed)
     key_world, key_odom, key_scan, key_track, key_global = jax.random.split(key, 5)
-    world = jax.jit(lambda k: sim.indoor_world(k, **OmegaConf.to_container(exp.world)))(key_world)
-    grid = world.grid
-    path_length = float(jnp.sum(jnp.linalg.norm(jnp.diff(world.waypoints, axis=0), axis=1)))
-    num_steps = int(path_length / (exp.speed * exp.dt)) + 1
-    truth = sim.waypoint_trajectory(world.waypoints, num_steps, exp.speed, exp.dt)
-    true_motion = OdometryMotionModel.create(alphas=list(exp.true_motion_alphas))
-    increments = sim.noisy_odometry(key_odom, truth, true_motion)
-    beam_angles = sim.laser_beam_angles(int(exp.num_beams))
-    try:
-        true_beam = BeamModel.create(**OmegaConf.to_container(exp.true_beam))
-    except ValueError as error:
-        raise ConfigError(f"experiment.true_beam: {error}") from None
-    ranges = sim.simulate_scans(key_scan, truth, grid, beam_angles, true_beam)
+    grid, truth, increments, ranges, beam_angles = simulate_world(
+        exp, key_world, key_odom, key_scan
+    )
+    num_steps = int(truth.shape[0])
 
     motion, sensor = build_models(cfg)
     observations = laser_observations(ranges, beam_angles, cfg, sensor)
