@@ -463,7 +463,7 @@ def np_filter_run(model, particles, controls, observations, world, rng):
 
 
 # Shared with experiments/bench.py (which imports this module lazily, inside main).
-from experiments.bench import compile_jit, median_time, paired_times  # noqa: E402
+from experiments.bench import _block, compile_jit, median_time, paired_times  # noqa: E402
 
 # ============================================================================ benchmarks
 
