@@ -388,6 +388,56 @@ def test_landmark_log_likelihood_matches_numpy():
     assert landmark_distances(on_landmark, LANDMARKS)[0, 0] == 0.0
 
 
+def test_landmark_log_likelihood_derivatives_match_finite_differences():
+    """The written-out derivative rule (custom_jvp) against central differences in
+    float64, for every input, in reverse and forward mode, with a masked range and a
+    particle on a landmark."""
+    from jaxloc.sensors.landmarks import range_log_likelihood
+
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(3)
+        observed = jnp.asarray([True, False, True, True])
+        ranges = jnp.where(observed, jnp.asarray(rng.uniform(1.0, 5.0, 4)), 0.0)
+        positions = jnp.asarray(rng.normal(size=(6, 2)))
+        landmarks = jnp.asarray(LANDMARKS, jnp.float64)
+        log_std = jnp.asarray(-0.4)
+        weights = jnp.asarray(rng.normal(size=6))
+
+        def loss(z, p, marks, s):
+            return jnp.sum(weights * range_log_likelihood(z, observed, p, marks, s))
+
+        args = [ranges, positions, landmarks, log_std]
+        grads = jax.grad(loss, argnums=(0, 1, 2, 3))(*args)
+        eps = 1e-6
+        for which, (arg, grad) in enumerate(zip(args, grads, strict=True)):
+            flat = np.asarray(arg, np.float64).reshape(-1)
+            numeric = np.empty_like(flat)
+            for i in range(flat.size):
+                up, down = flat.copy(), flat.copy()
+                up[i] += eps
+                down[i] -= eps
+                plus = [*args[:which], jnp.asarray(up.reshape(np.shape(arg))), *args[which + 1 :]]
+                minus = [
+                    *args[:which],
+                    jnp.asarray(down.reshape(np.shape(arg))),
+                    *args[which + 1 :],
+                ]
+                numeric[i] = (float(loss(*plus)) - float(loss(*minus))) / (2 * eps)
+            if which == 0:  # an unobserved range has no effect
+                assert numeric[1] == 0.0 and float(grad[1]) == 0.0
+            np.testing.assert_allclose(np.asarray(grad).reshape(-1), numeric, atol=1e-6)
+        forward = jax.jacfwd(
+            lambda p: range_log_likelihood(ranges, observed, p, landmarks, log_std)
+        )
+        reverse = jax.jacrev(
+            lambda p: range_log_likelihood(ranges, observed, p, landmarks, log_std)
+        )
+        np.testing.assert_allclose(forward(positions), reverse(positions), atol=1e-12)
+        on_landmark = positions.at[0].set(landmarks[0])
+        grad = jax.grad(lambda p: loss(ranges, p, landmarks, log_std))(on_landmark)
+        assert np.all(np.isfinite(np.asarray(grad)))
+
+
 def test_landmark_sample_statistics():
     model = LandmarkRangeModel.create(range_std=0.2, landmarks=LANDMARKS)
     pose = jnp.array([1.0, 0.5, 0.3])

@@ -37,7 +37,7 @@ from jaxtyping import Array, Bool, Float, PRNGKeyArray
 from jaxloc.motion.linear import check_matrix
 from jaxloc.sensors._common import check_positive
 
-__all__ = ["LandmarkRangeModel", "LandmarkRanges", "landmark_distances"]
+__all__ = ["LandmarkRangeModel", "LandmarkRanges", "landmark_distances", "range_log_likelihood"]
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -61,6 +61,76 @@ def landmark_distances(
     squared = dx * dx + dy * dy
     positive = squared > 0.0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+
+
+@jax.custom_jvp
+def range_log_likelihood(
+    ranges: Float[Array, "L"],
+    observed: Bool[Array, "L"],
+    positions: Float[Array, "N 2"],
+    landmarks: Float[Array, "L 2"],
+    log_std: Float[Array, ""],
+) -> Float[Array, "N"]:
+    """``sum_j m_j log N(z_j; d_ij, s^2)``, ``d_ij = ||p_i - l_j||``, ``s = exp(log_std)``.
+
+    ``ranges`` must be finite where ``observed`` (the caller zeroes the rest). The
+    derivative rule is written out (a ``custom_jvp``, so forward and reverse mode both
+    work): with ``r_ij = (z_j - d_ij) / s``,
+
+        d/dp_i = sum_j m_j (r_ij / s) (p_i - l_j) / d_ij,    d/dl_j = -(same term),
+        d/dz_j = -m_j r_ij / s,                              d/dlog s = sum_j m_j (r_ij^2 - 1),
+
+    with ``(p_i - l_j) / d_ij := 0`` where a particle sits on a landmark. Reverse mode
+    then costs one multiply per particle instead of transposing the ``[N, L]`` graph:
+    the particle filter's gradient step is dominated by this transpose otherwise.
+    """
+    return _range_log_likelihood_parts(ranges, observed, positions, landmarks, log_std)[0]
+
+
+def _range_log_likelihood_parts(ranges, observed, positions, landmarks, log_std):
+    dx = positions[:, 0:1] - landmarks[None, :, 0]
+    dy = positions[:, 1:2] - landmarks[None, :, 1]
+    squared = dx * dx + dy * dy
+    positive = squared > 0.0
+    distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+    inv_std = jnp.exp(-log_std)
+    residual = (ranges[None, :] - distance) * inv_std
+    mask = observed[None, :]
+    log_density = -0.5 * residual * residual - log_std - _HALF_LOG_2PI
+    value = jnp.sum(jnp.where(mask, log_density, 0.0), axis=-1)
+    return value, (dx, dy, positive, distance, residual, mask, inv_std)
+
+
+def _is_zero(tangent) -> bool:
+    return type(tangent) is jax.custom_derivatives.SymbolicZero
+
+
+def _range_log_likelihood_jvp(primals, tangents):
+    ranges, observed, positions, landmarks, log_std = primals
+    t_ranges, _, t_positions, t_landmarks, t_log_std = tangents
+    value, (dx, dy, positive, distance, residual, mask, inv_std) = _range_log_likelihood_parts(
+        ranges, observed, positions, landmarks, log_std
+    )
+    # c_ij = m_j r_ij / s, the sensitivity of log p_i to d_ij (negated) and to z_j.
+    c = jnp.where(mask, residual * inv_std, 0.0)
+    out = jnp.zeros_like(value)
+    if not (_is_zero(t_positions) and _is_zero(t_landmarks)):
+        inv_distance = jnp.where(positive, 1.0 / jnp.where(positive, distance, 1.0), 0.0)
+        ux, uy = c * dx * inv_distance, c * dy * inv_distance  # [N, L]
+        if not _is_zero(t_positions):
+            grad_x, grad_y = jnp.sum(ux, axis=1), jnp.sum(uy, axis=1)
+            out = out + grad_x * t_positions[:, 0] + grad_y * t_positions[:, 1]
+        if not _is_zero(t_landmarks):
+            out = out - ux @ t_landmarks[:, 0] - uy @ t_landmarks[:, 1]
+    if not _is_zero(t_ranges):
+        out = out - c @ t_ranges
+    if not _is_zero(t_log_std):
+        sensitivity = jnp.sum(jnp.where(mask, residual * residual - 1.0, 0.0), axis=1)
+        out = out + sensitivity * t_log_std
+    return value, out
+
+
+range_log_likelihood.defjvp(_range_log_likelihood_jvp, symbolic_zeros=True)
 
 
 def _check_landmarks(landmarks) -> None:
@@ -143,11 +213,8 @@ class LandmarkRangeModel:
             )
         observed = observed & ~jnp.isnan(ranges)
         safe_ranges = jnp.where(observed, ranges, 0.0)
-        residual = (safe_ranges[None, :] - landmark_distances(particles, landmarks)) / (
-            self.range_std
-        )
-        log_density = -0.5 * residual * residual - self.log_range_std - _HALF_LOG_2PI
-        return jnp.sum(jnp.where(observed[None, :], log_density, 0.0), axis=-1)
+        log_std = jnp.asarray(self.log_range_std, particles.dtype)
+        return range_log_likelihood(safe_ranges, observed, particles[:, :2], landmarks, log_std)
 
     def sample(
         self,
