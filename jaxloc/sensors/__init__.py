@@ -1,6 +1,24 @@
 """Sensor models: each has ``log_likelihood(observation, poses [N, 3], world) -> [N]``."""
 
 from jaxloc.sensors.beam import BeamModel
+from jaxloc.sensors.histograms import (
+    GRAY_WEIGHTS,
+    chi_square_distance,
+    chromaticity,
+    color_histogram,
+    gradient_orientation_histogram,
+    histogram_log_likelihood,
+    jeffrey_divergence,
+    l1_distance,
+    normalize_counts,
+    segment_distances,
+    smallest_k_sum,
+    sobel_gradients,
+    soft_color_histogram,
+    soft_smallest_k_sum,
+    to_gray,
+    weighted_segment_sum,
+)
 from jaxloc.sensors.landmarks import LandmarkRangeModel, LandmarkRanges
 from jaxloc.sensors.laser import LaserScan, select_beams, valid_beams
 from jaxloc.sensors.likelihood_field import LikelihoodFieldModel, beam_endpoints
@@ -9,6 +27,7 @@ from jaxloc.sensors.tempered import Tempered
 
 __all__ = [
     "BeamModel",
+    "GRAY_WEIGHTS",
     "LandmarkRangeModel",
     "LandmarkRanges",
     "LaserScan",
@@ -16,6 +35,21 @@ __all__ = [
     "LinearGaussianSensor",
     "Tempered",
     "beam_endpoints",
+    "chi_square_distance",
+    "chromaticity",
+    "color_histogram",
+    "gradient_orientation_histogram",
+    "histogram_log_likelihood",
+    "jeffrey_divergence",
+    "l1_distance",
+    "normalize_counts",
+    "segment_distances",
     "select_beams",
+    "smallest_k_sum",
+    "sobel_gradients",
+    "soft_color_histogram",
+    "soft_smallest_k_sum",
+    "to_gray",
     "valid_beams",
+    "weighted_segment_sum",
 ]
