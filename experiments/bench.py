@@ -48,6 +48,10 @@ What is measured (each time is the median of ``>= 7`` repetitions after warm-up,
    ``B = 16`` sequences, ``T = 200`` against a vectorised NumPy filter (target at
    ``N = 10,000``: ``>= 4x``), gradient vs forward, and optimal-transport
    resampling at ``N = 1,000``, ``B = 16`` (target ``< 100 ms`` per step).
+8. ``histograms`` (:mod:`experiments.bench_histograms`): colour and gradient-orientation
+   histogram extraction from 480 x 640 omni images at ``B = 64`` against the OpenCV
+   pipeline (``cv2.calcHist``, ``cv2.remap``, ``cv2.Sobel``; target: JAX at least as
+   fast per image), and batched database matching against ``cv2.compareHist``.
 
 Everything is float32 except where noted. ``jax_numpy_rank_promotion`` is set to
 ``"raise"``, as in the tests.
@@ -1289,6 +1293,9 @@ def main(argv=None) -> dict:
     from experiments import bench_dpf
 
     dpf = bench_dpf.run_dpf_benchmarks(args.quick, say=say)
+    from experiments import bench_histograms
+
+    histogram_results = bench_histograms.run_histogram_benchmarks(args.quick, say=say)
     elapsed = time.perf_counter() - start
     table = format_table(results)
     print(table)
@@ -1296,7 +1303,7 @@ def main(argv=None) -> dict:
     print(format_breakdown(breakdown))
     print()
     print(format_calibration(calibration_results))
-    # (run_dpf_benchmarks printed its own table already.)
+    # (run_dpf_benchmarks and run_histogram_benchmarks printed their own tables.)
     payload = {
         "mode": "quick" if args.quick else "full",
         "sizes": dataclasses.asdict(sizes),
@@ -1304,6 +1311,7 @@ def main(argv=None) -> dict:
         "breakdown": breakdown,
         "calibration": calibration_results,
         "differentiable_filtering": dpf,
+        "histograms": histogram_results,
         "compile_s": {name: r["compile_s"] for name, r in results.items()},
         "machine": {**machine_info(), "load_average_at_start": load_before},
         "dtype": "float32",

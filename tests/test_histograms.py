@@ -559,3 +559,28 @@ def test_bad_input_raises(uint8_image, gray):
         jax.jit(functools.partial(gradient_orientation_histogram, segments=5))(gray)
     with pytest.raises(ValueError, match="static radius"):
         jax.jit(lambda h: soft_color_histogram(image, bandwidth=h))(1.0)
+
+
+def test_batched_histograms_keep_their_gradients():
+    """vmap loops the scatter (sequential batching); grad of vmap and vmap of grad must
+    still equal the per-image gradients."""
+    rng = np.random.default_rng(11)
+    images = jnp.asarray(rng.uniform(0.05, 0.95, size=(3, 8, 12, 3)), jnp.float32)
+    target = jnp.asarray(rng.uniform(size=(3, 16)), jnp.float32)
+
+    def loss(image):
+        soft = soft_color_histogram(image, bins=16, bandwidth=1.5)
+        orient = gradient_orientation_histogram(image, bins=8, segments=4, soft=True)
+        return jnp.sum((soft - target) ** 2) + jnp.sum(orient**2)
+
+    one = jax.jit(jax.grad(loss))
+    single = jnp.stack([one(image) for image in images])
+    batched = jax.jit(jax.grad(lambda x: jnp.sum(jax.vmap(loss)(x))))(images)
+    per_image = jax.jit(jax.vmap(jax.grad(loss)))(images)
+    scale = float(jnp.max(jnp.abs(single)))  # float32 rounding of jit vs eager
+    np.testing.assert_allclose(batched, single, rtol=1e-4, atol=1e-6 * scale)
+    np.testing.assert_allclose(per_image, single, rtol=1e-4, atol=1e-6 * scale)
+    hard = jax.jit(jax.vmap(color_histogram))(images)
+    one_hard = jax.jit(color_histogram)
+    for image, counts in zip(images, hard, strict=True):
+        np.testing.assert_array_equal(counts, one_hard(image))
