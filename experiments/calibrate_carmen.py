@@ -26,10 +26,16 @@ Three fitted parameter sets, plus the hand-tuned one:
 * ``e2e_likelihood_field``: the same windows, Adam on the end-to-end tracking error
   :func:`jaxloc.calibration.tracking_loss` against the corrected poses (soft
   resampling, ``experiment.filter_fit.soft_alpha``);
+* ``tempered_e2e_likelihood_field``: as ``e2e_likelihood_field`` with the tempering
+  factor learned too (:class:`~jaxloc.sensors.Tempered`);
+* ``robust_e2e_likelihood_field``: as ``tempered_e2e_likelihood_field`` on windows
+  whose odometry is further corrupted, per step and per Adam step, by a draw from the
+  filter's own odometry model (alphas x ``experiment.filter_fit.robust_odometry_noise``);
 * ``default``: the config sensor as it is.
 
 The tempering factor ``experiment.temperature`` is static and the same for every set
-(the NLL per beam assumes independent beams and cannot choose it). Every set then
+but the two that learn it (a per-beam NLL assumes independent beams and cannot choose
+it; the filter's tracking error can). Every set then
 tracks every log of ``experiment.eval_datasets`` (held out) and
 ``experiment.dev_eval_datasets`` (reference) with the filter of ``experiment=carmen``.
 """
@@ -86,8 +92,13 @@ SETS = (
     "gd_likelihood_field",
     "evidence_likelihood_field",
     "e2e_likelihood_field",
+    "tempered_e2e_likelihood_field",
+    "robust_e2e_likelihood_field",
 )
-"""The four parameter sets, in report order."""
+"""The parameter sets, in report order."""
+
+LEARNED_TEMPERATURE_SETS = ("tempered_e2e_likelihood_field", "robust_e2e_likelihood_field")
+"""Sets whose tempering factor is learned (the others share ``experiment.temperature``)."""
 
 TRACKED_DIVERGED_FRACTION = 0.05
 """A log counts as tracked when fewer than this fraction of its steps are > 0.5 m off."""
@@ -165,6 +176,12 @@ def check_config(cfg: DictConfig) -> dict:
         "num_particles": _positive_int(ff, "num_particles"),
         "soft_alpha": _positive_float(ff, "soft_alpha"),
     }
+    noise = ff.get("robust_odometry_noise")
+    if isinstance(noise, bool) or not isinstance(noise, int | float) or not float(noise) > 0.0:
+        raise ConfigError(
+            f"experiment.filter_fit.robust_odometry_noise must be a number > 0, got {noise!r}"
+        )
+    settings["filter_fit"]["robust_odometry_noise"] = float(noise)
     if settings["filter_fit"]["soft_alpha"] > 1.0:
         raise ConfigError(
             f"experiment.filter_fit.soft_alpha must be in (0, 1], got {ff.soft_alpha}"
@@ -385,7 +402,16 @@ def fit_models(cfg: DictConfig, settings: dict, data: dict, lf_start: Likelihood
     return models, record
 
 
-def filter_fit(cfg: DictConfig, settings: dict, lf_start: LikelihoodFieldModel, loss_kind: str):
+def filter_fit(
+    cfg: DictConfig,
+    settings: dict,
+    lf_start: LikelihoodFieldModel,
+    loss_kind: str,
+    *,
+    window: int | None = None,
+    learn_temperature: bool = False,
+    odometry_noise: float = 0.0,
+):
     """The likelihood field learned through the particle filter on the training logs.
 
     Each Adam step draws, per training log, a window of ``window`` consecutive scans
@@ -394,13 +420,32 @@ def filter_fit(cfg: DictConfig, settings: dict, lf_start: LikelihoodFieldModel, 
     filter run: ``loss_kind="evidence"`` is ``-(1/W) log Z_hat`` (stop-gradient
     resampling; no ground truth beyond the start), ``"tracking"`` the mean squared
     pose error against the corrected poses (soft resampling). The loss is the mean
-    over logs. Only the mixture logits and ``log_sigma`` train; the temperature stays.
+    over logs. The mixture logits and ``log_sigma`` train; with ``learn_temperature``
+    the model is wrapped in :class:`~jaxloc.sensors.Tempered` and the tempering factor
+    trains too (returned as a plain model with the learned static temperature).
+
+    ``odometry_noise = k > 0`` corrupts each window's odometry further, every step,
+    with a draw from the filter's own odometry motion model with alphas scaled by
+    ``k``: ``u' ~ p(u' | 0, u)``, a fresh draw per Adam step. The training windows
+    then carry (at least) the odometry error the filter claims to tolerate, so the
+    loss rewards a likelihood that keeps track under it, not only one that is sharp
+    on the development logs' good odometry. ``window`` overrides ``filter_fit.window``.
     """
     from jaxloc.filters.differentiable import Soft, StopGradient
+    from jaxloc.motion import OdometryMotionModel
+    from jaxloc.sensors import Tempered
 
     ff = settings["filter_fit"]
-    window, num_particles = ff["window"], ff["num_particles"]
+    window = ff["window"] if window is None else int(window)
+    num_particles = ff["num_particles"]
     motion, _ = build_models(cfg)
+    corruption = None
+    if odometry_noise > 0.0:
+        if not isinstance(motion, OdometryMotionModel):
+            raise ConfigError("calibrate_carmen: odometry_noise needs the odometry motion model")
+        corruption = OdometryMotionModel.create(
+            alphas=[odometry_noise * float(a) for a in np.asarray(motion.alphas)]
+        )
     std = jnp.asarray(list(cfg.filter.init_std), jnp.float32)
     logs, lengths = [], []
     for name in settings["train"]:
@@ -434,6 +479,11 @@ def filter_fit(cfg: DictConfig, settings: dict, lf_start: LikelihoodFieldModel, 
             noise = jax.random.normal(log_key, (num_particles, 3)) * std[None, :]
             particles = pose0[None, :] + noise
             window_controls = window_of(controls)
+            if corruption is not None:
+                noise_keys = jax.random.split(jax.random.fold_in(log_key, 1), window)
+                window_controls = jax.vmap(
+                    lambda k, u: corruption.sample(k, jnp.zeros((1, 3), u.dtype), u)[0]
+                )(noise_keys, window_controls)
             window_scans = jax.tree_util.tree_map(window_of, scans)
             if loss_kind == "evidence":
                 total = total + calibration.negative_log_evidence(
@@ -460,17 +510,23 @@ def filter_fit(cfg: DictConfig, settings: dict, lf_start: LikelihoodFieldModel, 
                 )
         return total / len(lengths)
 
+    start = calibration.uncached(lf_start)
+    trainable = ("mixture_logits", "log_sigma")
+    if learn_temperature:
+        start = Tempered.create(start)
+        trainable = (*trainable, "log_temperature")
     result = calibration.fit(
-        calibration.uncached(lf_start),
+        start,
         loss,
         tuple(logs),
         optax.adam(ff["learning_rate"]),
         ff["steps"],
         key=jax.random.key(int(cfg.seed) + 17),
-        trainable=("mixture_logits", "log_sigma"),
+        trainable=trainable,
         progress=bool(cfg.progress),
         description=f"likelihood field through the filter ({loss_kind})",
     )
+    params = result.params.to_sensor() if learn_temperature else result.params
     record = {
         "loss": loss_kind,
         "start_loss": float(result.losses[0]),
@@ -480,8 +536,11 @@ def filter_fit(cfg: DictConfig, settings: dict, lf_start: LikelihoodFieldModel, 
         "compile_time_s": float(result.compile_time_s),
         "skipped_steps": int(result.skipped),
         **ff,
+        "window": window,
+        "learn_temperature": bool(learn_temperature),
+        "odometry_noise": float(odometry_noise),
     }
-    return result.params, record
+    return params, record
 
 
 # ------------------------------------------------------------------ evaluation
@@ -615,6 +674,20 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     models["e2e_likelihood_field"], record["e2e_likelihood_field"] = filter_fit(
         cfg, settings, lf_start, "tracking"
     )
+    # The tempering factor learned with sigma and the weights (the tracking error, unlike
+    # a per-beam NLL, depends on it), on the clean windows and on windows whose odometry
+    # is further corrupted by the filter's own motion noise.
+    models["tempered_e2e_likelihood_field"], record["tempered_e2e_likelihood_field"] = filter_fit(
+        cfg, settings, lf_start, "tracking", learn_temperature=True
+    )
+    models["robust_e2e_likelihood_field"], record["robust_e2e_likelihood_field"] = filter_fit(
+        cfg,
+        settings,
+        lf_start,
+        "tracking",
+        learn_temperature=True,
+        odometry_noise=settings["filter_fit"]["robust_odometry_noise"],
+    )
 
     heldout = {name: track_log(cfg, name, models, settings) for name in settings["eval"]}
     dev = {name: track_log(cfg, name, models, settings) for name in settings["dev_eval"]}
@@ -647,7 +720,10 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "summary": summary_counts(heldout) if heldout else {},
         "tracking_settings": tracking_settings,
         "temperature": settings["temperature"],
-        "temperature_note": "static, not learned; hand-tuned 1/k on the development logs",
+        "temperature_note": (
+            "hand-tuned 1/k on the development logs for every set except "
+            "tempered_e2e_likelihood_field and robust_e2e_likelihood_field, which learn it"
+        ),
         "train_datasets": settings["train"],
         "train_scans_per_log": data["scans_per_log"],
         "train_beams": data["beams"],

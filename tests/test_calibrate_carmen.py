@@ -50,6 +50,7 @@ def config(*overrides):
         (["experiment.dev_eval_datasets=[orebro]"], "experiment.dev_eval_datasets"),
         (["experiment.gd_steps=0"], "experiment.gd_steps"),
         (["experiment.filter_fit.soft_alpha=2.0"], "soft_alpha"),
+        (["experiment.filter_fit.robust_odometry_noise=0"], "robust_odometry_noise"),
         (["experiment.max_train_scans=-5"], "experiment.max_train_scans"),
         (["experiment.beam_max_range=-1"], "experiment.beam_max_range"),
         (["experiment.start_beam.z_hit=0.5"], "experiment.start_beam"),
@@ -131,6 +132,13 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
         )
         weights = np.array([params[k] for k in keys])
         assert np.all(weights >= 0.0) and abs(weights.sum() - 1.0) < 1e-5, name
-        assert params["temperature"] == pytest.approx(0.3), name
+        if name in calibrate_carmen.LEARNED_TEMPERATURE_SETS:
+            # Learned (Tempered) from the hand-tuned start, a few Adam steps away.
+            assert 0.1 < params["temperature"] < 1.0, name
+            assert metrics[name]["learn_temperature"] is True, name
+        else:
+            assert params["temperature"] == pytest.approx(0.3), name
+    assert metrics["robust_e2e_likelihood_field"]["odometry_noise"] == 1.0
+    assert metrics["tempered_e2e_likelihood_field"]["odometry_noise"] == 0.0
     assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
     assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])

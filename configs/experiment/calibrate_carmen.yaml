@@ -67,3 +67,9 @@ experiment:
     window: 100
     num_particles: 500
     soft_alpha: 0.5
+    # robust_e2e_likelihood_field: each training window's odometry is corrupted further
+    # by a draw from the filter's own odometry model with alphas x this factor (the
+    # windows then carry at least the error the filter claims to tolerate).
+    # tempered_e2e_likelihood_field and robust_e2e_likelihood_field also learn the
+    # tempering factor (sensors.Tempered).
+    robust_odometry_noise: 1.0

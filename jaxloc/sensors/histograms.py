@@ -232,7 +232,7 @@ def _bincount_bwd(index, cotangent):
 _bincount_vjp.defvjp(_bincount_fwd, _bincount_bwd)
 
 
-def _bincount(index: Int[Array, "P"], weights: Array, length: int) -> Float[Array, "length"]:
+def _bincount(index: Int[Array, "P"], weights: Array, length: int) -> Float[Array, "K"]:
     """``counts[k] = sum_{p: index[p] = k} weights[p]``, ``[length]`` (a scatter-add).
 
     Under ``vmap`` the batch is looped (``jax.custom_batching.sequential_vmap``): XLA's
