@@ -1,0 +1,409 @@
+"""Topological (region) localization against a database of reference images.
+
+Blaer & Allen (ICRA 2002), ALGORITHMS.md section 2. The map is a set of reference
+images, each reduced to a feature (three 256-bin colour histograms of the masked omni
+image) and labelled with the region (room, hallway, block of campus) it was taken in.
+A query image is compared with every reference; each region scores its *best*
+(smallest) distance,
+
+    D_g(q) = min_{r : region(r) = g} d(q, f_r),                          (segment min)
+
+the answer is the region of the smallest score, ``g* = argmin_g D_g``, and every region
+whose score is within a margin of it forms the candidate set handed to a finer
+localizer (10 % in the paper):
+
+    C(q) = { g : D_g(q) <= (1 + margin) D_{g*}(q) }.
+
+Distances are non-negative (the margin is relative). The feature may have any shape
+``[...]``; ``distance(m, n)`` maps two features to a scalar, e.g.
+:data:`summed_l1_distance` (the paper's L1 distance per band, summed over R, G, B)
+or :data:`summed_jeffrey_divergence` (Ulrich & Nourbakhsh 2000).
+
+Everything is written for one query and batched with ``vmap`` (or
+:func:`localize_regions`, a ``lax.map`` that bounds memory); ``distance`` is a Python
+callable, static under ``jit``. :func:`soft_region_distances` is the smooth
+counterpart of the segment min (a soft-min with a temperature), differentiable with
+respect to the query, the references and the temperature.
+
+Example:
+    >>> database = ReferenceDatabase.create(reference_histograms, reference_regions)
+    >>> estimate = localize_region(query_histogram, database)           # one query
+    >>> estimate.region, estimate.candidates                            # [], [G] bool
+    >>> batch = jax.jit(localize_regions, static_argnames="distance")(queries, database)
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from jaxloc.sensors.histograms import chi_square_distance, jeffrey_divergence, l1_distance
+
+__all__ = [
+    "ReferenceDatabase",
+    "TopologicalEstimate",
+    "localize_region",
+    "localize_regions",
+    "region_distances",
+    "soft_region_distances",
+    "summed_chi_square_distance",
+    "summed_jeffrey_divergence",
+    "summed_l1_distance",
+    "summed_over_bands",
+]
+
+
+# --------------------------------------------------------------------------- distances
+
+
+def summed_over_bands(histogram_distance: Callable) -> Callable:
+    """``(m, n) -> sum_b histogram_distance(m_b, n_b)``: a per-band distance, summed.
+
+    ``histogram_distance`` compares histograms along their last axis (as
+    :func:`jaxloc.sensors.l1_distance`); the result sums it over every other axis, so
+    ``[3, 256]`` colour histograms give the paper's sum over the R, G and B bands.
+    Build these once (module level): each call makes a new function, which ``jit``
+    treats as a new static argument.
+    """
+
+    def distance(m: Float[Array, "... bins"], n: Float[Array, "... bins"]) -> Float[Array, ""]:
+        return jnp.sum(histogram_distance(m, n))
+
+    name = getattr(histogram_distance, "__name__", "distance")
+    distance.__name__ = f"summed_{name}"
+    distance.__qualname__ = distance.__name__
+    distance.__doc__ = f"``sum`` over bands of :func:`{name}` along the last axis."
+    return distance
+
+
+summed_l1_distance = summed_over_bands(l1_distance)
+"""Blaer & Allen's metric: ``sum_b sum_k |m_bk - n_bk|`` (L1 per band, summed over bands)."""
+
+summed_chi_square_distance = summed_over_bands(chi_square_distance)
+"""``sum_b sum_k (m_bk - n_bk)^2 / (m_bk + n_bk)`` (``0 / 0 = 0``)."""
+
+summed_jeffrey_divergence = summed_over_bands(jeffrey_divergence)
+"""Jeffrey divergence per band, summed (Ulrich & Nourbakhsh's best metric)."""
+
+
+# --------------------------------------------------------------------------- database
+
+
+def _concrete(x) -> np.ndarray | None:
+    """``x`` as a NumPy array, or ``None`` when it is traced."""
+    try:
+        return np.asarray(x)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
+
+
+def _shape_text(shape) -> str:
+    return "[" + ", ".join(str(s) for s in shape) + "]"
+
+
+def _region_ids(regions, count: int) -> np.ndarray:
+    array = np.asarray(regions)
+    if array.dtype == np.bool_ or not (
+        np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)
+    ):
+        raise ValueError(f"ReferenceDatabase regions must be integer region ids, got {array.dtype}")
+    if array.shape != (count,):
+        raise ValueError(
+            f"ReferenceDatabase regions must have shape [R] = [{count}] (one region id per "
+            f"reference image), got {_shape_text(array.shape)}"
+        )
+    if np.issubdtype(array.dtype, np.floating):
+        if not np.all(np.isfinite(array)) or np.any(array != np.round(array)):
+            raise ValueError("ReferenceDatabase regions must be integer region ids")
+    array = array.astype(np.int64)
+    if np.any(array < 0):
+        bad = int(np.argmax(array < 0))
+        raise ValueError(
+            f"ReferenceDatabase regions must be >= 0 (region ids), got {array[bad]} at "
+            f"reference {bad}"
+        )
+    return array
+
+
+@struct.dataclass
+class ReferenceDatabase:
+    """Reference features grouped by region; build with :meth:`create`.
+
+    Fields:
+        features: ``[R, ...]`` one feature per reference image (e.g. ``[R, 3, 256]``
+            colour histograms).
+        regions: ``[R]`` int32 region id of each reference, in ``range(num_regions)``;
+            every region has at least one reference.
+        poses: ``[R, 3]`` where each reference was taken ``(x, y, theta)``, or ``None``
+            (kept for finer localization and plots; not used for matching).
+        num_regions: ``G`` (static).
+
+    A pytree: the arrays are leaves, ``num_regions`` is static, so a database passes
+    through ``jit`` as an argument and ``grad`` reaches the features.
+    """
+
+    features: Float[Array, "R ..."]
+    regions: Int[Array, " R"]
+    poses: Float[Array, "R 3"] | None
+    num_regions: int = struct.field(pytree_node=False)
+
+    @classmethod
+    def create(
+        cls,
+        features: ArrayLike,
+        regions: ArrayLike,
+        poses: ArrayLike | None = None,
+        num_regions: int | None = None,
+    ) -> ReferenceDatabase:
+        """Check the references and store them (features float, regions int32).
+
+        ``num_regions`` defaults to ``max(regions) + 1``. Raises ``ValueError`` naming
+        the problem: no references, non-finite or non-numeric features, region ids
+        that are negative, non-integer or ``>= num_regions``, a region in
+        ``range(num_regions)`` without references (a database with an empty region),
+        or sizes that disagree (``regions`` ``[R]``, ``poses`` ``[R, 3]``).
+        """
+        features = np.asarray(features)
+        if features.dtype == np.bool_ or not np.issubdtype(features.dtype, np.number):
+            raise ValueError(f"ReferenceDatabase features must be numeric, got {features.dtype}")
+        if np.issubdtype(features.dtype, np.complexfloating):
+            raise ValueError("ReferenceDatabase features must be real, got complex values")
+        if features.ndim < 1 or features.shape[0] == 0:
+            raise ValueError(
+                "ReferenceDatabase features is empty: a database needs at least 1 reference "
+                f"image (features [R, ...], got shape {_shape_text(features.shape)})"
+            )
+        count = features.shape[0]
+        finite = np.isfinite(features.reshape(count, -1)).all(axis=1)
+        if not finite.all():
+            bad = np.flatnonzero(~finite)
+            raise ValueError(
+                "ReferenceDatabase features must be finite: reference(s) "
+                f"{bad[:5].tolist()}{' ...' if bad.size > 5 else ''} hold NaN or inf"
+            )
+        ids = _region_ids(regions, count)
+        if num_regions is None:
+            num_regions = int(ids.max()) + 1
+        elif (
+            isinstance(num_regions, bool)
+            or not isinstance(num_regions, numbers.Integral)
+            or num_regions < 1
+        ):
+            raise ValueError(
+                f"ReferenceDatabase num_regions must be a positive integer, got {num_regions!r}"
+            )
+        num_regions = int(num_regions)
+        if ids.max() >= num_regions:
+            bad = int(np.argmax(ids >= num_regions))
+            raise ValueError(
+                f"ReferenceDatabase regions must be < num_regions = {num_regions}, got "
+                f"{ids[bad]} at reference {bad}"
+            )
+        counts = np.bincount(ids, minlength=num_regions)
+        if np.any(counts == 0):
+            empty = np.flatnonzero(counts == 0).tolist()
+            raise ValueError(
+                "ReferenceDatabase is a database with an empty region: region(s) "
+                f"{empty} of range(num_regions={num_regions}) have no reference images"
+            )
+        if poses is not None:
+            poses = np.asarray(poses, dtype=np.float64)
+            if poses.shape != (count, 3):
+                raise ValueError(
+                    f"ReferenceDatabase poses must have shape [R, 3] = [{count}, 3] (x, y, "
+                    f"theta per reference), got {_shape_text(poses.shape)}"
+                )
+            if not np.all(np.isfinite(poses)):
+                raise ValueError("ReferenceDatabase poses must be finite")
+            poses = jnp.asarray(poses, jnp.float32)
+        if not np.issubdtype(features.dtype, np.floating):
+            features = features.astype(np.float32)
+        return cls(
+            features=jnp.asarray(features),
+            regions=jnp.asarray(ids, jnp.int32),
+            poses=poses,
+            num_regions=num_regions,
+        )
+
+    @property
+    def num_references(self) -> int:
+        """``R``, the number of reference images."""
+        return self.features.shape[0]
+
+    @property
+    def feature_shape(self) -> tuple[int, ...]:
+        """The shape of one feature (``features.shape[1:]``)."""
+        return tuple(self.features.shape[1:])
+
+    def region_sizes(self) -> np.ndarray:
+        """References per region, ``[G]`` (NumPy; outside ``jit``)."""
+        return np.bincount(np.asarray(self.regions), minlength=self.num_regions)
+
+
+class TopologicalEstimate(NamedTuple):
+    """The answer for one query (a leading ``Q`` axis when batched).
+
+    Fields:
+        region: ``[]`` int32, the region of the smallest distance (ties: lowest id).
+        region_distances: ``[G]`` each region's best (smallest) distance to the query.
+        candidates: ``[G]`` bool, regions within ``(1 + margin)`` of the minimum (the
+            answer is always one of them).
+    """
+
+    region: Int[Array, ""]
+    region_distances: Float[Array, " G"]
+    candidates: Bool[Array, " G"]
+
+
+# --------------------------------------------------------------------------- matching
+
+
+def _check_database(database) -> None:
+    if not isinstance(database, ReferenceDatabase):
+        raise ValueError(
+            f"database must be a ReferenceDatabase (see ReferenceDatabase.create), got "
+            f"{type(database).__name__}"
+        )
+
+
+def _check_query(query, database: ReferenceDatabase, batched: bool = False) -> Array:
+    query = jnp.asarray(query)
+    expected = database.feature_shape
+    got = tuple(query.shape[1:]) if batched else tuple(query.shape)
+    if (batched and query.ndim < 1) or got != expected:
+        wanted = _shape_text(("Q", *expected) if batched else expected)
+        what = "queries" if batched else "query"
+        raise ValueError(
+            f"{what} must have shape {wanted} (the database's feature shape), got "
+            f"{_shape_text(query.shape)}"
+        )
+    return query
+
+
+def _check_margin(margin) -> None:
+    value = _concrete(margin)
+    if value is not None and (value.shape != () or not (math.isfinite(value) and value >= 0)):
+        raise ValueError(f"margin must be a finite scalar >= 0 (relative), got {margin!r}")
+
+
+def _reference_distances(query, database: ReferenceDatabase, distance: Callable) -> Array:
+    """``d(query, f_r)`` for every reference, ``[R]``."""
+    distances = jax.vmap(distance, in_axes=(None, 0))(query, database.features)
+    if distances.shape != (database.num_references,):
+        raise ValueError(
+            "distance(m, n) must return a scalar for two features of shape "
+            f"{_shape_text(database.feature_shape)}, got shape "
+            f"{_shape_text(distances.shape[1:])} per pair"
+        )
+    return distances
+
+
+def region_distances(
+    query: Float[Array, "..."],
+    database: ReferenceDatabase,
+    distance: Callable = summed_l1_distance,
+) -> Float[Array, " G"]:
+    """Each region's best distance to the query, ``D_g = min_{r in g} d(query, f_r)``, ``[G]``.
+
+    ``query`` has the database's feature shape; ``distance(m, n) -> []`` compares two
+    features (static under ``jit``). A segment min over the references' region ids.
+    """
+    _check_database(database)
+    query = _check_query(query, database)
+    distances = _reference_distances(query, database, distance)
+    return jax.ops.segment_min(distances, database.regions, num_segments=database.num_regions)
+
+
+def soft_region_distances(
+    query: Float[Array, "..."],
+    database: ReferenceDatabase,
+    temperature: float | Float[Array, ""],
+    distance: Callable = summed_l1_distance,
+) -> Float[Array, " G"]:
+    """Smooth :func:`region_distances`: a soft-min per region, ``[G]``.
+
+        S_g = -tau log sum_{r in g} exp(-d(query, f_r) / tau),   tau > 0,
+
+    computed stably (the largest ``-d / tau`` of each region factored out). Bounds:
+    ``D_g - tau log n_g <= S_g <= D_g`` with ``n_g`` the references of region ``g``, so
+    ``tau -> 0`` recovers the segment min. Differentiable w.r.t. ``query``, the
+    database's features and ``temperature`` (which may be traced or learned).
+    """
+    _check_database(database)
+    query = _check_query(query, database)
+    value = _concrete(temperature)
+    if value is not None and (value.shape != () or not (math.isfinite(value) and value > 0)):
+        raise ValueError(f"temperature must be a finite scalar > 0, got {temperature!r}")
+    distances = _reference_distances(query, database, distance)
+    temperature = jnp.asarray(temperature, distances.dtype)
+    scaled = -distances / temperature
+    groups = database.num_regions
+    peak = jax.lax.stop_gradient(jax.ops.segment_max(scaled, database.regions, num_segments=groups))
+    total = jax.ops.segment_sum(
+        jnp.exp(scaled - peak[database.regions]), database.regions, num_segments=groups
+    )
+    return -temperature * (peak + jnp.log(total))
+
+
+def localize_region(
+    query: Float[Array, "..."],
+    database: ReferenceDatabase,
+    distance: Callable = summed_l1_distance,
+    margin: float | Float[Array, ""] = 0.1,
+) -> TopologicalEstimate:
+    """The region of the query and the candidate set within ``margin`` of the best.
+
+    ``region = argmin_g D_g`` over :func:`region_distances` (ties go to the lowest id);
+    ``candidates[g] = D_g <= (1 + margin) min_g D_g`` (distances are non-negative;
+    Blaer & Allen use ``margin = 0.1``). Pure and jit-able (``distance`` static);
+    batch over queries with ``jax.vmap(lambda q: localize_region(q, database))`` or
+    :func:`localize_regions`.
+
+    Example:
+        >>> estimate = localize_region(histogram, database, summed_l1_distance, 0.1)
+        >>> int(estimate.region), int(estimate.candidates.sum())
+    """
+    _check_margin(margin)
+    scores = region_distances(query, database, distance)
+    region = jnp.argmin(scores).astype(jnp.int32)
+    threshold = (1.0 + jnp.asarray(margin, scores.dtype)) * scores[region]
+    return TopologicalEstimate(region, scores, scores <= threshold)
+
+
+def localize_regions(
+    queries: Float[Array, "Q ..."],
+    database: ReferenceDatabase,
+    distance: Callable = summed_l1_distance,
+    margin: float | Float[Array, ""] = 0.1,
+    batch_size: int | None = None,
+) -> TopologicalEstimate:
+    """:func:`localize_region` for a batch ``[Q, ...]`` of queries (fields get a ``Q`` axis).
+
+    ``batch_size`` (static) matches that many queries at a time (``lax.map``), which
+    bounds memory to ``batch_size x R`` distance evaluations; ``None`` is one ``vmap``.
+    The results do not depend on ``batch_size``.
+    """
+    _check_database(database)
+    queries = _check_query(queries, database, batched=True)
+    _check_margin(margin)
+    if batch_size is not None and (
+        isinstance(batch_size, bool) or not isinstance(batch_size, numbers.Integral)
+    ):
+        raise ValueError(f"batch_size must be a positive integer or None, got {batch_size!r}")
+    if batch_size is not None and batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer or None, got {batch_size!r}")
+
+    def one(query):
+        return localize_region(query, database, distance, margin)
+
+    if batch_size is None:
+        return jax.vmap(one)(queries)
+    return jax.lax.map(one, queries, batch_size=int(batch_size))

@@ -1,0 +1,147 @@
+"""experiment=blaer2002 end to end at tiny sizes (metrics keys, value ranges, the plot),
+the superstructure bitmap, and one-line errors for bad config values."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from experiments import blaer2002
+from experiments import run as runner
+from jaxloc.vision import OmniCamera
+
+CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
+
+# 4 rooms and 2 campus blocks, 4 references and 3 queries per region, 48-pixel omni
+# images from 12 x 64 panoramas, chunks of 8 images.
+TINY = [
+    "experiment=blaer2002",
+    "progress=false",
+    "experiment.camera.image_size=48",
+    "experiment.camera.outer_radius=23.0",
+    "experiment.camera.body_radius=3.0",
+    "experiment.camera.panorama_height=12",
+    "experiment.camera.panorama_width=64",
+    "experiment.render_batch_size=8",
+    "experiment.feature_batch_size=8",
+    "experiment.match_batch_size=4",
+    "experiment.indoor.num_regions=4",
+    "experiment.indoor.regions_per_row=2",
+    "experiment.indoor.references_per_region=4",
+    "experiment.indoor.queries_per_region=3",
+    "experiment.outdoor.num_regions=2",
+    "experiment.outdoor.regions_per_row=2",
+    "experiment.outdoor.references_per_region=4",
+    "experiment.outdoor.queries_per_region=3",
+    "experiment.strength_sweep=[0.5]",
+]
+
+HEADLINE = {
+    "indoor_raw_success",
+    "indoor_normalized_success",
+    "outdoor_raw_success",
+    "outdoor_normalized_success",
+    "candidate_set_hit_rate",
+    "candidate_set_mean_size",
+}
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def test_tiny_run_writes_metrics_and_plot(tmp_path):
+    cfg = config(*TINY)
+    runner.check_top_level(cfg)  # the experiment is registered
+    out = runner.Outputs(str(tmp_path))
+    result = runner.RUNNERS["blaer2002"](cfg, out)
+    out.write_json("metrics.json", result)
+    out.commit()
+    assert {"metrics.json", "blaer2002.png"} <= set(os.listdir(tmp_path))
+    metrics = json.load(open(tmp_path / "metrics.json"))
+    assert HEADLINE <= set(metrics)
+    for key in HEADLINE - {"candidate_set_mean_size"}:
+        assert 0.0 <= metrics[key] <= 1.0, key
+        low, high = metrics.get(f"{key}_ci95", [0.0, 1.0])
+        assert 0.0 <= low <= metrics[key] <= high <= 1.0, key
+    # The candidate set always holds the answer: at least 1 region, at most all 2.
+    assert 1.0 <= metrics["candidate_set_mean_size"] <= 2.0
+    assert metrics["candidate_set_hit_rate"] >= metrics["outdoor_normalized_success"]
+    for name, regions, queries in (("indoor", 4, 12), ("outdoor", 2, 6)):
+        world = metrics[name]
+        assert world["num_regions"] == regions and world["num_queries"] == queries
+        assert world["num_references"] == 4 * regions
+        assert 0 < world["mask_pixels"] < 48 * 48
+        rows = world["table"]
+        assert {(r["feature"], r["distance"]) for r in rows} == {
+            (f, d) for f in ("raw", "normalized") for d in ("l1", "chi_square", "jeffrey")
+        }
+        for row in rows:
+            assert row["successes"] == round(row["success"] * queries)
+            assert sum(row["candidate_set_size_counts"]) == queries
+        l1 = [r for r in rows if r["distance"] == "l1"]
+        for row in l1:
+            confusion = np.asarray(row["confusion"])
+            assert confusion.shape == (regions, regions)
+            assert confusion.sum() == queries and np.trace(confusion) == row["successes"]
+        assert world["table"][0]["success"] == metrics[f"{name}_raw_success"]
+    conditions = [r["condition"] for r in metrics["outdoor"]["ablation"]]
+    assert set(conditions) == {
+        "no_change",
+        "sun_moved",
+        "sun_gain_shadows",
+        "sun_and_lighting",
+        "full",
+        "strength_0.5",
+    }
+    assert len(conditions) == 6 * 2  # both features per condition
+    assert metrics["outdoor"]["perturbation"]["sun_shift_deg"] == 90.0
+    assert math.isfinite(metrics["wall_time_s"])
+
+
+def test_superstructure_bitmap_blocks_the_wedges():
+    camera = OmniCamera.create(
+        cx=15.5, cy=15.5, inner_radius=2.0, outer_radius=15.0, image_height=32, image_width=32
+    )
+    blocked = blaer2002.superstructure_bitmap(camera, [(180.0, 20.0)])
+    assert blocked[16, 2] and blocked[15, 5]  # behind: left of the centre (x < cx)
+    assert not blocked[16, 29] and not blocked[2, 16] and not blocked[29, 16]
+    strut = blaer2002.superstructure_bitmap(camera, [(90.0, 6.0)])
+    assert strut[3, 15] and strut[3, 16] and not strut[28, 15]  # 90 deg: up in the image
+
+
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("experiment.outdoor.references_per_region=0", "outdoor.references_per_region"),
+        ("experiment.indoor.noise_std=-0.1", "indoor.noise_std"),
+        ("experiment.camera.outer_radius=100.0", "outer_radius .* must fit in the image"),
+        ("experiment.camera.body_radius=90.0", "body_radius"),
+        ("experiment.outdoor.people_rate=1.5", "outdoor.people_rate"),
+        ("experiment.outdoor.people_fraction=[0.3,0.1]", "people_fraction"),
+        ("experiment.margin=-0.1", "experiment.margin"),
+        ("experiment.bins=512", "bins must be at most 256"),
+        ("experiment.camera.superstructure_wedges=[[0.0]]", "superstructure_wedges\\[0\\]"),
+        ("experiment.outdoor.inner_mask_elevation_deg=80.0", "inner_mask_elevation_deg"),
+        ("experiment.ablation=maybe", "ablation must be true or false"),
+        ("experiment.strength_sweep=[0.5,-1.0]", "strength_sweep\\[1\\] must be in"),
+        ("experiment.indoor.num_regions=1", "num_regions must be at least 2"),
+    ],
+)
+def test_bad_config_raises_one_line(tmp_path, override, match):
+    cfg = config(*TINY, override)
+    with pytest.raises(runner.ConfigError, match=match) as info:
+        blaer2002.blaer2002_experiment(cfg, runner.Outputs(str(tmp_path / "out")))
+    assert "\n" not in str(info.value)
+
+
+def test_sampling_errors_become_config_errors(tmp_path):
+    # No point of a 5 x 4 m room is 3 m from every wall: the sampler's ValueError, one line.
+    cfg = config(*TINY, "experiment.indoor.clearance=3.0")
+    with pytest.raises(runner.ConfigError, match="indoor.clearance: no free position") as info:
+        blaer2002.blaer2002_experiment(cfg, runner.Outputs(str(tmp_path / "out")))
+    assert "\n" not in str(info.value)
