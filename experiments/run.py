@@ -38,6 +38,7 @@ EXPERIMENTS = (
     "calibrate_beam",
     "calibrate_carmen",
     "montecarlo",
+    "blaer2002",
 )
 
 
@@ -613,6 +614,7 @@ RUNNERS.update(
     calibrate_beam=_lazy("experiments.calibration", "calibrate_beam_experiment"),
     calibrate_carmen=_lazy("experiments.calibrate_carmen", "calibrate_carmen_experiment"),
     montecarlo=_lazy("experiments.montecarlo", "montecarlo_experiment"),
+    blaer2002=_lazy("experiments.blaer2002", "blaer2002_experiment"),
 )
 
 

@@ -24,6 +24,18 @@ from jaxloc.sensors.laser import LaserScan, select_beams, valid_beams
 from jaxloc.sensors.likelihood_field import LikelihoodFieldModel, beam_endpoints
 from jaxloc.sensors.linear import LinearGaussianSensor
 from jaxloc.sensors.tempered import Tempered
+from jaxloc.sensors.topological import (
+    ReferenceDatabase,
+    TopologicalEstimate,
+    localize_region,
+    localize_regions,
+    region_distances,
+    soft_region_distances,
+    summed_chi_square_distance,
+    summed_jeffrey_divergence,
+    summed_l1_distance,
+    summed_over_bands,
+)
 
 __all__ = [
     "BeamModel",
@@ -33,7 +45,9 @@ __all__ = [
     "LaserScan",
     "LikelihoodFieldModel",
     "LinearGaussianSensor",
+    "ReferenceDatabase",
     "Tempered",
+    "TopologicalEstimate",
     "beam_endpoints",
     "chi_square_distance",
     "chromaticity",
@@ -42,13 +56,21 @@ __all__ = [
     "histogram_log_likelihood",
     "jeffrey_divergence",
     "l1_distance",
+    "localize_region",
+    "localize_regions",
     "normalize_counts",
+    "region_distances",
     "segment_distances",
     "select_beams",
     "smallest_k_sum",
     "sobel_gradients",
     "soft_color_histogram",
+    "soft_region_distances",
     "soft_smallest_k_sum",
+    "summed_chi_square_distance",
+    "summed_jeffrey_divergence",
+    "summed_l1_distance",
+    "summed_over_bands",
     "to_gray",
     "valid_beams",
     "weighted_segment_sum",
