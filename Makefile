@@ -17,8 +17,13 @@ install: $(STAMP)
 run: $(STAMP)
 	$(PY) -m experiments.run $(ARGS)
 
+# Two pytest workers (pytest-xdist): the suite is dominated by XLA compilation, which
+# is mostly single-threaded, so two processes use both cores. `make test WORKERS=0`
+# runs in one process.
+WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest tests $(ARGS)
+	$(PY) -m pytest tests -n $(WORKERS) $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m experiments.bench $(ARGS)
