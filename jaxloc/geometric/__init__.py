@@ -1,0 +1,39 @@
+"""Closed-form and least-squares geometry on sensor data: wall lines from laser scans.
+
+Example:
+    >>> from jaxloc import geometric
+    >>> lines = geometric.fit_wall_lines(ranges, beam_angles)        # WallLines, [K]
+    >>> heading, distance = geometric.wall_heading_and_distance(lines.angle, lines.offset)
+"""
+
+from jaxloc.geometric.lines import (
+    HoughLines,
+    WallLines,
+    assign_inliers,
+    fit_line,
+    fit_wall_lines,
+    hough_accumulator,
+    hough_lines,
+    line_residuals,
+    lines_to_sensor,
+    lines_to_world,
+    normalize_lines,
+    scan_points,
+    wall_heading_and_distance,
+)
+
+__all__ = [
+    "HoughLines",
+    "WallLines",
+    "assign_inliers",
+    "fit_line",
+    "fit_wall_lines",
+    "hough_accumulator",
+    "hough_lines",
+    "line_residuals",
+    "lines_to_sensor",
+    "lines_to_world",
+    "normalize_lines",
+    "scan_points",
+    "wall_heading_and_distance",
+]
