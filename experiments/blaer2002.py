@@ -3,8 +3,9 @@
 A simulated reproduction of Blaer & Allen, "Topological mobile robot localization using
 fast vision techniques" (ICRA 2002; ALGORITHMS.md section 2). Two worlds:
 
-* **indoor**: :func:`jaxloc.sim.room_world`, 12 rooms (regions), each with its own wall
-  colours, furniture and pictures. The lighting does not change between the map and the
+* **indoor**: :func:`jaxloc.sim.room_world`, 12 rooms (regions) painted from
+  ``wall_hues`` shared hues (null: each room its own hue), each with its own wall
+  shades, wallpaper, furniture and pictures. The lighting does not change between the map and the
   queries: both only get camera noise (``noise_std``).
 * **outdoor**: :func:`jaxloc.sim.building_world`, 8 blocks of coloured buildings
   (regions) under a sky. The reference images are the "map day": the renderer's sun and
@@ -210,6 +211,11 @@ def _check_world(node, name: str, camera: dict) -> dict:
     }
     if world["num_regions"] < 2:
         raise ConfigError(f"{path}.num_regions must be at least 2, got {world['num_regions']}")
+    if name == "indoor":
+        hues = node.get("wall_hues")
+        if hues is not None and (isinstance(hues, bool) or not isinstance(hues, int) or hues < 1):
+            raise ConfigError(f"{path}.wall_hues must be null or an integer >= 1, got {hues!r}")
+        world["wall_hues"] = hues
     if name == "outdoor":
         world.update(
             sun_shift_deg=_number(node, "sun_shift_deg", path, -360.0, 360.0),
@@ -400,7 +406,10 @@ def _build_scene(name: str, key, world: dict):
     try:
         if name == "indoor":
             return sim.room_world(
-                key, num_rooms=world["num_regions"], rooms_per_row=world["regions_per_row"]
+                key,
+                num_rooms=world["num_regions"],
+                rooms_per_row=world["regions_per_row"],
+                num_hues=world["wall_hues"],
             )
         return sim.building_world(
             key, num_regions=world["num_regions"], regions_per_row=world["regions_per_row"]

@@ -33,6 +33,10 @@ experiment:
     clearance: 0.35            # metres from walls and furniture
     noise_std: 0.01            # camera noise, references and queries alike
     inner_mask_elevation_deg: 60.0   # the inner circle covers the camera only
+    # Wall colours: 3 shared hues for the 12 rooms (an office floor painted from a small
+    # palette; rooms then differ by furniture, pictures and wallpaper). null: every room
+    # its own hue, which makes the indoor case trivial (100 % raw and normalised).
+    wall_hues: 3
   outdoor:
     num_regions: 8             # campus blocks (the paper: 8 regions)
     regions_per_row: 4

@@ -1200,6 +1200,7 @@ def room_world(
     wall_thickness: float = 0.1,
     camera_height: float = 1.0,
     texture_resolution: int = 16,
+    num_hues: int | None = None,
 ) -> PanoramaScene:
     """An indoor floor: rooms on a grid joined by doors; each room its own colours.
 
@@ -1209,11 +1210,14 @@ def room_world(
     Doors (``door_width`` wide, a header above ``door_height``, jambs across the wall
     thickness) join the rooms along a random spanning tree (every room reachable), plus
     every other neighbouring pair with probability ``extra_door_probability``. Each room
-    has a hue of its own (hues spread around the colour circle, shuffled); its walls vary
-    around it, some with striped wallpaper. ``furniture_per_room`` (at most 4) boxes stand
-    in distinct corners (0.4-0.9 m wide, 0.5-1.2 m high) and ``pictures_per_room`` framed
-    pictures hang on walls. The "sky" is a white ceiling, the ground a tiled floor, a
-    mild directional light (ambient 0.8) shades the walls. NumPy, outside ``jit``.
+    has a hue of its own (hues spread around the colour circle, shuffled), or, with
+    ``num_hues = k``, one of ``k`` shared hues (a building painted from a small palette:
+    rooms then differ by furniture, pictures, wallpaper and shape of view, not by colour
+    alone); its walls vary around it, some with striped wallpaper.
+    ``furniture_per_room`` (at most 4) boxes stand in distinct corners (0.4-0.9 m wide,
+    0.5-1.2 m high) and ``pictures_per_room`` framed pictures hang on walls. The "sky"
+    is a white ceiling, the ground a tiled floor, a mild directional light (ambient 0.8)
+    shades the walls. NumPy, outside ``jit``.
 
     Returns:
         :class:`PanoramaScene` with each room's interior as its region (regions = rooms)
@@ -1235,6 +1239,8 @@ def room_world(
     pictures = _number("pictures_per_room", pictures_per_room, low=0, integer=True)
     thickness = _number("wall_thickness", wall_thickness, low=0.0, low_open=True)
     resolution = _number("texture_resolution", texture_resolution, low=4, integer=True)
+    if num_hues is not None:
+        num_hues = _number("num_hues", num_hues, low=1, integer=True)
     max_box = 0.9
     corner = 0.2 + max_box + 0.5 * door_width  # door centres stay clear of the furniture
     if min(room_x, room_y) - thickness < 2 * corner:
@@ -1282,6 +1288,10 @@ def room_world(
         jambs.append((b, centre, horizontal))
 
     hues = rng.permutation((rng.uniform() + np.arange(num_rooms) / num_rooms) % 1.0)
+    if num_hues is not None:
+        # Drawn after the default hues, so the rest of the world is the same.
+        palette = (rng.uniform() + np.arange(num_hues) / num_hues) % 1.0
+        hues = palette[rng.permutation(np.arange(num_rooms) % num_hues)]
     walls, boxes, obstacles = _Walls(), [], []
     half = 0.5 * thickness
     half_door = 0.5 * door_width
