@@ -48,6 +48,16 @@ from jaxloc.sensors.topological import (
     summed_l1_distance,
     summed_over_bands,
 )
+from jaxloc.sensors.wall_texture import (
+    WallTextureMap,
+    WallTextureModel,
+    WallTextureObservation,
+    WallWindow,
+    along_wall_coordinates,
+    observe_wall_texture,
+    predicted_wall_lines,
+    texture_strips,
+)
 
 __all__ = [
     "BeamModel",
@@ -63,6 +73,10 @@ __all__ = [
     "TopologicalEstimate",
     "WallImage",
     "WallMatch",
+    "WallTextureMap",
+    "WallTextureModel",
+    "WallTextureObservation",
+    "WallWindow",
     "beam_endpoints",
     "chi_square_distance",
     "chromaticity",
@@ -81,6 +95,10 @@ __all__ = [
     "segment_distances",
     "select_beams",
     "shift_energies",
+    "along_wall_coordinates",
+    "observe_wall_texture",
+    "predicted_wall_lines",
+    "texture_strips",
     "smallest_k_sum",
     "sobel_gradients",
     "soft_color_histogram",
