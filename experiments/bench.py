@@ -52,6 +52,8 @@ What is measured (each time is the median of ``>= 7`` repetitions after warm-up,
    histogram extraction from 480 x 640 omni images at ``B = 64`` against the OpenCV
    pipeline (``cv2.calcHist``, ``cv2.remap``, ``cv2.Sobel``; target: JAX at least as
    fast per image), and batched database matching against ``cv2.compareHist``.
+9. ``texture`` (:mod:`experiments.bench_texture`): DCT features + shift search for a
+   batch of wall-image pairs against ``scipy.fft.dct`` and a NumPy loop over shifts.
 
 Everything is float32 except where noted. ``jax_numpy_rank_promotion`` is set to
 ``"raise"``, as in the tests.
@@ -1296,6 +1298,9 @@ def main(argv=None) -> dict:
     from experiments import bench_histograms
 
     histogram_results = bench_histograms.run_histogram_benchmarks(args.quick, say=say)
+    from experiments import bench_texture
+
+    texture_results = bench_texture.run_texture_benchmarks(args.quick, say=say)
     elapsed = time.perf_counter() - start
     table = format_table(results)
     print(table)
@@ -1303,7 +1308,7 @@ def main(argv=None) -> dict:
     print(format_breakdown(breakdown))
     print()
     print(format_calibration(calibration_results))
-    # (run_dpf_benchmarks and run_histogram_benchmarks printed their own tables.)
+    # (the dpf, histogram and texture benchmarks printed their own tables.)
     payload = {
         "mode": "quick" if args.quick else "full",
         "sizes": dataclasses.asdict(sizes),
@@ -1312,6 +1317,7 @@ def main(argv=None) -> dict:
         "calibration": calibration_results,
         "differentiable_filtering": dpf,
         "histograms": histogram_results,
+        "texture": texture_results,
         "compile_s": {name: r["compile_s"] for name, r in results.items()},
         "machine": {**machine_info(), "load_average_at_start": load_before},
         "dtype": "float32",

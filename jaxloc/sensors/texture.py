@@ -636,9 +636,17 @@ def _energies(descriptors1, descriptors2, weights, valid1, valid2, max_shift, mi
     shifts = np.arange(-max_shift, max_shift + 1)
     index = np.arange(columns1)[None, :] + shifts[:, None]  # [S, M1]
     inside = jnp.asarray((index >= 0) & (index < columns2))
-    index = jnp.asarray(np.clip(index, 0, columns2 - 1))
-    moved = descriptors2[index]  # [S, M1, D]
-    squared = jnp.sum((descriptors1[None, :, :] - moved) ** 2, axis=-1)  # [S, M1]
+    index = np.clip(index, 0, columns2 - 1)
+    # ||f1(i) - f2(i + x)||^2 = |f1(i)|^2 + |f2(i + x)|^2 - 2 f1(i) . f2(i + x): the cross
+    # terms of every shift are diagonals of one [M1, M2] Gram matrix (a matmul), read by
+    # a static gather; ~8x fewer gathered elements than moving the [S, M1, D] descriptors.
+    gram = descriptors1 @ descriptors2.T  # [M1, M2]
+    norms1 = jnp.sum(descriptors1 * descriptors1, axis=-1)
+    norms2 = jnp.sum(descriptors2 * descriptors2, axis=-1)
+    flat = jnp.asarray(np.arange(columns1)[None, :] * columns2 + index)  # [S, M1]
+    cross = gram.reshape(-1)[flat]
+    squared = jnp.maximum(norms1[None, :] + norms2[flat % columns2] - 2.0 * cross, 0.0)
+    index = jnp.asarray(index)
     used = inside & valid1[None, :] & valid2[index]
     weight = jnp.where(used, weights[None, :], 0.0)
     total = jnp.sum(weight, axis=1)
