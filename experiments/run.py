@@ -39,6 +39,7 @@ EXPERIMENTS = (
     "calibrate_carmen",
     "montecarlo",
     "blaer2002",
+    "schenderlein2007",
     "olszewski",
 )
 
@@ -616,6 +617,7 @@ RUNNERS.update(
     calibrate_carmen=_lazy("experiments.calibrate_carmen", "calibrate_carmen_experiment"),
     montecarlo=_lazy("experiments.montecarlo", "montecarlo_experiment"),
     blaer2002=_lazy("experiments.blaer2002", "blaer2002_experiment"),
+    schenderlein2007=_lazy("experiments.schenderlein2007", "schenderlein2007_experiment"),
     olszewski=_lazy("experiments.olszewski", "olszewski_experiment"),
 )
 

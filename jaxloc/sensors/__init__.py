@@ -1,5 +1,14 @@
 """Sensor models: each has ``log_likelihood(observation, poses [N, 3], world) -> [N]``."""
 
+from jaxloc.sensors.appearance import (
+    AppearanceModel,
+    VisualMap,
+    column_histograms,
+    estimate_rotation,
+    rotation_scores,
+    soft_estimate_rotation,
+    world_segment_histograms,
+)
 from jaxloc.sensors.beam import BeamModel
 from jaxloc.sensors.histograms import (
     GRAY_WEIGHTS,
@@ -60,6 +69,7 @@ from jaxloc.sensors.wall_texture import (
 )
 
 __all__ = [
+    "AppearanceModel",
     "BeamModel",
     "GRAY_WEIGHTS",
     "LandmarkRangeModel",
@@ -71,6 +81,7 @@ __all__ = [
     "ShiftEnergies",
     "Tempered",
     "TopologicalEstimate",
+    "VisualMap",
     "WallImage",
     "WallMatch",
     "WallTextureMap",
@@ -81,8 +92,10 @@ __all__ = [
     "chi_square_distance",
     "chromaticity",
     "color_histogram",
+    "column_histograms",
     "dct_features",
     "dct_matrix",
+    "estimate_rotation",
     "gradient_orientation_histogram",
     "histogram_log_likelihood",
     "jeffrey_divergence",
@@ -91,6 +104,7 @@ __all__ = [
     "localize_regions",
     "match_displacement",
     "normalize_counts",
+    "rotation_scores",
     "region_distances",
     "segment_distances",
     "select_beams",
@@ -102,6 +116,7 @@ __all__ = [
     "smallest_k_sum",
     "sobel_gradients",
     "soft_color_histogram",
+    "soft_estimate_rotation",
     "soft_match_displacement",
     "soft_region_distances",
     "soft_smallest_k_sum",
@@ -114,4 +129,5 @@ __all__ = [
     "valid_beams",
     "wall_image",
     "weighted_segment_sum",
+    "world_segment_histograms",
 ]

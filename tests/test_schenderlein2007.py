@@ -1,0 +1,91 @@
+"""``experiment=schenderlein2007`` end to end at tiny sizes, and its config errors."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from experiments import run as runner
+from experiments.schenderlein2007 import schenderlein2007_experiment
+
+CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
+ROW_KEYS = {"mcl_position_error_m", "mcl_heading_error_deg", "odometry_position_error_m"}
+LEVELS = {"0.0", "0.25", "0.5"}
+TINY = [
+    "progress=false",
+    "num_particles=64",
+    "experiment.world.region_size=20.0",
+    "experiment.world.buildings_per_region=2",
+    "experiment.camera.height=12",
+    "experiment.camera.width=48",
+    "experiment.map.spacing=4.0",
+    "experiment.runs=1",
+    "experiment.steps=16",
+    "experiment.calibration.runs=1",
+    "experiment.calibration.steps=8",
+    "experiment.calibration.num_particles=16",
+    "experiment.calibration.iterations=2",
+]
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=os.path.abspath(CONFIGS), version_base=None):
+        return compose(config_name="config", overrides=["experiment=schenderlein2007", *overrides])
+
+
+def check_table(table):
+    assert set(table) == LEVELS
+    for row in table.values():
+        assert ROW_KEYS <= set(row)
+        values = [v for value in row.values() for v in np.atleast_1d(value)]
+        assert all(math.isfinite(v) and v >= 0 for v in values)
+        assert row["mcl_position_error_m"] < 30 and row["mcl_heading_error_deg"] <= 180
+
+
+def test_tiny_run_writes_metrics_and_plots(tmp_path):
+    out = runner.Outputs(str(tmp_path))
+    result = schenderlein2007_experiment(config(*TINY), out)
+    out.write_json("metrics.json", result)
+    out.commit()
+    assert {"metrics.json", "errors_over_time.png", "trajectories.png"} <= set(os.listdir(tmp_path))
+    metrics = json.load(open(tmp_path / "metrics.json"))
+    for name in ("by_occlusion", "by_occlusion_all_segments", "by_occlusion_interpolated"):
+        check_table(metrics[name])
+    assert set(metrics["lighting_change"]) == {"on", "off"}
+    check_table(metrics["lighting_change"]["off"])
+    assert metrics["lighting_change"]["on"] == metrics["by_occlusion"]
+    # The odometry baseline does not depend on the occlusion.
+    odometry = {row["odometry_position_error_m"] for row in metrics["by_occlusion"].values()}
+    assert len(odometry) == 1
+    calibration = metrics["calibration"]
+    check_table(calibration["hand_set"]["by_occlusion"])
+    check_table(calibration["learned"]["by_occlusion"])
+    assert calibration["hand_set"]["by_occlusion"] == metrics["by_occlusion"]
+    assert calibration["learned_temperature"] > 0
+    weights = calibration["learned_segment_weights"]
+    assert len(weights) == 3 and abs(sum(weights) - 3.0) < 1e-4
+    assert set(metrics["rotation_heading_error_deg"]) == LEVELS
+    assert metrics["num_references"] > 10 and metrics["steps"] == 16
+
+
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("experiment.sensor.k=7", "sensor.k"),
+        ("experiment.occlusions=[]", "occlusions"),
+        ("experiment.occlusions=[0.0,1.5]", "occlusions"),
+        ("experiment.runs=0", "experiment.runs"),
+        ("num_particles=0", "num_particles"),
+        ("experiment.calibration.learning_rate=-1.0", "learning_rate"),
+        ("experiment.filter.init_std=[0.1,0.1]", "init_std"),
+        ("experiment.camera.width=4", "camera.width"),
+        ("experiment.world.region_size=-5.0", "region_size"),
+    ],
+)
+def test_bad_config_raises_one_line(tmp_path, override, match):
+    with pytest.raises(runner.ConfigError, match=match) as info:
+        schenderlein2007_experiment(config(*TINY, override), runner.Outputs(str(tmp_path)))
+    assert "\n" not in str(info.value)
