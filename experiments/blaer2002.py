@@ -80,7 +80,7 @@ import numpy as np
 from omegaconf import DictConfig, ListConfig
 
 from experiments.montecarlo import wilson_interval
-from experiments.run import ConfigError, Outputs, positive_int
+from experiments.run import ConfigError, Outputs, bounded_number, positive_int
 from jaxloc import sim
 from jaxloc.sensors import (
     ReferenceDatabase,
@@ -107,23 +107,8 @@ DISTANCES = {
 # ------------------------------------------------------------------ config checks
 
 
-def _value(value, where: str, low=None, high=None, low_open=False) -> float:
-    """``value`` as a finite float in ``[low, high]`` (``(low, high]``), else ConfigError."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where} must be a number, got {value!r}")
-    value = float(value)
-    bad_low = low is not None and (value <= low if low_open else value < low)
-    bad_high = high is not None and value > high
-    if not math.isfinite(value) or bad_low or bad_high:
-        left = "(" if low_open else "["
-        low_text = "-inf" if low is None else f"{low:g}"
-        high_text = "inf" if high is None else f"{high:g}"
-        raise ConfigError(f"{where} must be in {left}{low_text}, {high_text}], got {value}")
-    return value
-
-
 def _number(node, name: str, path: str, low=None, high=None, low_open=False) -> float:
-    return _value(node.get(name), f"{path}.{name}", low, high, low_open)
+    return bounded_number(node.get(name), f"{path}.{name}", low, high, low_open)
 
 
 def _count(node, name: str, path: str, minimum: int = 1) -> int:
@@ -139,8 +124,8 @@ def _pair(node, name: str, path: str, low: float, high: float) -> tuple[float, f
     value = node.get(name)
     if not isinstance(value, list | tuple | ListConfig) or len(value) != 2:
         raise ConfigError(f"{path}.{name} must be a [min, max] pair, got {value!r}")
-    a = _value(value[0], f"{path}.{name}[0]", low, high)
-    b = _value(value[1], f"{path}.{name}[1]", low, high)
+    a = bounded_number(value[0], f"{path}.{name}[0]", low, high)
+    b = bounded_number(value[1], f"{path}.{name}[1]", low, high)
     if b < a:
         raise ConfigError(f"{path}.{name} must be [min, max] with min <= max, got {list(value)}")
     return a, b
@@ -182,8 +167,8 @@ def _check_camera(node) -> dict:
             raise ConfigError(f"{where} must be [bearing_deg, width_deg], got {wedge!r}")
         checked.append(
             (
-                _value(wedge[0], f"{where} bearing_deg", -360.0, 360.0),
-                _value(wedge[1], f"{where} width_deg", 0.0, 180.0, low_open=True),
+                bounded_number(wedge[0], f"{where} bearing_deg", -360.0, 360.0),
+                bounded_number(wedge[1], f"{where} width_deg", 0.0, 180.0, low_open=True),
             )
         )
     camera["superstructure_wedges"] = checked
@@ -249,7 +234,7 @@ def check_config(exp: DictConfig) -> dict:
             f"experiment.strength_sweep must be a list of lighting strengths, got {sweep!r}"
         )
     settings["strength_sweep"] = [
-        _value(value, f"experiment.strength_sweep[{index}]", 0.0, 4.0)
+        bounded_number(value, f"experiment.strength_sweep[{index}]", 0.0, 4.0)
         for index, value in enumerate(sweep)
     ]
     if settings["bins"] > 256:

@@ -57,7 +57,7 @@ import numpy as np
 import optax
 from omegaconf import DictConfig, ListConfig
 
-from experiments.run import ConfigError, Outputs, positive_int
+from experiments.run import ConfigError, Outputs, bounded_number, positive_int
 from jaxloc import filters, geometric, maps, sim
 from jaxloc.calibration import fit
 from jaxloc.motion import OdometryMotionModel
@@ -80,20 +80,6 @@ METHODS = ("odometry", "laser", "laser_texture")
 # ------------------------------------------------------------------ config checks
 
 
-def _value(value, where: str, low=None, high=None, low_open=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where} must be a number, got {value!r}")
-    value = float(value)
-    bad_low = low is not None and (value <= low if low_open else value < low)
-    bad_high = high is not None and value > high
-    if not math.isfinite(value) or bad_low or bad_high:
-        left = "(" if low_open else "["
-        low_text = "-inf" if low is None else f"{low:g}"
-        high_text = "inf" if high is None else f"{high:g}"
-        raise ConfigError(f"{where} must be in {left}{low_text}, {high_text}], got {value}")
-    return value
-
-
 def _node(exp, name: str):
     node = exp.get(name)
     if not isinstance(node, DictConfig):
@@ -102,7 +88,7 @@ def _node(exp, name: str):
 
 
 def _num(node, name, path, low=None, high=None, low_open=False) -> float:
-    return _value(node.get(name), f"{path}.{name}", low, high, low_open)
+    return bounded_number(node.get(name), f"{path}.{name}", low, high, low_open)
 
 
 def _int(node, name, path) -> int:
@@ -115,7 +101,9 @@ def _list(node, name, path, low=None, high=None, low_open=False, length=None) ->
         raise ConfigError(f"{path}.{name} must be a non-empty list of numbers, got {value!r}")
     if length is not None and len(value) != length:
         raise ConfigError(f"{path}.{name} must have {length} numbers, got {list(value)}")
-    return [_value(v, f"{path}.{name}[{i}]", low, high, low_open) for i, v in enumerate(value)]
+    return [
+        bounded_number(v, f"{path}.{name}[{i}]", low, high, low_open) for i, v in enumerate(value)
+    ]
 
 
 def check_config(exp: DictConfig) -> dict:

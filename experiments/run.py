@@ -66,6 +66,22 @@ def positive_int(value, name: str) -> int:
     return value
 
 
+def bounded_number(value, where: str, low=None, high=None, low_open=False) -> float:
+    """``value`` as a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``;
+    ``None`` leaves a side open), else a one-line ConfigError naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    value = float(value)
+    bad_low = low is not None and (value <= low if low_open else value < low)
+    bad_high = high is not None and value > high
+    if not math.isfinite(value) or bad_low or bad_high:
+        left = "(" if low_open else "["
+        low_text = "-inf" if low is None else f"{low:g}"
+        high_text = "inf" if high is None else f"{high:g}"
+        raise ConfigError(f"{where} must be in {left}{low_text}, {high_text}], got {value}")
+    return value
+
+
 def check_top_level(cfg: DictConfig) -> None:
     """Validate the top-level overrides (the contract): seed, num_particles, max_beams."""
     for key in ("num_particles", "max_beams", "chunk_size"):

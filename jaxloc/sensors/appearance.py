@@ -76,6 +76,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float, Int
 
+from jaxloc.sensors._common import concrete
 from jaxloc.sensors.histograms import chi_square_distance, gradient_orientation_histogram
 
 __all__ = [
@@ -112,11 +113,6 @@ def _check_positive(name: str, value) -> float:
     return number
 
 
-def _concrete(x) -> np.ndarray | None:
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
 
 
 def _check_columns(name: str, columns, bins: int | None = None) -> Array:
@@ -735,7 +731,7 @@ def soft_estimate_rotation(
     ``atan2(sum w sin, sum w cos)``. Tends to the hard estimate as ``temperature -> 0``;
     differentiable w.r.t. both column histograms and ``temperature``.
     """
-    value = _concrete(temperature)
+    value = concrete(temperature)
     if value is not None and (value.shape != () or not float(value) > 0):
         raise ValueError(f"soft_estimate_rotation temperature must be a scalar > 0, got {value}")
     scores = rotation_scores(query_columns, reference_columns, method, window)

@@ -74,6 +74,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from jaxloc.sensors._common import check_count, concrete
+
 __all__ = [
     "GRAY_WEIGHTS",
     "chi_square_distance",
@@ -104,20 +106,6 @@ _BISECTION_STEPS = 60
 # Input checks (static: shapes, dtypes, Python arguments) and small helpers.
 
 
-def _concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or ``None`` when it is traced (under jit, vmap or grad)."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
-def _check_count(name: str, value, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(
-            f"{name} must be an int >= {minimum} (a static Python int under jit), got {value!r}"
-        )
-    return int(value)
 
 
 def _as_float(image) -> Array:
@@ -151,7 +139,7 @@ def _check_mask(name: str, mask, shape: tuple[int, int]) -> Array | None:
     """Validated mask as ``bool [H, W]`` (or ``None``); an all-False concrete mask raises."""
     if mask is None:
         return None
-    concrete = mask if isinstance(mask, np.ndarray) else None
+    known = mask if isinstance(mask, np.ndarray) else None
     mask = jnp.asarray(mask)
     if tuple(mask.shape) != tuple(shape):
         raise ValueError(
@@ -160,16 +148,16 @@ def _check_mask(name: str, mask, shape: tuple[int, int]) -> Array | None:
         )
     if not (mask.dtype == jnp.bool_ or jnp.issubdtype(mask.dtype, jnp.integer)):
         raise ValueError(f"{name} mask must be bool or integer (nonzero = keep), got {mask.dtype}")
-    if concrete is None:
-        concrete = _concrete(mask)
-    if concrete is not None and not np.any(concrete):
+    if known is None:
+        known = concrete(mask)
+    if known is not None and not np.any(known):
         raise ValueError(f"{name} mask selects no pixels (all False): the histogram would be empty")
     return mask != 0
 
 
 def _resolve_radius(name: str, bandwidth, radius) -> int:
     """Number of kernel taps on each side; checks the bandwidth when it is concrete."""
-    value = _concrete(bandwidth)
+    value = concrete(bandwidth)
     if value is not None:
         if value.shape != ():
             raise ValueError(f"{name} bandwidth must be a scalar, got shape {value.shape}")
@@ -185,7 +173,7 @@ def _resolve_radius(name: str, bandwidth, radius) -> int:
                 "(an int >= the largest bandwidth) to fix the number of kernel taps"
             )
         return max(1, math.ceil(value))
-    radius = _check_count(f"{name} radius", radius)
+    radius = check_count(f"{name} radius", radius)
     if value is not None and radius < value:
         raise ValueError(f"{name} radius ({radius}) must be >= bandwidth ({value})")
     return radius
@@ -288,7 +276,7 @@ def color_histogram(
         normalize: bin chromaticity instead of the raw values (static).
     """
     image = _check_rgb("color_histogram image", image)
-    bins = _check_count("color_histogram bins", bins)
+    bins = check_count("color_histogram bins", bins)
     keep = _check_mask("color_histogram", mask, image.shape[:2])
     if keep is None:
         keep = jnp.ones(image.shape[:2], bool)
@@ -344,7 +332,7 @@ def soft_color_histogram(
         ``[3, bins]`` in the image's float dtype (float32 for ``uint8``).
     """
     image = _check_rgb("soft_color_histogram image", image)
-    bins = _check_count("soft_color_histogram bins", bins)
+    bins = check_count("soft_color_histogram bins", bins)
     keep = _check_mask("soft_color_histogram", mask, image.shape[:2])
     radius = _resolve_radius("soft_color_histogram", bandwidth, radius)
     values = chromaticity(image) if normalize else _as_float(image)
@@ -507,8 +495,8 @@ def gradient_orientation_histogram(
         raise ValueError(
             f"{name} panorama must have shape [H, W] or [H, W, 3], got {tuple(panorama.shape)}"
         )
-    bins = _check_count(f"{name} bins", bins)
-    segments = _check_count(f"{name} segments", segments)
+    bins = check_count(f"{name} bins", bins)
+    segments = check_count(f"{name} segments", segments)
     height, width = gray.shape
     if width % segments:
         raise ValueError(f"{name}: panorama width {width} is not divisible by segments={segments}")
@@ -646,7 +634,7 @@ def segment_distances(
 
 
 def _check_k(name: str, k, count: int) -> int:
-    k = _check_count(f"{name} k", k)
+    k = check_count(f"{name} k", k)
     if k > count:
         raise ValueError(f"{name}: k={k} exceeds the number of segments ({count})")
     return k
@@ -692,7 +680,7 @@ def soft_smallest_k_sum(
         distances = distances.astype(jnp.float32)
     count = distances.shape[-1]
     k = _check_k("soft_smallest_k_sum", k, count)
-    value = _concrete(temperature)
+    value = concrete(temperature)
     if value is not None and (value.shape != () or not float(value) > 0):
         raise ValueError(f"soft_smallest_k_sum temperature must be a scalar > 0, got {value}")
     if k == count:

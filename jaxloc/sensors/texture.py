@@ -75,6 +75,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from jaxloc.sensors._common import check_count, concrete
+
 __all__ = [
     "ShiftEnergies",
     "WallImage",
@@ -154,20 +156,6 @@ class WallMatch(NamedTuple):
 # Input checks (static: shapes, dtypes, Python numbers).
 
 
-def _concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or ``None`` when it is traced (under jit, vmap or grad)."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
-def _check_count(name: str, value, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(
-            f"{name} must be an int >= {minimum} (a static Python int under jit), got {value!r}"
-        )
-    return int(value)
 
 
 def _check_number(name: str, value, *, positive: bool = False) -> float:
@@ -190,9 +178,9 @@ def _check_scalar(name: str, value) -> Array:
         raise ValueError(f"{name} must be a scalar, got shape {tuple(array.shape)}")
     if not jnp.issubdtype(array.dtype, jnp.floating):
         array = array.astype(jnp.float32)
-    concrete = _concrete(array)
-    if concrete is not None and not np.isfinite(concrete):
-        raise ValueError(f"{name} must be finite, got {float(concrete)}")
+    value = concrete(array)
+    if value is not None and not np.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {float(value)}")
     return array
 
 
@@ -326,8 +314,8 @@ def wall_image(
         raise ValueError(
             f"wall_image height_range_m must have h_low < h_high, got {tuple(height_range_m)}"
         )
-    num_columns = _check_count("wall_image num_columns", num_columns)
-    num_rows = _check_count("wall_image num_rows", num_rows)
+    num_columns = check_count("wall_image num_columns", num_columns)
+    num_rows = check_count("wall_image num_rows", num_rows)
     top = _check_number("wall_image elevation_max_deg", elevation_max_deg)
     bottom = _check_number("wall_image elevation_min_deg", elevation_min_deg)
     if not (-90.0 < top < 90.0 and -90.0 < bottom < 90.0 and top + bottom > 0.0):
@@ -339,8 +327,8 @@ def wall_image(
     if not 0.0 < off_normal < 90.0:
         raise ValueError(f"wall_image max_off_normal_deg must be in (0, 90), got {off_normal}")
 
-    distance = _concrete(wall_distance)
-    centre = _concrete(centre_m)
+    distance = concrete(wall_distance)
+    centre = concrete(centre_m)
     if distance is not None:
         if distance <= 0.0:
             raise ValueError(
@@ -482,8 +470,8 @@ def dct_matrix(num_rows: int, num_coefficients: int = 8, dtype=jnp.float32) -> F
     ``K = num_coefficients <= N = num_rows``. The full ``[N, N]`` matrix is orthogonal
     (``D D^T = I``). Built in float64 NumPy, returned in ``dtype``.
     """
-    num_rows = _check_count("dct_matrix num_rows", num_rows)
-    num_coefficients = _check_count("dct_matrix num_coefficients", num_coefficients)
+    num_rows = check_count("dct_matrix num_rows", num_rows)
+    num_coefficients = check_count("dct_matrix num_coefficients", num_coefficients)
     if num_coefficients > num_rows:
         raise ValueError(
             f"dct_matrix num_coefficients ({num_coefficients}) must be <= num_rows ({num_rows})"
@@ -512,7 +500,7 @@ def dct_features(
         ``[K, M]`` (or ``[K, M, C]``) in the image's float dtype.
     """
     image = _check_float_image("dct_features wall_image", wall_image)
-    num_coefficients = _check_count("dct_features num_coefficients", num_coefficients)
+    num_coefficients = check_count("dct_features num_coefficients", num_coefficients)
     num_rows = image.shape[0]
     if num_coefficients > num_rows:
         raise ValueError(
@@ -593,10 +581,10 @@ def _check_match_inputs(name, features1, features2, max_shift, ranges, valid1, v
         )
     dtype = jnp.result_type(features1.dtype, features2.dtype)
     columns1, columns2 = features1.shape[1], features2.shape[1]
-    max_shift = _check_count(f"{name} max_shift", max_shift, minimum=0)
+    max_shift = check_count(f"{name} max_shift", max_shift, minimum=0)
     if min_overlap is None:
         min_overlap = max(1, (min(columns1, columns2) + 1) // 2)
-    min_overlap = _check_count(f"{name} min_overlap", min_overlap)
+    min_overlap = check_count(f"{name} min_overlap", min_overlap)
     worst = min(_overlap(columns1, columns2, s) for s in (-max_shift, max_shift))
     if worst < min_overlap:
         raise ValueError(
@@ -723,9 +711,9 @@ def _result(shift, column_spacing, energy, distinctness, any_valid, min_distinct
 
 def _check_spacing(name: str, column_spacing, dtype) -> Array:
     spacing = _check_scalar(f"{name} column_spacing", column_spacing)
-    concrete = _concrete(spacing)
-    if concrete is not None and concrete <= 0:
-        raise ValueError(f"{name} column_spacing must be > 0 (metres per column), got {concrete}")
+    value = concrete(spacing)
+    if value is not None and value <= 0:
+        raise ValueError(f"{name} column_spacing must be > 0 (metres per column), got {value}")
     return spacing.astype(dtype)
 
 

@@ -45,6 +45,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from jaxloc.sensors._common import concrete
 from jaxloc.sensors.histograms import chi_square_distance, jeffrey_divergence, l1_distance
 
 __all__ = [
@@ -97,12 +98,6 @@ summed_jeffrey_divergence = summed_over_bands(jeffrey_divergence)
 # --------------------------------------------------------------------------- database
 
 
-def _concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or ``None`` when it is traced."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
 
 
 def _shape_text(shape) -> str:
@@ -289,7 +284,7 @@ def _check_query(query, database: ReferenceDatabase, batched: bool = False) -> A
 
 
 def _check_margin(margin) -> None:
-    value = _concrete(margin)
+    value = concrete(margin)
     if value is not None and (value.shape != () or not (math.isfinite(value) and value >= 0)):
         raise ValueError(f"margin must be a finite scalar >= 0 (relative), got {margin!r}")
 
@@ -339,7 +334,7 @@ def soft_region_distances(
     """
     _check_database(database)
     query = _check_query(query, database)
-    value = _concrete(temperature)
+    value = concrete(temperature)
     if value is not None and (value.shape != () or not (math.isfinite(value) and value > 0)):
         raise ValueError(f"temperature must be a finite scalar > 0, got {temperature!r}")
     distances = _reference_distances(query, database, distance)
