@@ -122,7 +122,10 @@ def fit(
             models, a dict ...).
         loss_fn: ``loss_fn(params, data) -> scalar``, or ``loss_fn(params, data, key)``
             when ``key`` is given (a fresh ``fold_in(key, step)`` each step).
-        data: a pytree passed to ``loss_fn`` unchanged (traced, not baked in).
+        data: a pytree passed to ``loss_fn`` unchanged. It is closed over by the
+            jitted update, so XLA sees it as constants: compile time grows with its
+            size (tens of MB compile slowly); pass large per-step arrays inside
+            ``params`` as frozen leaves (``trainable=``) to keep them traced.
         optimizer: any optax transformation (e.g. ``optax.adam(1e-2)``).
         steps: number of updates, ``>= 1``.
         key: makes the loss stochastic (see above).
