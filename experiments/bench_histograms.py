@@ -40,8 +40,9 @@ by :func:`experiments.bench.paired_times`; ``ratio = OpenCV time / JAX time``, s
    camera's default, ``170 x 1445``, is not divisible into 6 strips), then the 16-bin,
    6-strip magnitude-weighted gradient-orientation histogram (border ``wrap_columns``,
    the library default; no mask). JAX ``jit(lax.map(gradient_orientation_histogram(
-   unwarp(image, camera))))`` (a loop inside one jit; ``vmap`` measured ~4x slower on
-   this CPU, its batched scatter-add being the cost). OpenCV per image: ``image.astype(float32)``,
+   unwarp(image, camera))))`` (a loop inside one jit; the ``vmap`` version is timed as
+   a diagnostic, ``pipeline_vmap_instead_of_lax_map``: its batched scatter-add is the
+   cost). OpenCV per image: ``image.astype(float32)``,
    ``cv2.remap`` (``INTER_LINEAR``, ``BORDER_CONSTANT`` 0) with
    :func:`~jaxloc.vision.unwarp_maps`, ``cv2.cvtColor(RGB2GRAY)`` and ``* 1/255``,
    ``cv2.copyMakeBorder(..., BORDER_WRAP)`` by one column each side, ``cv2.Sobel``
@@ -464,6 +465,24 @@ def bench_color(images, mask: np.ndarray, sizes: HistogramSizes, say) -> dict:
             ),
             "pixels_per_image": int(mask.sum()),
         }
+        if name == "raw":
+            # Diagnostic: the same votes as one scatter-add per image, plainly vmapped (a
+            # scatter with a batch axis), against the library's looped batching.
+            def plain(image, keep):
+                index = image.astype(jnp.int32) * bins // 256
+                index = index + bins * jnp.arange(3, dtype=jnp.int32)[None, None, :]
+                votes = jnp.broadcast_to(keep[:, :, None], index.shape).astype(jnp.int32)
+                counts = jnp.zeros(3 * bins, jnp.int32).at[index.reshape(-1)].add(votes.reshape(-1))
+                return counts.reshape(3, bins)
+
+            plain_batch, _ = compile_jit(jax.vmap(plain, in_axes=(0, None)), jax_images, jax_mask)
+            plain_s, _ = median_time(
+                lambda fn=plain_batch: fn(jax_images, jax_mask), sizes.repetitions, sizes.warmup
+            )
+            checks["plain_vmap_scatter_images_per_s"] = batch / plain_s
+            checks["plain_vmap_equal"] = bool(
+                np.array_equal(np.asarray(plain_batch(jax_images, jax_mask)), got)
+            )
         if name == "chromaticity":
             reciprocal = cv_chromaticity_histograms(images, mask_u8, bins, reciprocal=True)
             checks["exactly_equal_with_reciprocal_rule"] = bool(np.array_equal(got, reciprocal))
@@ -524,9 +543,19 @@ def bench_gradient(images, camera: OmniCamera, sizes: HistogramSizes, say) -> di
         lambda: unwarp_only(jax_images, camera), sizes.repetitions, sizes.warmup
     )
     histogram_s, _ = median_time(lambda: histogram_only(panoramas), sizes.repetitions, sizes.warmup)
+    vmapped, _ = compile_jit(
+        jax.vmap(
+            lambda image: gradient_orientation_histogram(
+                unwarp(image, camera), bins=bins, segments=segments
+            )
+        ),
+        jax_images,
+    )
+    vmapped_s, _ = median_time(lambda: vmapped(jax_images), sizes.repetitions, sizes.warmup)
     result["jax_diagnostics_images_per_s"] = {
         "unwarp_only": batch / unwarp_s,
         "histogram_only_from_panorama": batch / histogram_s,
+        "pipeline_vmap_instead_of_lax_map": batch / vmapped_s,
     }
     say(
         f"  gradient_extraction B={batch}: jax {result['jax_images_per_s']:.1f} img/s, "
@@ -723,7 +752,11 @@ def format_histogram_table(results: dict) -> str:
         + ".",
         f"JAX gradient diagnostics: unwarp alone {diagnostics['unwarp_only']:.1f} img/s, "
         f"histogram from the panorama alone {diagnostics['histogram_only_from_panorama']:.1f} "
-        f"img/s. OpenCV threads: {results['opencv']['threads']} "
+        f"img/s, whole pipeline under vmap instead of lax.map "
+        f"{diagnostics['pipeline_vmap_instead_of_lax_map']:.1f} img/s. Raw colour histograms "
+        "as a plainly vmapped scatter-add (instead of the looped batching): "
+        f"{results['color_extraction']['raw']['plain_vmap_scatter_images_per_s']:.1f} img/s. "
+        f"OpenCV threads: {results['opencv']['threads']} "
         f"({results['opencv']['cpu_count']} CPUs).",
     ]
     return "\n".join(lines)

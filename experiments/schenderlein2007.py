@@ -70,7 +70,7 @@ import numpy as np
 import optax
 from omegaconf import DictConfig, OmegaConf
 
-from experiments.run import ConfigError, Outputs, tracking_particles
+from experiments.run import ConfigError, Outputs, bounded_number, tracking_particles
 from jaxloc import calibration, filters, geometry, io, sim
 from jaxloc.filters import Soft
 from jaxloc.motion import OdometryMotionModel
@@ -99,16 +99,7 @@ def _integer(value, name: str, minimum: int = 1) -> int:
 
 
 def _number(value, name: str, low=None, high=None, low_open=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"experiment.{name} must be a finite number, got {value!r}")
-    value = float(value)
-    if low is not None and (value <= low if low_open else value < low):
-        raise ConfigError(
-            f"experiment.{name} must be {'>' if low_open else '>='} {low}, got {value}"
-        )
-    if high is not None and value > high:
-        raise ConfigError(f"experiment.{name} must be <= {high}, got {value}")
-    return value
+    return bounded_number(value, f"experiment.{name}", low, high, low_open)
 
 
 def _numbers(value, name: str, length: int | None = None, **bounds) -> list[float]:

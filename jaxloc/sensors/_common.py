@@ -13,10 +13,14 @@ from jaxloc import geometry
 
 
 def check_positive(name: str, value) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a positive number, got {value}")
-    return value
+    """``value`` as a finite float ``> 0``, else a ``ValueError`` naming it."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    if not math.isfinite(number) or number <= 0.0:
+        raise ValueError(f"{name} must be a positive number, got {number}")
+    return number
 
 
 def mixture_logits(name: str, weights, components: tuple[str, ...]) -> jnp.ndarray:

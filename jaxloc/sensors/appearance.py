@@ -76,7 +76,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float, Int
 
-from jaxloc.sensors._common import concrete
+from jaxloc.sensors._common import check_count, check_positive, concrete
 from jaxloc.sensors.histograms import chi_square_distance, gradient_orientation_histogram
 
 __all__ = [
@@ -95,24 +95,6 @@ _ROTATION_METHODS = ("chi_square", "correlation")
 
 def _default_float():
     return jax.dtypes.canonicalize_dtype(np.float64)
-
-
-def _check_int(name: str, value, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_positive(name: str, value) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not math.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    return number
-
-
 
 
 def _check_columns(name: str, columns, bins: int | None = None) -> Array:
@@ -148,7 +130,7 @@ def column_histograms(
         raise ValueError(
             f"column_histograms panorama must be [H, W] or [H, W, 3], got {tuple(panorama.shape)}"
         )
-    bins = _check_int("column_histograms bins", bins)
+    bins = check_count("column_histograms bins", bins)
     return gradient_orientation_histogram(
         panorama, bins, segments=panorama.shape[1], soft=soft, bandwidth=bandwidth
     )
@@ -205,7 +187,7 @@ def world_segment_histograms(
         ``[*P, S, bins]`` (not normalised).
     """
     columns = _check_columns("world_segment_histograms columns", columns)
-    segments = _check_int("world_segment_histograms segments", segments)
+    segments = check_count("world_segment_histograms segments", segments)
     if segments > columns.shape[0]:
         raise ValueError(
             f"world_segment_histograms: segments={segments} exceeds the panorama width "
@@ -314,13 +296,13 @@ class VisualMap:
             max_neighbours: nearest references the grid supports (the interpolating
                 model needs ``num_neighbours + 1``).
         """
-        bins = _check_int("VisualMap bins", bins)
-        segments = _check_int("VisualMap segments", segments)
-        cell_size = _check_positive("VisualMap cell_size", cell_size)
+        bins = check_count("VisualMap bins", bins)
+        segments = check_count("VisualMap segments", segments)
+        cell_size = check_positive("VisualMap cell_size", cell_size)
         margin = float(margin)
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"VisualMap margin must be a number >= 0, got {margin!r}")
-        max_neighbours = _check_int("VisualMap max_neighbours", max_neighbours)
+        max_neighbours = check_count("VisualMap max_neighbours", max_neighbours)
         pose_array = np.asarray(poses, dtype=np.float64)
         if pose_array.ndim != 2 or pose_array.shape[1] != 3 or pose_array.shape[0] < 1:
             raise ValueError(
@@ -431,7 +413,7 @@ class VisualMap:
     ) -> tuple[Int[Array, "N count"], Float[Array, "N count"]]:
         """The ``count`` nearest references of each position, nearest first: indices and
         squared distances (differentiable w.r.t. the positions)."""
-        count = _check_int("neighbours count", count)
+        count = check_count("neighbours count", count)
         if count > self.max_neighbours:
             raise ValueError(
                 f"neighbours count={count} exceeds the map's max_neighbours="
@@ -502,13 +484,13 @@ class AppearanceModel:
                 sum to ``k`` (their overall scale is ``tau``'s).
             normalize: normalise each segment histogram to sum 1 before comparing.
         """
-        temperature = _check_positive("AppearanceModel temperature", temperature)
-        segments = _check_int("AppearanceModel segments", segments)
-        k = _check_int("AppearanceModel k", k)
+        temperature = check_positive("AppearanceModel temperature", temperature)
+        segments = check_count("AppearanceModel segments", segments)
+        k = check_count("AppearanceModel k", k)
         if k > segments:
             raise ValueError(f"AppearanceModel k={k} exceeds segments={segments}")
-        bandwidth = _check_positive("AppearanceModel bandwidth", bandwidth)
-        num_neighbours = _check_int("AppearanceModel num_neighbours", num_neighbours)
+        bandwidth = check_positive("AppearanceModel bandwidth", bandwidth)
+        num_neighbours = check_count("AppearanceModel num_neighbours", num_neighbours)
         dtype = _default_float()
         if segment_weights is None:
             logits = jnp.zeros((k,), dtype)
@@ -679,7 +661,7 @@ def rotation_scores(
     if method not in _ROTATION_METHODS:
         raise ValueError(f"method must be one of {_ROTATION_METHODS}, got {method!r}")
     width = query.shape[0]
-    window = _check_int("window", window)
+    window = check_count("window", window)
     if window > width:
         raise ValueError(f"window={window} exceeds the panorama width {width}")
     dtype = jnp.promote_types(query.dtype, reference.dtype)

@@ -106,8 +106,6 @@ _BISECTION_STEPS = 60
 # Input checks (static: shapes, dtypes, Python arguments) and small helpers.
 
 
-
-
 def _as_float(image) -> Array:
     """Float view of an image: ``uint8`` levels ``k`` become ``k / 255`` (float32)."""
     if image.dtype == jnp.uint8:
@@ -224,8 +222,8 @@ def _bincount(index: Int[Array, "P"], weights: Array, length: int) -> Float[Arra
     """``counts[k] = sum_{p: index[p] = k} weights[p]``, ``[length]`` (a scatter-add).
 
     Under ``vmap`` the batch is looped (``jax.custom_batching.sequential_vmap``): XLA's
-    CPU scatter with a batch dimension was ~15x slower per image than one 1-D scatter
-    per image (0.9 M votes of a 480x640 RGB image: ~20 ms against ~1.5 ms). The
+    CPU scatter with a batch dimension is several times slower per image than one 1-D
+    scatter per image (``python -m experiments.bench_histograms`` prints both). The
     derivative w.r.t. ``weights`` is written out (the cotangent gathered at ``index``),
     since the looped batching rule has no autodiff of its own; reverse mode only.
     """
@@ -281,7 +279,7 @@ def color_histogram(
     if keep is None:
         keep = jnp.ones(image.shape[:2], bool)
     # Under vmap the whole per-image computation is looped, so that the index math
-    # fuses with a 1-D scatter per image (a batched scatter is ~10x slower on the CPU).
+    # fuses with a 1-D scatter per image (a batched scatter is several times slower on the CPU).
     counts = jax.custom_batching.sequential_vmap(
         functools.partial(_hard_color_counts, bins=bins, normalize=normalize)
     )

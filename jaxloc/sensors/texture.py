@@ -156,8 +156,6 @@ class WallMatch(NamedTuple):
 # Input checks (static: shapes, dtypes, Python numbers).
 
 
-
-
 def _check_number(name: str, value, *, positive: bool = False) -> float:
     if isinstance(value, jax.core.Tracer):
         raise ValueError(f"{name} must be a static Python number, got a traced value")

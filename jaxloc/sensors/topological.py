@@ -98,8 +98,6 @@ summed_jeffrey_divergence = summed_over_bands(jeffrey_divergence)
 # --------------------------------------------------------------------------- database
 
 
-
-
 def _shape_text(shape) -> str:
     return "[" + ", ".join(str(s) for s in shape) + "]"
 
