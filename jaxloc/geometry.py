@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -34,6 +35,8 @@ __all__ = [
     "weighted_pose_mean",
     "weighted_pose_covariance",
     "angle_difference",
+    "atan2",
+    "safe_atan2",
 ]
 
 
@@ -103,6 +106,71 @@ def transform_points(
     x = pose[..., 0][..., None] + c * points[..., 0] - s * points[..., 1]
     y = pose[..., 1][..., None] + s * points[..., 0] + c * points[..., 1]
     return jnp.stack([x, y], axis=-1)
+
+
+# atan(u) = u + u z q(z), z = u^2, on |u| <= tan(pi / 8): a relative-minimax fit (Lawson
+# iterations on 4,000 Chebyshev nodes, float64) with maximum relative error 2.1e-8, below
+# float32's epsilon. The float32 result's error is rounding only (tests/test_geometry.py
+# measures it against NumPy's float64 arctan2).
+_ATAN_Q = (-0.3333294913892327, 0.1997771003478803, -0.13877678818638697, 0.0805372293087272)
+_TAN_PI_8 = math.tan(math.pi / 8)
+
+
+@jax.custom_jvp
+def _atan2_polynomial(y, x):
+    ax = jnp.abs(x)
+    ay = jnp.abs(y)
+    hi = jnp.maximum(ax, ay)
+    lo = jnp.minimum(ax, ay)
+    # t = lo / hi in [0, 1]; 0 / 0 -> 0 and inf / inf -> 1 as atan2's special values need.
+    t = jnp.where(hi == lo, jnp.where(hi > 0, 1.0, 0.0), lo / jnp.where(hi > 0, hi, 1.0))
+    t = t.astype(x.dtype)
+    far = t > _TAN_PI_8
+    u = jnp.where(far, (t - 1.0) / (t + 1.0), t)  # atan(t) = pi/4 + atan(u) when far
+    z = u * u
+    q = _ATAN_Q[3]
+    for c in _ATAN_Q[2::-1]:
+        q = q * z + c
+    angle = u + u * z * q
+    angle = jnp.where(far, math.pi / 4 + angle, angle)
+    angle = jnp.where(ay > ax, math.pi / 2 - angle, angle)
+    angle = jnp.where(jnp.signbit(x), math.pi - angle, angle)
+    return jnp.where(jnp.signbit(y), -angle, angle)
+
+
+@_atan2_polynomial.defjvp
+def _atan2_polynomial_jvp(primals, tangents):
+    y, x = primals
+    dy, dx = tangents
+    squared = x * x + y * y
+    nonzero = squared > 0
+    scale = jnp.where(nonzero, 1.0 / jnp.where(nonzero, squared, 1.0), 0.0)
+    return _atan2_polynomial(y, x), (x * dy - y * dx) * scale
+
+
+def atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]:
+    """``atan2(y, x)`` in ``[-pi, pi]``, several times faster than ``jnp.arctan2`` on the CPU.
+
+    XLA's CPU ``atan2`` is a slow scalar routine (about 15 ns a float32 element on
+    this project's machines, ``python -m experiments.bench_histograms`` prints the
+    comparison); this is range reduction to ``|u| <= tan(pi/8)`` plus a degree-9 odd
+    polynomial, which vectorises. Float32 results are within a few float32 ulps of the
+    exact value (the test bounds the error by 5e-7 rad); float64 inputs use
+    ``jnp.arctan2``. Signed zeros and infinities follow IEEE ``atan2`` (``atan2(0, -0)
+    = pi``, ``atan2(inf, inf) = pi/4``); NaN in, NaN out. The derivative is the exact
+    ``(x dy - y dx) / (x^2 + y^2)``, 0 at the origin.
+    """
+    y = jnp.asarray(y)
+    x = jnp.asarray(x)
+    dtype = jnp.result_type(y, x, jnp.float32)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.float32
+    y, x = jnp.broadcast_arrays(y.astype(dtype), x.astype(dtype))
+    if dtype == jnp.float64:
+        return jnp.arctan2(y, x)
+    if dtype != jnp.float32:  # float16 / bfloat16: compute in float32
+        return _atan2_polynomial(y.astype(jnp.float32), x.astype(jnp.float32)).astype(dtype)
+    return _atan2_polynomial(y, x)
 
 
 def safe_atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]:

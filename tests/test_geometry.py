@@ -112,3 +112,33 @@ def test_gradients_finite_everywhere():
 
     for p in [jnp.zeros(3), jnp.array([0.0, 0.0, np.pi]), jnp.array([1.0, -2.0, -np.pi])]:
         assert np.all(np.isfinite(jax.grad(loss)(p)))
+
+
+def test_atan2_against_float64_numpy_special_values_and_derivative():
+    rng = np.random.default_rng(0)
+    n = 200_000
+    # Magnitudes over 16 decades, every quadrant, and points on the axes and diagonals.
+    y = rng.standard_normal(n) * np.exp(rng.uniform(-18, 18, n))
+    x = rng.standard_normal(n) * np.exp(rng.uniform(-18, 18, n))
+    x[:1000], y[1000:2000], x[2000:3000] = 0.0, 0.0, y[2000:3000]
+    y, x = y.astype(np.float32), x.astype(np.float32)
+    got = np.asarray(jax.jit(geometry.atan2)(y, x), np.float64)
+    exact = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    assert np.abs(got - exact).max() < 5e-7  # pi's float32 ulp is 2.4e-7
+    # IEEE special values: signed zeros and infinities, NaN propagation.
+    special = np.array([0.0, -0.0, 1.0, -1.0, np.inf, -np.inf, np.nan], np.float32)
+    ys, xs = np.meshgrid(special, special)
+    ours = np.asarray(geometry.atan2(ys, xs))
+    reference = np.arctan2(ys, xs)
+    np.testing.assert_allclose(ours, reference, rtol=1e-6, atol=0)
+    finite = np.isfinite(reference)
+    np.testing.assert_array_equal(np.signbit(ours[finite]), np.signbit(reference[finite]))
+    # Exact derivative, zero at the origin; float64 goes to jnp.arctan2.
+    grad = jax.grad(lambda v: geometry.atan2(v[0], v[1]))
+    np.testing.assert_allclose(grad(jnp.array([0.3, -0.7])), np.array([-0.7, -0.3]) / 0.58, rtol=1e-6)
+    np.testing.assert_array_equal(grad(jnp.zeros(2)), 0.0)
+    with jax.enable_x64(True):
+        value = geometry.atan2(np.float64(1.0), np.float64(3.0))
+        assert value.dtype == jnp.float64 and float(value) == np.arctan2(1.0, 3.0)
+    batched = jax.vmap(geometry.atan2)(jnp.asarray(y[:8]), jnp.asarray(x[:8]))
+    np.testing.assert_allclose(np.asarray(batched), got[:8], rtol=0, atol=0)

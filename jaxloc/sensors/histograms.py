@@ -74,6 +74,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from jaxloc.geometry import atan2
 from jaxloc.sensors._common import check_count, concrete
 
 __all__ = [
@@ -374,6 +375,13 @@ def to_gray(image: Float[Array, "H W 3"]) -> Float[Array, "H W"]:
     return rgb[..., 0] * r + rgb[..., 1] * g + rgb[..., 2] * b
 
 
+def _pair_sum(image: Float[Array, "H W"], axis: int) -> Float[Array, "..."]:
+    """``image[i] + image[i + 1]`` along ``axis`` (one shorter there), as a reduce-window."""
+    window = (2, 1) if axis == 0 else (1, 2)
+    zero = np.zeros((), image.dtype)  # a concrete 0 selects the differentiable window sum
+    return jax.lax.reduce_window(image, zero, jax.lax.add, window, (1, 1), "VALID")
+
+
 def _pad_one(image: Float[Array, "H W"], border: str) -> Float[Array, "H+2 W+2"]:
     if border == "reflect_101":
         return jnp.pad(image, 1, mode="reflect")
@@ -419,8 +427,17 @@ def sobel_gradients(
         )
     _check_border("sobel_gradients", border)
     padded = _pad_one(_as_float(image), border)
-    smooth_rows = padded[:-2] + 2.0 * padded[1:-1] + padded[2:]  # [H, W + 2]
-    smooth_cols = padded[:, :-2] + 2.0 * padded[:, 1:-1] + padded[:, 2:]  # [H + 2, W]
+    # The [1, 2, 1] smoothing as two pairwise window sums ((a + b) + (b + c)), the
+    # central difference as slices of it. XLA's CPU backend does not fuse a
+    # reduce-window's operand into it, so the padded image (and whatever produced it,
+    # e.g. an unwarp's gathers) is computed once rather than once per tap in every
+    # consumer: `python -m experiments.bench_histograms` runs 1.5x faster than with
+    # shifted slices of the padded image. Differencing smoothed values (rather than
+    # one pass with the full Sobel kernel) keeps exact zeros where the neighbours are
+    # equal, so a flat direction never takes a rounding-noise sign that would move its
+    # whole magnitude across a bin edge.
+    smooth_rows = _pair_sum(_pair_sum(padded, 0), 0)  # [H, W + 2]
+    smooth_cols = _pair_sum(_pair_sum(padded, 1), 1)  # [H + 2, W]
     return smooth_rows[:, 2:] - smooth_rows[:, :-2], smooth_cols[2:] - smooth_cols[:-2]
 
 
@@ -428,7 +445,7 @@ def _safe_polar(gx, gy):
     """``atan2(gy, gx)`` and ``sqrt(gx^2 + gy^2)`` with finite gradients at zero gradient."""
     squared = gx * gx + gy * gy
     nonzero = squared > 0
-    theta = jnp.arctan2(jnp.where(nonzero, gy, 0.0), jnp.where(nonzero, gx, 1.0))
+    theta = atan2(jnp.where(nonzero, gy, 0.0), jnp.where(nonzero, gx, 1.0))
     magnitude = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, squared, 1.0)), 0.0)
     return theta, magnitude
 
