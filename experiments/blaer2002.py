@@ -4,8 +4,9 @@ A simulated reproduction of Blaer & Allen, "Topological mobile robot localizatio
 fast vision techniques" (ICRA 2002; ALGORITHMS.md section 2). Two worlds:
 
 * **indoor**: :func:`jaxloc.sim.room_world`, 12 rooms (regions) painted from
-  ``wall_hues`` shared hues (null: each room its own hue), each with its own wall
-  shades, wallpaper, furniture and pictures. The lighting does not change between the map and the
+  ``wall_hues`` shared hues (null: each room its own hue); with ``uniform_decor`` the
+  rooms of a hue share one wall shade, wallpaper, furniture colour and picture (they
+  differ by layout only), otherwise each room has its own. The lighting does not change between the map and the
   queries: both only get camera noise (``noise_std``).
 * **outdoor**: :func:`jaxloc.sim.building_world`, 8 blocks of coloured buildings
   (regions) under a sky. The reference images are the "map day": the renderer's sun and
@@ -201,6 +202,12 @@ def _check_world(node, name: str, camera: dict) -> dict:
         if hues is not None and (isinstance(hues, bool) or not isinstance(hues, int) or hues < 1):
             raise ConfigError(f"{path}.wall_hues must be null or an integer >= 1, got {hues!r}")
         world["wall_hues"] = hues
+        decor = node.get("uniform_decor", False)
+        if not isinstance(decor, bool):
+            raise ConfigError(f"{path}.uniform_decor must be true or false, got {decor!r}")
+        if decor and hues is None:
+            raise ConfigError(f"{path}.uniform_decor needs wall_hues (the decor is shared per hue)")
+        world["uniform_decor"] = decor
     if name == "outdoor":
         world.update(
             sun_shift_deg=_number(node, "sun_shift_deg", path, -360.0, 360.0),
@@ -395,6 +402,7 @@ def _build_scene(name: str, key, world: dict):
                 num_rooms=world["num_regions"],
                 rooms_per_row=world["regions_per_row"],
                 num_hues=world["wall_hues"],
+                uniform_decor=world["uniform_decor"],
             )
         return sim.building_world(
             key, num_regions=world["num_regions"], regions_per_row=world["regions_per_row"]

@@ -130,6 +130,8 @@ def test_superstructure_bitmap_blocks_the_wedges():
         ("experiment.ablation=maybe", "ablation must be true or false"),
         ("experiment.strength_sweep=[0.5,-1.0]", "strength_sweep\\[1\\] must be in"),
         ("experiment.indoor.num_regions=1", "num_regions must be at least 2"),
+        ("experiment.indoor.uniform_decor=maybe", "uniform_decor must be true or false"),
+        ("experiment.indoor.wall_hues=null", "uniform_decor needs wall_hues"),
     ],
 )
 def test_bad_config_raises_one_line(tmp_path, override, match):

@@ -331,6 +331,23 @@ def test_room_world_regions_are_rooms():
     assert np.all(horizon < 2 * math.hypot(5.0, 4.0))
 
 
+def test_room_world_uniform_decor_shares_colours_per_hue():
+    key = jax.random.key(3)
+    plain = pn.room_world(key, num_rooms=6, rooms_per_row=3, num_hues=2)
+    alike = pn.room_world(key, num_rooms=6, rooms_per_row=3, num_hues=2, uniform_decor=True)
+
+    def distinct(world):
+        return len(np.unique(np.round(np.asarray(world.colours), 6), axis=0))
+
+    # Per hue one wall shade, one furniture colour, one picture colour; plus the door
+    # frames: at most 2 * 3 + 1 colours, where each room decorated alone has dozens.
+    assert distinct(alike.world) <= 7 < distinct(plain.world)
+    # Same doors and furniture layout draws are not promised, but the same regions are.
+    np.testing.assert_array_equal(alike.region_boxes, plain.region_boxes)
+    with pytest.raises(ValueError, match="num_hues"):
+        pn.room_world(key, uniform_decor=True)
+
+
 def test_corridor_contrast_and_textureless_option():
     textured = pn.corridor_world(jax.random.key(0), length=12.0)
     plain = pn.corridor_world(jax.random.key(0), length=12.0, contrast=0.0)

@@ -34,9 +34,13 @@ experiment:
     noise_std: 0.01            # camera noise, references and queries alike
     inner_mask_elevation_deg: 60.0   # the inner circle covers the camera only
     # Wall colours: 3 shared hues for the 12 rooms (an office floor painted from a small
-    # palette; rooms then differ by furniture, pictures and wallpaper). null: every room
-    # its own hue, which makes the indoor case trivial (100 % raw and normalised).
+    # palette). null: every room its own hue.
     wall_hues: 3
+    # Rooms of one hue decorated alike (one wall shade and wallpaper, one furniture
+    # colour, one picture): they differ only by layout, like the paper's look-alike
+    # corner rooms. With false (each wall, box and picture drawn on its own) every room
+    # is distinctive and both features reach 100 %, so the indoor comparison says nothing.
+    uniform_decor: true
   outdoor:
     num_regions: 8             # campus blocks (the paper: 8 regions)
     regions_per_row: 4

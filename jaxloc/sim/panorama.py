@@ -1201,6 +1201,7 @@ def room_world(
     camera_height: float = 1.0,
     texture_resolution: int = 16,
     num_hues: int | None = None,
+    uniform_decor: bool = False,
 ) -> PanoramaScene:
     """An indoor floor: rooms on a grid joined by doors; each room its own colours.
 
@@ -1218,6 +1219,12 @@ def room_world(
     0.5-1.2 m high) and ``pictures_per_room`` framed pictures hang on walls. The "sky"
     is a white ceiling, the ground a tiled floor, a mild directional light (ambient 0.8)
     shades the walls. NumPy, outside ``jit``.
+
+    ``uniform_decor=True`` (needs ``num_hues``) decorates every room of one hue alike, as
+    an office floor fitted out in one go: one wall shade and wallpaper for all four walls,
+    one furniture colour and one picture per hue. Rooms of a hue then differ only by
+    their layout (doors, which corners hold furniture, where the picture hangs), the
+    look-alike rooms that make indoor colour-histogram localization fail.
 
     Returns:
         :class:`PanoramaScene` with each room's interior as its region (regions = rooms)
@@ -1241,6 +1248,8 @@ def room_world(
     resolution = _number("texture_resolution", texture_resolution, low=4, integer=True)
     if num_hues is not None:
         num_hues = _number("num_hues", num_hues, low=1, integer=True)
+    if uniform_decor and num_hues is None:
+        raise ValueError("uniform_decor=True needs num_hues (the decor is shared per hue)")
     max_box = 0.9
     corner = 0.2 + max_box + 0.5 * door_width  # door centres stay clear of the furniture
     if min(room_x, room_y) - thickness < 2 * corner:
@@ -1291,7 +1300,25 @@ def room_world(
     if num_hues is not None:
         # Drawn after the default hues, so the rest of the world is the same.
         palette = (rng.uniform() + np.arange(num_hues) / num_hues) % 1.0
-        hues = palette[rng.permutation(np.arange(num_rooms) % num_hues)]
+        design = rng.permutation(np.arange(num_rooms) % num_hues)
+        hues = palette[design]
+    if uniform_decor:
+        decor = {
+            "saturation": rng.uniform(0.2, 0.6, num_hues),
+            "value": rng.uniform(0.6, 0.95, num_hues),
+            "texture": np.where(
+                rng.uniform(size=num_hues) < 0.3, first_paper + rng.integers(3, size=num_hues), 0
+            ),
+            "furniture": [
+                _hsv(rng.uniform(0.05, 0.12), rng.uniform(0.2, 0.6), rng.uniform(0.25, 0.7))
+                for _ in range(num_hues)
+            ],
+            "picture": first_picture + rng.integers(4, size=num_hues),
+            "picture_colour": [
+                _hsv(rng.uniform(), rng.uniform(0.0, 0.4), rng.uniform(0.8, 1.0))
+                for _ in range(num_hues)
+            ],
+        }
     walls, boxes, obstacles = _Walls(), [], []
     half = 0.5 * thickness
     half_door = 0.5 * door_width
@@ -1307,6 +1334,10 @@ def room_world(
             )
             paper = rng.uniform() < 0.3
             texture = first_paper + int(rng.integers(3)) if paper else 0
+            if uniform_decor:
+                d = design[room]
+                colour = _hsv(hues[room], decor["saturation"][d], decor["value"][d])
+                texture = int(decor["texture"][d])
             tile = (0.5, wall_height)
             side_length = math.hypot(bx - ax, by - ay)
             # Door centres are measured from the cell's low corner; convert to this side's
@@ -1337,6 +1368,8 @@ def room_world(
             fx = x0 + 0.05 if corner_index in (0, 3) else x1 - 0.05 - width
             fy = y0 + 0.05 if corner_index in (0, 1) else y1 - 0.05 - depth
             colour = _hsv(rng.uniform(0.05, 0.12), rng.uniform(0.2, 0.6), rng.uniform(0.25, 0.7))
+            if uniform_decor:
+                colour = decor["furniture"][design[room]]
             walls.box(fx, fy, fx + width, fy + depth, rng.uniform(0.5, 1.2), colour)
             obstacles.append([fx, fy, fx + width, fy + depth])
 
@@ -1354,6 +1387,9 @@ def room_world(
             px, py = ax + ux * start + 0.02 * nx, ay + uy * start + 0.02 * ny
             picture = first_picture + int(rng.integers(4))
             colour = _hsv(rng.uniform(), rng.uniform(0.0, 0.4), rng.uniform(0.8, 1.0))
+            if uniform_decor:
+                picture = int(decor["picture"][design[room]])
+                colour = decor["picture_colour"][design[room]]
             top = bottom + rng.uniform(0.4, 0.8)
             walls.add(
                 px, py, px + ux * width, py + uy * width, top,
