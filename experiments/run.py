@@ -41,6 +41,7 @@ EXPERIMENTS = (
     "blaer2002",
     "schenderlein2007",
     "olszewski",
+    "ble_aoa",
 )
 
 
@@ -635,6 +636,7 @@ RUNNERS.update(
     blaer2002=_lazy("experiments.blaer2002", "blaer2002_experiment"),
     schenderlein2007=_lazy("experiments.schenderlein2007", "schenderlein2007_experiment"),
     olszewski=_lazy("experiments.olszewski", "olszewski_experiment"),
+    ble_aoa=_lazy("experiments.ble_aoa", "ble_aoa_experiment"),
 )
 
 

@@ -36,6 +36,7 @@ __all__ = [
     "weighted_pose_covariance",
     "angle_difference",
     "atan2",
+    "bearings_from_pose",
     "safe_atan2",
 ]
 
@@ -171,6 +172,22 @@ def atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]
     if dtype != jnp.float32:  # float16 / bfloat16: compute in float32
         return _atan2_polynomial(y.astype(jnp.float32), x.astype(jnp.float32)).astype(dtype)
     return _atan2_polynomial(y, x)
+
+
+def bearings_from_pose(
+    pose: Float[Array, "... 3"], points: Float[Array, "K 2"]
+) -> Float[Array, "... K"]:
+    """Azimuths of ``points`` in the frame of ``pose``: ``wrap(atan2(p_y - y, p_x - x) - theta)``.
+
+    Radians, counter-clockwise from the pose's +x axis, ``[..., K]`` (angles of arrival
+    at a device; :mod:`jaxloc.geometric.bearings` inverts them).
+    """
+    pose = jnp.asarray(pose)
+    points = jnp.asarray(points, pose.dtype)
+    lead = (1,) * (pose.ndim - 1)
+    dx = points[:, 0].reshape(lead + (-1,)) - pose[..., 0:1]
+    dy = points[:, 1].reshape(lead + (-1,)) - pose[..., 1:2]
+    return wrap_angle(atan2(dy, dx) - pose[..., 2:3])
 
 
 def safe_atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]:

@@ -1,4 +1,5 @@
-"""Closed-form and least-squares geometry on sensor data: wall lines from laser scans.
+"""Closed-form and least-squares geometry on sensor data: wall lines from laser scans,
+pose fixes from bearings (angles of arrival) to known anchors.
 
 Example:
     >>> from jaxloc import geometric
@@ -6,6 +7,13 @@ Example:
     >>> heading, distance = geometric.wall_heading_and_distance(lines.angle, lines.offset)
 """
 
+from jaxloc.geometric.bearings import (
+    BearingFix,
+    bearing_pose_fix,
+    bearing_pose_fix_candidates,
+    bearing_residuals,
+    bearings_from_pose,
+)
 from jaxloc.geometric.lines import (
     HoughLines,
     WallLines,
@@ -23,6 +31,11 @@ from jaxloc.geometric.lines import (
 )
 
 __all__ = [
+    "BearingFix",
+    "bearing_pose_fix",
+    "bearing_pose_fix_candidates",
+    "bearing_residuals",
+    "bearings_from_pose",
     "HoughLines",
     "WallLines",
     "assign_inliers",

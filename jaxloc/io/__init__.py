@@ -12,6 +12,7 @@ Example:
     >>> io.write_tum("odometry.tum", log.timestamps, log.odometry)  # doctest: +SKIP
 """
 
+from jaxloc.io import ble_uca
 from jaxloc.io.carmen import (
     CARMEN_DATASETS,
     CarmenLog,
@@ -35,6 +36,7 @@ from jaxloc.io.wean import (
 )
 
 __all__ = [
+    "ble_uca",
     "CARMEN_DATASETS",
     "CarmenLog",
     "carmen_beam_angles",

@@ -131,3 +131,41 @@ __all__ = [
     "weighted_segment_sum",
     "world_segment_histograms",
 ]
+
+# Angle-of-arrival spectra (ALGORITHMS.md section 5); public as jaxloc.sensors.aoa.* too.
+from jaxloc.sensors.aoa import (  # noqa: E402
+    array_spectrum,
+    compensate_gyro_drift,
+    estimate_gyro_drift,
+    music_spectrum,
+    phase_difference_aoa,
+    profile_sharpness,
+    relative_channels,
+    sar_power,
+    sar_spectrum,
+    sar_spectrum_3d,
+    soft_argmax_azimuth,
+    spectrum_peaks,
+    steering_vectors,
+)
+
+__all__ += [
+    "array_spectrum",
+    "compensate_gyro_drift",
+    "estimate_gyro_drift",
+    "music_spectrum",
+    "phase_difference_aoa",
+    "profile_sharpness",
+    "relative_channels",
+    "sar_power",
+    "sar_spectrum",
+    "sar_spectrum_3d",
+    "soft_argmax_azimuth",
+    "spectrum_peaks",
+    "steering_vectors",
+]
+
+# The AoA likelihood for the particle filter (peaks of AoA spectra to known anchors).
+from jaxloc.sensors.aoa_model import AoAModel, AoAPeaks, von_mises_log_density  # noqa: E402
+
+__all__ += ["AoAModel", "AoAPeaks", "von_mises_log_density"]

@@ -59,3 +59,24 @@ __all__ = [
     "true_increments",
     "waypoint_trajectory",
 ]
+
+# Narrowband RF channels of a twisted device (ALGORITHMS.md section 5).
+from jaxloc.sim.rf import (  # noqa: E402
+    WAVELENGTH_2_4GHZ,
+    WAVELENGTH_5GHZ,
+    TwistPath,
+    azimuth_to,
+    polar_angle_to,
+    rotation_channels,
+    twist_path,
+)
+
+__all__ += [
+    "WAVELENGTH_2_4GHZ",
+    "WAVELENGTH_5GHZ",
+    "TwistPath",
+    "azimuth_to",
+    "polar_angle_to",
+    "rotation_channels",
+    "twist_path",
+]

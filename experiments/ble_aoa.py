@@ -1,0 +1,332 @@
+"""``experiment=ble_aoa``: AoA and self-localization from real Bluetooth 5.1 UCA phases.
+
+The ``ble_uca_aoa`` dataset (:mod:`jaxloc.io.ble_uca`): an 8-antenna circular array at
+21 known grid positions, four beacons at the corners of a 12 x 12 m area, 600 packets
+per position (ALGORITHMS.md section 5: the angle-spectrum estimator of a circular
+aperture, and position + heading by least squares over the wrapped AoA residuals).
+
+Per file and beacon: the sign-extension bug is resolved and the tone rotation removed
+(:func:`jaxloc.io.ble_uca.beacon_snapshots`; the tone's 31.25 kHz alias is chosen per
+beacon over all files of the split by the manifold fit, unsupervised), one 8-antenna
+snapshot per packet (the samples of one antenna averaged over its revisits) and one per
+switch rotation (for MUSIC). Spectra: :func:`jaxloc.sensors.aoa.array_spectrum`
+(Bartlett) and :func:`jaxloc.sensors.aoa.music_spectrum`, math convention in the device
+frame (``uca_positions``), converted to the dataset's compass convention.
+
+Split (top-level ``split=dev|eval``): dev files ``mapSmall_x0*, x2*, x4*`` (all settings
+here were chosen on them), eval files ``x1*, x3*`` (held out, reported once).
+
+``metrics.json`` (a contract): ``median_aoa_error_deg`` / ``p90_aoa_error_deg`` (per
+packet Bartlett peak vs the documented truth, receiver 0-deg axis along map +y),
+``music_median_aoa_error_deg`` (per packet MUSIC on the rotation snapshots),
+``heading_free_median_aoa_error_deg`` (per packet Bartlett after removing the position's
+heading offset estimated, at the true position, from the OTHER three beacons' pooled
+AoAs), ``median_position_error_m`` (x, y and heading solved jointly from the four pooled
+AoAs); extras: ``mean_position_error_m``, ``median_heading_offset_deg``, the tone per
+beacon, and ``files`` (per file: pooled AoA errors, heading, pose estimate, error).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from omegaconf import DictConfig
+
+from experiments.run import ConfigError, Outputs, bounded_number, data_root
+from jaxloc.io import ble_uca
+from jaxloc.sensors.aoa import array_spectrum, music_spectrum
+
+__all__ = ["ble_aoa_experiment", "check_config", "analyse_file", "settings_from_config"]
+
+SPLITS = ("dev", "eval")
+POOLING = ("spectrum", "median")
+BEACONS = (1, 2, 4, 5)
+
+
+# ------------------------------------------------------------------ config
+
+
+def check_config(cfg: DictConfig) -> str:
+    """The split (``dev`` or ``eval``), after validating ``experiment.*``."""
+    split = cfg.get("split", "dev")
+    if split not in SPLITS:
+        raise ConfigError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
+    settings_from_config(cfg.experiment)
+    return split
+
+
+def settings_from_config(exp) -> dict:
+    """The processing settings of ``experiment.*`` as plain Python values (checked)."""
+    samples = tuple(int(s) for s in exp.samples)
+    if not samples or any(s not in (0, 1, 2) for s in samples):
+        raise ConfigError(f"experiment.samples must be a subset of [0, 1, 2], got {samples}")
+    drop = exp.drop_edge_slots
+    if isinstance(drop, bool) or not isinstance(drop, int) or not 0 <= drop <= 8:
+        raise ConfigError(f"experiment.drop_edge_slots must be an integer in [0, 8], got {drop!r}")
+    if exp.pooling not in POOLING:
+        raise ConfigError(
+            f"experiment.pooling must be one of {', '.join(POOLING)}, got {exp.pooling!r}"
+        )
+    aliases = tuple(int(k) for k in exp.aliases)
+    if not aliases:
+        raise ConfigError("experiment.aliases must list at least one alias")
+    return {
+        "wavelength": bounded_number(exp.wavelength_m, "experiment.wavelength_m", 0.0, None, True),
+        "radius": bounded_number(exp.radius_m, "experiment.radius_m", 0.0, None, True),
+        "phi0": math.radians(bounded_number(exp.phi0_deg, "experiment.phi0_deg", -180, 180)),
+        "clockwise": bool(exp.clockwise),
+        "mask": ble_uca.sample_mask(drop, samples),
+        "aliases": aliases,
+        "per_packet_frequency": bool(exp.per_packet_frequency),
+        "azimuth_step": math.radians(
+            bounded_number(exp.azimuth_step_deg, "experiment.azimuth_step_deg", 0.0, 10.0, True)
+        ),
+        "pooling": str(exp.pooling),
+    }
+
+
+# ------------------------------------------------------------------ spectra
+
+_bartlett_batch = jax.jit(jax.vmap(array_spectrum, in_axes=(0, None, None, None)))
+_music_batch = jax.jit(jax.vmap(music_spectrum, in_axes=(0, None, None, None)))
+_bartlett_pooled = jax.jit(array_spectrum)
+_music_pooled = jax.jit(music_spectrum)
+
+
+def _grid(step: float) -> np.ndarray:
+    count = int(round(2.0 * math.pi / step))
+    return np.linspace(-math.pi, math.pi, count, endpoint=False)
+
+
+def _peak_compass(spectra, azimuths) -> np.ndarray:
+    """Compass azimuth (radians) of the maximum of each spectrum ``[..., A]``."""
+    return ble_uca.math_to_compass(azimuths[np.argmax(np.asarray(spectra), axis=-1)])
+
+
+def _circular_median(angles) -> float:
+    """The sample minimising the sum of absolute wrapped differences (a circular median)."""
+    angles = np.asarray(angles)
+    cost = np.sum(np.abs(ble_uca.wrap(angles[:, None] - angles[None, :])), axis=1)
+    return float(angles[int(np.argmin(cost))])
+
+
+def analyse_file(packets, settings: dict, aliases: dict | None = None) -> dict:
+    """Per beacon of one file: per packet Bartlett/MUSIC compass azimuths (device frame),
+    the pooled azimuth, the documented truth, the tone. ``aliases`` (``{beacon: k}``)
+    fixes the tone alias per beacon; ``None`` chooses it within this file.
+
+    The spectra run once per file on all its packets (and the pooled ones on zero-padded
+    ``[N, 8]`` snapshots: a zero snapshot adds nothing to a Bartlett mean or a
+    covariance), so ``jit`` compiles once per file size, not once per beacon count."""
+    positions = ble_uca.uca_positions(settings["phi0"], settings["radius"], settings["clockwise"])
+    positions32 = jnp.asarray(positions, jnp.float32)
+    azimuths = _grid(settings["azimuth_step"])
+    grid32 = jnp.asarray(azimuths, jnp.float32)
+    wavelength = jnp.float32(settings["wavelength"])
+    num = packets.codes.shape[0]
+    snapshots = np.zeros((num, ble_uca.NUM_ANTENNAS), np.complex64)
+    rotations = np.zeros((num, ble_uca.NUM_SLOTS // 8, ble_uca.NUM_ANTENNAS), np.complex64)
+    shots = {}
+    for beacon in BEACONS:
+        select = packets.beacon_ids == beacon
+        if not np.any(select):
+            continue
+        shots[beacon] = ble_uca.beacon_snapshots(
+            packets,
+            beacon,
+            positions,
+            settings["wavelength"],
+            mask=settings["mask"],
+            aliases=settings["aliases"],
+            alias=None if aliases is None else aliases[beacon],
+            per_packet_frequency=settings["per_packet_frequency"],
+            azimuths=azimuths,
+        )
+        snapshots[select] = shots[beacon]["snapshots"]
+        rotations[select] = shots[beacon]["rotation_snapshots"]
+    bartlett = _peak_compass(
+        _bartlett_batch(jnp.asarray(snapshots)[:, None, :], positions32, wavelength, grid32),
+        azimuths,
+    )
+    music = _peak_compass(
+        _music_batch(jnp.asarray(rotations), positions32, wavelength, grid32), azimuths
+    )
+    result = {}
+    for beacon, shot in shots.items():
+        select = packets.beacon_ids == beacon
+        if settings["pooling"] == "spectrum":
+            padded = np.where(select[:, None], snapshots, 0.0)
+            pooled = float(
+                _peak_compass(
+                    _bartlett_pooled(jnp.asarray(padded), positions32, wavelength, grid32),
+                    azimuths,
+                )
+            )
+            padded = np.where(select[:, None, None], rotations, 0.0).reshape(-1, 8)
+            pooled_music = float(
+                _peak_compass(
+                    _music_pooled(jnp.asarray(padded), positions32, wavelength, grid32),
+                    azimuths,
+                )
+            )
+        else:
+            pooled = _circular_median(bartlett[select])
+            pooled_music = _circular_median(music[select])
+        result[beacon] = {
+            "bartlett": bartlett[select],
+            "music": music[select],
+            "pooled": pooled,
+            "pooled_music": pooled_music,
+            "truth": float(ble_uca.true_azimuths(packets.position, [beacon])[0]),
+            "frequency_hz": float(np.median(shot["frequency"])),
+            "alias": int(shot["alias"]),
+            "scores": shot["scores"],
+            "fit": float(np.mean(shot["fit"])),
+            "flipped_fraction": shot["flipped_fraction"],
+        }
+    return result
+
+
+def choose_aliases(all_packets, settings: dict) -> dict:
+    """The tone alias per beacon maximising the manifold fit summed over the files."""
+    positions = ble_uca.uca_positions(settings["phi0"], settings["radius"], settings["clockwise"])
+    azimuths = _grid(settings["azimuth_step"])
+    totals = {b: dict.fromkeys(settings["aliases"], 0.0) for b in BEACONS}
+    for packets in all_packets:
+        for beacon in BEACONS:
+            if not np.any(packets.beacon_ids == beacon):
+                continue
+            shots = ble_uca.beacon_snapshots(
+                packets,
+                beacon,
+                positions,
+                settings["wavelength"],
+                mask=settings["mask"],
+                aliases=settings["aliases"],
+                per_packet_frequency=settings["per_packet_frequency"],
+                azimuths=azimuths,
+            )
+            for k, score in shots["scores"].items():
+                totals[beacon][k] += score
+    return {b: max(scores, key=scores.get) for b, scores in totals.items()}
+
+
+def _heading_from(pooled: dict, truth: dict, beacons) -> float:
+    """Heading offset (compass, radians): circular mean of ``truth - pooled`` over ``beacons``."""
+    offsets = [truth[b] - pooled[b] for b in beacons]
+    return float(np.angle(np.mean(np.exp(1j * np.asarray(offsets)))))
+
+
+# ------------------------------------------------------------------ experiment
+
+
+def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    split = check_config(cfg)
+    settings = settings_from_config(cfg.experiment)
+    root = os.path.join(data_root(cfg), str(cfg.experiment.dataset))
+    try:
+        paths = ble_uca.dev_files(root) if split == "dev" else ble_uca.eval_files(root)
+        if not paths:
+            raise ValueError(f"no {split} files in {root}")
+        start = time.perf_counter()
+        all_packets = [ble_uca.load_ble_uca(p) for p in paths]
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    load_time = time.perf_counter() - start
+
+    start = time.perf_counter()
+    aliases = choose_aliases(all_packets, settings)
+    errors = {"bartlett": [], "music": [], "heading_free": []}
+    files, position_errors, heading_offsets = [], [], []
+    tone = {b: [] for b in BEACONS}
+    for packets in all_packets:
+        found = analyse_file(packets, settings, aliases)
+        beacons = sorted(found)
+        truth = {b: found[b]["truth"] for b in beacons}
+        pooled = {b: found[b]["pooled"] for b in beacons}
+        detail = {"file": packets.name, "beacons": {}}
+        for b in beacons:
+            item = found[b]
+            errors["bartlett"].append(np.abs(ble_uca.wrap(item["bartlett"] - item["truth"])))
+            errors["music"].append(np.abs(ble_uca.wrap(item["music"] - item["truth"])))
+            others = [o for o in beacons if o != b]
+            heading = _heading_from(pooled, truth, others) if others else 0.0
+            errors["heading_free"].append(
+                np.abs(ble_uca.wrap(item["bartlett"] + heading - item["truth"]))
+            )
+            tone[b].append(item["frequency_hz"])
+            detail["beacons"][str(b)] = {
+                "pooled_error_deg": math.degrees(ble_uca.wrap(item["pooled"] - item["truth"])),
+                "pooled_music_error_deg": math.degrees(
+                    ble_uca.wrap(item["pooled_music"] - item["truth"])
+                ),
+                "heading_free_pooled_error_deg": math.degrees(
+                    ble_uca.wrap(item["pooled"] + heading - item["truth"])
+                ),
+                "median_packet_error_deg": math.degrees(
+                    float(np.median(np.abs(ble_uca.wrap(item["bartlett"] - item["truth"]))))
+                ),
+                "tone_khz": item["frequency_hz"] / 1e3,
+                "manifold_fit": item["fit"],
+                "flipped_fraction": item["flipped_fraction"],
+                "num_packets": int(item["bartlett"].shape[0]),
+            }
+        heading_all = _heading_from(pooled, truth, beacons)
+        heading_offsets.append(heading_all)
+        detail["heading_offset_deg"] = math.degrees(heading_all)
+        try:
+            pose = ble_uca.solve_pose(
+                [pooled[b] for b in beacons],
+                ble_uca.beacon_positions(beacons),
+            )
+        except ValueError:
+            detail["pose"] = None  # fewer than 3 beacons: no fix
+            position_errors.append(float("nan"))
+        else:
+            error = math.hypot(pose["x"] - packets.position[0], pose["y"] - packets.position[1])
+            position_errors.append(error)
+            detail["pose"] = {
+                "x": pose["x"],
+                "y": pose["y"],
+                "heading_deg": math.degrees(pose["heading"]),
+                "rms_residual_deg": math.degrees(pose["rms_residual"]),
+                "position_error_m": error,
+            }
+        detail["true_position"] = list(packets.position)
+        files.append(detail)
+    process_time = time.perf_counter() - start
+
+    deg = {k: np.degrees(np.concatenate(v)) for k, v in errors.items()}
+    position_errors = np.asarray(position_errors)
+    fixed = np.isfinite(position_errors)
+    return {
+        "split": split,
+        "num_files": len(all_packets),
+        "num_packets": int(sum(p.codes.shape[0] for p in all_packets)),
+        "median_aoa_error_deg": float(np.median(deg["bartlett"])),
+        "p90_aoa_error_deg": float(np.percentile(deg["bartlett"], 90)),
+        "music_median_aoa_error_deg": float(np.median(deg["music"])),
+        "heading_free_median_aoa_error_deg": float(np.median(deg["heading_free"])),
+        "heading_free_p90_aoa_error_deg": float(np.percentile(deg["heading_free"], 90)),
+        "median_position_error_m": (
+            float(np.median(position_errors[fixed])) if fixed.any() else float("nan")
+        ),
+        "mean_position_error_m": (
+            float(np.mean(position_errors[fixed])) if fixed.any() else float("nan")
+        ),
+        "max_position_error_m": (
+            float(np.max(position_errors[fixed])) if fixed.any() else float("nan")
+        ),
+        "fix_fraction": float(fixed.mean()),
+        "median_abs_heading_offset_deg": float(np.median(np.abs(np.degrees(heading_offsets)))),
+        "tone_khz": {str(b): float(np.median(v)) / 1e3 for b, v in tone.items() if v},
+        "tone_alias": {str(b): int(k) for b, k in aliases.items()},
+        "files": files,
+        "load_time_s": load_time,
+        "process_time_s": process_time,
+    }
