@@ -39,6 +39,7 @@ from omegaconf import DictConfig
 
 from experiments.run import ConfigError, Outputs, bounded_number, data_root
 from jaxloc.io import ble_uca
+from jaxloc.plotting import plot_bearing_fixes
 from jaxloc.sensors.aoa import array_spectrum, music_spectrum
 
 __all__ = ["ble_aoa_experiment", "check_config", "analyse_file", "settings_from_config"]
@@ -233,6 +234,16 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
         paths = ble_uca.dev_files(root) if split == "dev" else ble_uca.eval_files(root)
         if not paths:
             raise ValueError(f"no {split} files in {root}")
+        chosen = cfg.experiment.get("files")
+        if chosen is not None:
+            by_cell = {os.path.basename(p).split("_")[-1].split(".")[0]: p for p in paths}
+            unknown = [str(c) for c in chosen if str(c) not in by_cell]
+            if unknown or not chosen:
+                raise ValueError(
+                    f"experiment.files must list cells of the {split} split "
+                    f"({', '.join(sorted(by_cell))}), got {list(chosen)}"
+                )
+            paths = [by_cell[str(c)] for c in chosen]
         start = time.perf_counter()
         all_packets = [ble_uca.load_ble_uca(p) for p in paths]
     except ValueError as error:
@@ -304,6 +315,27 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
     deg = {k: np.degrees(np.concatenate(v)) for k, v in errors.items()}
     position_errors = np.asarray(position_errors)
     fixed = np.isfinite(position_errors)
+    estimates = [
+        (f["pose"]["x"], f["pose"]["y"], math.radians(f["pose"]["heading_deg"]))
+        if f["pose"] is not None
+        else (math.nan,) * 3
+        for f in files
+    ]
+    plot_bearing_fixes(
+        out.path("ble_aoa.png"),
+        ble_uca.beacon_positions(list(BEACONS)),
+        [f["true_position"] for f in files],
+        estimates,
+        {
+            "Bartlett vs documented truth": deg["bartlett"],
+            "MUSIC vs documented truth": deg["music"],
+            "Bartlett, heading removed": deg["heading_free"],
+        },
+        title=f"ble_uca_aoa {split}: position and heading from 4 beacons",
+    )
+
+    def statistic(function):
+        return float(function(position_errors[fixed])) if fixed.any() else None
     return {
         "split": split,
         "num_files": len(all_packets),
@@ -313,15 +345,9 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "music_median_aoa_error_deg": float(np.median(deg["music"])),
         "heading_free_median_aoa_error_deg": float(np.median(deg["heading_free"])),
         "heading_free_p90_aoa_error_deg": float(np.percentile(deg["heading_free"], 90)),
-        "median_position_error_m": (
-            float(np.median(position_errors[fixed])) if fixed.any() else float("nan")
-        ),
-        "mean_position_error_m": (
-            float(np.mean(position_errors[fixed])) if fixed.any() else float("nan")
-        ),
-        "max_position_error_m": (
-            float(np.max(position_errors[fixed])) if fixed.any() else float("nan")
-        ),
+        "median_position_error_m": statistic(np.median),
+        "mean_position_error_m": statistic(np.mean),
+        "max_position_error_m": statistic(np.max),
         "fix_fraction": float(fixed.mean()),
         "median_abs_heading_offset_deg": float(np.median(np.abs(np.degrees(heading_offsets)))),
         "tone_khz": {str(b): float(np.median(v)) / 1e3 for b, v in tone.items() if v},

@@ -159,3 +159,54 @@ def plot_heldout_rmse(heldout: dict, sets, path: str) -> None:
     ax.axhline(0.5, color="grey", linewidth=0.8, linestyle="--")
     ax.legend(fontsize=8)
     save_figure(fig, path)
+
+
+def plot_bearing_fixes(
+    path: str,
+    anchors,
+    true_positions,
+    estimated_poses,
+    error_series: dict,
+    heading_convention: str = "compass",
+    title: str = "",
+) -> None:
+    """Pose fixes from bearings: a map and error CDFs side by side.
+
+    Left: anchors (stars), true positions (circles) joined to the estimates (crosses, an
+    arrow along the estimated heading). ``estimated_poses`` rows are ``(x, y, heading)``
+    (NaN rows: no fix); headings in radians, compass (0 along +y, clockwise) or math
+    (``heading_convention="math"``). Right: the empirical CDF of each error series
+    (``label -> values`` in degrees).
+    """
+    anchors = np.asarray(anchors, np.float64)
+    truth = np.asarray(true_positions, np.float64)
+    poses = np.asarray(estimated_poses, np.float64)
+    fig, (ax_map, ax_cdf) = plt.subplots(1, 2, figsize=(12, 5))
+    ax_map.scatter(anchors[:, 0], anchors[:, 1], marker="*", s=160, c="tab:orange", label="anchors")
+    ax_map.scatter(truth[:, 0], truth[:, 1], facecolors="none", edgecolors="k", s=50, label="truth")
+    fixed = np.all(np.isfinite(poses), axis=1)
+    est = poses[fixed]
+    ax_map.scatter(est[:, 0], est[:, 1], marker="x", c="tab:blue", s=40, label="estimate")
+    for t, p in zip(truth[fixed], est, strict=True):
+        ax_map.plot([t[0], p[0]], [t[1], p[1]], c="tab:blue", lw=0.8, alpha=0.6)
+    if heading_convention == "compass":
+        u, v = np.sin(est[:, 2]), np.cos(est[:, 2])
+    else:
+        u, v = np.cos(est[:, 2]), np.sin(est[:, 2])
+    ax_map.quiver(est[:, 0], est[:, 1], u, v, color="tab:blue", scale=25, width=0.004)
+    ax_map.set_aspect("equal")
+    ax_map.set_xlabel("x [m]")
+    ax_map.set_ylabel("y [m]")
+    ax_map.legend(loc="center", fontsize=8, framealpha=0.6)
+    ax_map.grid(True, alpha=0.3)
+    ax_map.set_title(title)
+    for label, values in error_series.items():
+        values = np.sort(np.abs(np.asarray(values, np.float64)))
+        fraction = np.arange(1, values.size + 1) / max(values.size, 1)
+        ax_cdf.step(values, fraction, where="post", label=label)
+    ax_cdf.set_xlabel("error [deg]")
+    ax_cdf.set_ylabel("fraction")
+    ax_cdf.set_ylim(0, 1.02)
+    ax_cdf.legend(loc="lower right", fontsize=8)
+    ax_cdf.grid(True, alpha=0.3)
+    save_figure(fig, path)

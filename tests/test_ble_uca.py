@@ -231,3 +231,33 @@ def test_pose_solver_needs_three_beacons():
         ble_uca.solve_pose([0.1, np.nan, 0.3, np.nan], beacons)
     with pytest.raises(ValueError, match="3 azimuths for 4 beacons"):
         ble_uca.solve_pose([0.1, 0.2, 0.3], beacons)
+
+
+# ------------------------------------------------------------------ the experiment
+
+
+def test_experiment_end_to_end_on_three_development_files(tmp_path, ble_dir):
+    cfg = config(
+        f"data_root={os.path.dirname(ble_dir)}",
+        "experiment.files=[x0y1,x2y2,x4y3]",
+        "progress=false",
+    )
+    out = runner.Outputs(str(tmp_path / "run"))
+    metrics = ble_aoa.ble_aoa_experiment(cfg, out)
+    for key in (
+        "median_aoa_error_deg",
+        "p90_aoa_error_deg",
+        "music_median_aoa_error_deg",
+        "heading_free_median_aoa_error_deg",
+        "median_position_error_m",
+    ):
+        assert np.isfinite(metrics[key]), key
+    assert metrics["num_files"] == 3 and metrics["fix_fraction"] == 1.0
+    # Heading offsets removed, the AoAs are far closer to the truth; the fixes are metres-good.
+    assert metrics["heading_free_median_aoa_error_deg"] < metrics["median_aoa_error_deg"]
+    assert metrics["median_position_error_m"] < 2.0
+    assert os.path.exists(out.path("ble_aoa.png"))
+    # A cell of the other split is refused with one line.
+    bad = config(f"data_root={os.path.dirname(ble_dir)}", "experiment.files=[x1y1]")
+    with pytest.raises(runner.ConfigError, match="experiment.files must list cells of the dev"):
+        ble_aoa.ble_aoa_experiment(bad, runner.Outputs(str(tmp_path / "bad")))

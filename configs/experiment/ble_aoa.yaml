@@ -7,6 +7,7 @@ split: dev                   # dev (mapSmall_x0*, x2*, x4*) | eval (x1*, x3*)
 experiment:
   name: ble_aoa
   dataset: ble_uca_aoa       # folder under data_root
+  files: null                # null: every file of the split; or cells of it, e.g. [x0y1, x2y2]
   wavelength_m: 0.123        # ~2.44 GHz (the channel is not logged)
   radius_m: 0.0596           # 4.56 cm neighbour spacing / (2 sin(pi/8))
   phi0_deg: 0.0              # compass angle of antenna A1 in the device frame
