@@ -54,6 +54,9 @@ What is measured (each time is the median of ``>= 7`` repetitions after warm-up,
    fast per image), and batched database matching against ``cv2.compareHist``.
 9. ``texture`` (:mod:`experiments.bench_texture`): DCT features + shift search for a
    batch of wall-image pairs against ``scipy.fft.dct`` and a NumPy loop over shifts.
+10. ``aoa`` (:mod:`experiments.bench_aoa`): SAR spectra of 16 access points (512
+    snapshots x 720 azimuths), Bartlett and MUSIC spectra of an 8-element array,
+    against NumPy (no target in the issue).
 
 Everything is float32 except where noted. ``jax_numpy_rank_promotion`` is set to
 ``"raise"``, as in the tests.
@@ -1301,6 +1304,10 @@ def main(argv=None) -> dict:
     from experiments import bench_texture
 
     texture_results = bench_texture.run_texture_benchmarks(args.quick, say=say)
+    from experiments import bench_aoa
+
+    aoa_results = bench_aoa.run_aoa_benchmarks(args.quick, say=say)
+    print(bench_aoa.format_aoa_table(aoa_results))
     elapsed = time.perf_counter() - start
     table = format_table(results)
     print(table)
@@ -1308,7 +1315,7 @@ def main(argv=None) -> dict:
     print(format_breakdown(breakdown))
     print()
     print(format_calibration(calibration_results))
-    # (the dpf, histogram and texture benchmarks printed their own tables.)
+    # (the dpf, histogram and texture benchmarks printed their own tables; AoA above.)
     payload = {
         "mode": "quick" if args.quick else "full",
         "sizes": dataclasses.asdict(sizes),
@@ -1318,6 +1325,7 @@ def main(argv=None) -> dict:
         "differentiable_filtering": dpf,
         "histograms": histogram_results,
         "texture": texture_results,
+        "aoa": aoa_results,
         "compile_s": {name: r["compile_s"] for name, r in results.items()},
         "machine": {**machine_info(), "load_average_at_start": load_before},
         "dtype": "float32",

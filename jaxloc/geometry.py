@@ -36,6 +36,7 @@ __all__ = [
     "weighted_pose_covariance",
     "angle_difference",
     "atan2",
+    "sincos",
     "bearings_from_pose",
     "safe_atan2",
 ]
@@ -172,6 +173,66 @@ def atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]
     if dtype != jnp.float32:  # float16 / bfloat16: compute in float32
         return _atan2_polynomial(y.astype(jnp.float32), x.astype(jnp.float32)).astype(dtype)
     return _atan2_polynomial(y, x)
+
+
+# sin r = r + r z S(z), cos r = 1 - z / 2 + z^2 C(z), z = r^2, |r| <= pi / 4: relative-minimax
+# fits (Lawson iterations, 6,000 Chebyshev nodes, float64) with maximum relative errors
+# 3.8e-9 and 1.2e-10, below float32's epsilon. pi / 2 = P1 + P2 + P3 in pieces short
+# enough that k P1 and k P2 are exact for the quadrant counts k of |x| < 1e4.
+_SIN_S = (-0.16666654609539863, 0.008332160761451934, -0.0001951528314784127)
+_COS_C = (0.04166664568295543, -0.001388731625353114, 2.443315697583861e-05)
+_PIO2 = (1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8)
+
+
+def _polynomial(z, coefficients):
+    value = coefficients[-1]
+    for c in coefficients[-2::-1]:
+        value = value * z + c
+    return value
+
+
+@jax.custom_jvp
+def _sincos_polynomial(x):
+    k = jnp.round(x * (2.0 / math.pi))
+    r = ((x - k * _PIO2[0]) - k * _PIO2[1]) - k * _PIO2[2]
+    z = r * r
+    sin_r = r + r * z * _polynomial(z, _SIN_S)
+    cos_r = 1.0 - 0.5 * z + z * z * _polynomial(z, _COS_C)
+    quadrant = jnp.mod(k, 4.0)
+    swap = (quadrant == 1.0) | (quadrant == 3.0)
+    sin_x = jnp.where(swap, cos_r, sin_r)
+    cos_x = jnp.where(swap, sin_r, cos_r)
+    sin_x = jnp.where(quadrant >= 2.0, -sin_x, sin_x)
+    cos_x = jnp.where((quadrant == 1.0) | (quadrant == 2.0), -cos_x, cos_x)
+    return sin_x, cos_x
+
+
+@_sincos_polynomial.defjvp
+def _sincos_polynomial_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    sin_x, cos_x = _sincos_polynomial(x)
+    return (sin_x, cos_x), (cos_x * dx, -sin_x * dx)
+
+
+def sincos(x: Float[Array, "..."]) -> tuple[Float[Array, "..."], Float[Array, "..."]]:
+    """``(sin x, cos x)``, several times faster than ``jnp.sin`` / ``jnp.cos`` on the CPU.
+
+    XLA's CPU sine and cosine are scalar routines (``python -m experiments.bench_aoa``
+    shows what they cost the SAR spectra); this is a Cody-Waite reduction to
+    ``|r| <= pi/4`` and two short polynomials, which vectorise. Float32 errors are a few
+    ulps for ``|x| < 1e4`` (the test bounds them by ``3e-7`` absolute there) and grow
+    slowly beyond; float64 inputs use ``jnp.sin`` / ``jnp.cos``; NaN and infinities give
+    NaN. The derivatives are the exact ``(cos x, -sin x)``.
+    """
+    x = jnp.asarray(x)
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.float32)
+    if x.dtype == jnp.float64:
+        return jnp.sin(x), jnp.cos(x)
+    if x.dtype != jnp.float32:
+        sin_x, cos_x = _sincos_polynomial(x.astype(jnp.float32))
+        return sin_x.astype(x.dtype), cos_x.astype(x.dtype)
+    return _sincos_polynomial(x)
 
 
 def bearings_from_pose(

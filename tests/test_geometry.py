@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -142,3 +143,24 @@ def test_atan2_against_float64_numpy_special_values_and_derivative():
         assert value.dtype == jnp.float64 and float(value) == np.arctan2(1.0, 3.0)
     batched = jax.vmap(geometry.atan2)(jnp.asarray(y[:8]), jnp.asarray(x[:8]))
     np.testing.assert_allclose(np.asarray(batched), got[:8], rtol=0, atol=0)
+
+
+def test_sincos_against_float64_numpy_and_derivative():
+    rng = np.random.default_rng(1)
+    for bound in (4.0, 1e2, 1e4):
+        x = rng.uniform(-bound, bound, 200_000).astype(np.float32)
+        s, c = jax.jit(geometry.sincos)(x)
+        exact = x.astype(np.float64)
+        assert np.abs(np.asarray(s, np.float64) - np.sin(exact)).max() < 3e-7, bound
+        assert np.abs(np.asarray(c, np.float64) - np.cos(exact)).max() < 3e-7, bound
+    # Quadrant boundaries and special values.
+    edges = np.array([0.0, np.pi / 4, np.pi / 2, np.pi, 1.5 * np.pi, -np.pi / 2], np.float32)
+    s, c = geometry.sincos(edges)
+    np.testing.assert_allclose(np.asarray(s), np.sin(edges.astype(np.float64)), atol=2e-7)
+    np.testing.assert_allclose(np.asarray(c), np.cos(edges.astype(np.float64)), atol=2e-7)
+    assert np.all(np.isnan(np.asarray(geometry.sincos(np.float32([np.inf, np.nan]))[0])))
+    grad = jax.grad(lambda v: geometry.sincos(v)[0] + 2.0 * geometry.sincos(v)[1])(0.3)
+    assert float(grad) == pytest.approx(np.cos(0.3) - 2.0 * np.sin(0.3), rel=1e-6)
+    with jax.enable_x64(True):
+        s64, _ = geometry.sincos(np.float64(0.3))
+        assert s64.dtype == jnp.float64 and float(s64) == np.sin(0.3)

@@ -72,7 +72,7 @@ import numpy as np
 import optax
 from jaxtyping import Array, Bool, Complex, Float
 
-from jaxloc.geometry import atan2, wrap_angle
+from jaxloc.geometry import atan2, sincos, wrap_angle
 from jaxloc.sensors._common import check_count, concrete
 
 __all__ = [
@@ -192,13 +192,20 @@ def _sar_sum(channels, orientations, radius, wavelength, azimuths, sin_polar):
     channels = channels.astype(_complex_dtype(channels))
     orientations = orientations.astype(real)
     wavenumber_radius = (2.0 * math.pi) * jnp.asarray(radius, real) / jnp.asarray(wavelength, real)
-    cos_arg = jnp.cos(azimuths.astype(real)[:, None] - orientations[None, :])  # [A, N]
+    # cos(alpha - phi) = cos alpha cos phi + sin alpha sin phi: trigonometry on [A] and
+    # [N] only; the [A, E, N] phases go through the vectorised geometry.sincos (XLA's CPU
+    # sine and cosine are scalar routines, several times slower).
+    sin_a, cos_a = sincos(azimuths.astype(real))
+    sin_o, cos_o = sincos(orientations)
+    cos_arg = cos_a[:, None] * cos_o[None, :] + sin_a[:, None] * sin_o[None, :]  # [A, N]
     phase = wavenumber_radius * sin_polar * cos_arg[:, None, :]  # [A, E, N] (or [A, 1, N])
-    cos_phase, sin_phase = jnp.cos(phase), jnp.sin(phase)
-    h_re, h_im = jnp.real(channels)[None, None, :], jnp.imag(channels)[None, None, :]
-    # (h_re + j h_im)(cos - j sin) = (h_re cos + h_im sin) + j (h_im cos - h_re sin)
-    total_re = jnp.mean(h_re * cos_phase + h_im * sin_phase, axis=-1)
-    total_im = jnp.mean(h_im * cos_phase - h_re * sin_phase, axis=-1)
+    sin_phase, cos_phase = sincos(phase)
+    h_re, h_im = jnp.real(channels), jnp.imag(channels)
+    # (h_re + j h_im)(cos - j sin) = (h_re cos + h_im sin) + j (h_im cos - h_re sin), the
+    # sums over snapshots as matrix-vector products (a library call, not a scalar loop).
+    scale = 1.0 / channels.shape[0]
+    total_re = (cos_phase @ h_re + sin_phase @ h_im) * scale
+    total_im = (cos_phase @ h_im - sin_phase @ h_re) * scale
     return total_re, total_im
 
 
@@ -345,8 +352,17 @@ def array_spectrum(
     snapshots, positions = _check_snapshots("array_spectrum", snapshots, antenna_positions)
     steering = steering_vectors(positions, wavelength, azimuths)  # [A, M]
     dtype = _complex_dtype(snapshots, steering)
-    beams = snapshots.astype(dtype) @ jnp.conj(steering.astype(dtype)).T  # [T, A]
-    power = jnp.mean(jnp.real(beams) ** 2 + jnp.imag(beams) ** 2, axis=0)
+    snapshots = snapshots.astype(dtype)
+    steering = steering.astype(dtype)
+    num_snapshots, num_antennas = snapshots.shape
+    if num_snapshots <= num_antennas:
+        beams = snapshots @ jnp.conj(steering).T  # [T, A]
+        power = jnp.mean(jnp.real(beams) ** 2 + jnp.imag(beams) ** 2, axis=0)
+    else:
+        # The same sum as a^H R a with R = (1/T) sum_t y_t y_t^H: O(T M^2 + A M^2)
+        # instead of O(T A M).
+        covariance = (snapshots.T @ jnp.conj(snapshots)) / num_snapshots  # R[m, n] = E[y_m y_n*]
+        power = jnp.real(jnp.einsum("am,mn,an->a", jnp.conj(steering), covariance, steering))
     return _normalise_max(power)
 
 
