@@ -42,6 +42,7 @@ EXPERIMENTS = (
     "schenderlein2007",
     "olszewski",
     "ble_aoa",
+    "kumar2014",
 )
 
 
@@ -637,6 +638,7 @@ RUNNERS.update(
     schenderlein2007=_lazy("experiments.schenderlein2007", "schenderlein2007_experiment"),
     olszewski=_lazy("experiments.olszewski", "olszewski_experiment"),
     ble_aoa=_lazy("experiments.ble_aoa", "ble_aoa_experiment"),
+    kumar2014=_lazy("experiments.kumar2014", "kumar2014_experiment"),
 )
 
 

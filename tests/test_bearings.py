@@ -238,3 +238,32 @@ def test_aoa_fixes_fuse_with_odometry_in_the_filter():
     dead_error = np.linalg.norm(np.stack(dead_path)[:, :2] - np.asarray(truth[:, :2]), axis=1)
     assert dead_error[-1] > 1.0
     assert np.mean(error) < 0.3 and error[-1] < 0.5, error
+
+
+def test_outlier_cost_leaves_out_an_anchor_without_a_right_peak(poses):
+    rng = np.random.default_rng(5)
+    alpha = np.asarray(bearings_from_pose(jnp.asarray(poses[:16]), ANCHORS))
+    alpha = alpha + rng.normal(0.0, 0.003, alpha.shape).astype(np.float32)
+    offset = rng.uniform(0.7, 2.5, alpha.shape) * rng.choice([-1.0, 1.0], alpha.shape)
+    candidates = np.stack([alpha, alpha + offset.astype(np.float32)], axis=-1)  # right peak first
+    candidates[:, 2] = alpha[:, 2:3] + np.array([0.9, -1.2], np.float32)  # anchor 2: blocked
+    values = np.broadcast_to(np.array([1.0, 0.5], np.float32), candidates.shape).copy()
+    values[:, 2] = 0.8  # the blocked anchor's two (wrong) peaks
+    # (With bearings much noisier than the scale residual_std, a wrong bearing to a near
+    # anchor can be absorbed by moving the fix towards it: a real ambiguity, not tested.)
+
+    def solve(c, v, cost):
+        return bearing_pose_fix_candidates(
+            c, ANCHORS, peak_values=v, residual_std=0.005, outlier_cost=cost
+        )
+
+    robust, choice = jax.jit(jax.vmap(lambda c, v: solve(c, v, 4.5)))(candidates, values)
+    plain, _ = jax.jit(jax.vmap(lambda c, v: solve(c, v, None)))(candidates, values)
+    robust_error = np.linalg.norm(np.asarray(robust.pose[:, :2]) - poses[:16, :2], axis=1)
+    plain_error = np.linalg.norm(np.asarray(plain.pose[:, :2]) - poses[:16, :2], axis=1)
+    dropped = np.asarray(choice)[:, 2] == -1
+    assert dropped.mean() >= 0.85
+    assert np.mean(robust_error < 0.1) >= 0.85
+    assert np.median(robust_error) < 0.05 < 0.3 < np.median(plain_error)
+    with pytest.raises(ValueError, match="outlier_cost"):
+        bearing_pose_fix_candidates(candidates[0], ANCHORS, outlier_cost=-1.0)

@@ -219,6 +219,7 @@ def bearing_pose_fix_candidates(
     mask: Bool[Array, "K P"] | None = None,
     peak_values: Float[Array, "K P"] | None = None,
     residual_std: float = 0.1,
+    outlier_cost: float | None = None,
     num_headings: int = 36,
     iterations: int = 15,
 ) -> tuple[BearingFix, Int[Array, "K"]]:
@@ -237,12 +238,20 @@ def bearing_pose_fix_candidates(
     With only 3 anchors every combination fits exactly (3 equations, 3 unknowns) and
     only the peak values can decide.
 
-    Cost: ``P^K`` small solves (``3^5 = 243`` for five access points and three peaks);
-    keep ``P`` and ``K`` small.
+    ``outlier_cost`` (MAP mode, with or without ``peak_values``) also lets an anchor be
+    left out, at that cost in the score: an anchor whose direct path is blocked has no
+    right peak at all, and one wrong bearing can pull the fix metres away. A cost ``c``
+    drops an anchor when its best residual exceeds about ``sqrt(2 c) residual_std``
+    (``c = 4.5``: 3 standard deviations). At least 3 anchors are always kept.
+
+    Cost: ``P^K`` small solves (``3^5 = 243`` for five access points and three peaks;
+    ``(P + 1)^K`` with ``outlier_cost``); keep ``P`` and ``K`` small.
     """
     num_headings = check_count("bearing_pose_fix_candidates num_headings", num_headings)
     residual_std = check_positive("bearing_pose_fix_candidates residual_std", residual_std)
     iterations = check_count("bearing_pose_fix_candidates iterations", iterations, minimum=0)
+    if outlier_cost is not None:
+        outlier_cost = check_positive("bearing_pose_fix_candidates outlier_cost", outlier_cost)
     candidates = jnp.asarray(candidates)
     if candidates.ndim != 2:
         raise ValueError(
@@ -254,9 +263,10 @@ def bearing_pose_fix_candidates(
     num_anchors, num_peaks = candidates.shape
     if num_peaks < 1:
         raise ValueError(f"{name}: candidates need at least one peak per anchor (P >= 1)")
-    if num_peaks**num_anchors > 100_000:
+    choices = num_peaks + (outlier_cost is not None)  # the last one: "left out"
+    if choices**num_anchors > 100_000:
         raise ValueError(
-            f"{name}: {num_peaks}^{num_anchors} combinations are too many; keep fewer peaks"
+            f"{name}: {choices}^{num_anchors} combinations are too many; keep fewer peaks"
         )
     known = concrete(mask)
     if known is not None and int(np.any(known, axis=1).sum()) < 3:
@@ -272,25 +282,30 @@ def bearing_pose_fix_candidates(
             )
         log_values = jnp.log(jnp.maximum(jnp.where(mask, peak_values, 1.0), 1e-30))
     combos = jnp.asarray(
-        np.array(list(itertools.product(range(num_peaks), repeat=num_anchors)), np.int32)
+        np.array(list(itertools.product(range(choices), repeat=num_anchors)), np.int32)
     )  # [C, K]
     has_peak = jnp.any(mask, axis=1)  # [K]
     rows = jnp.arange(num_anchors)
 
     def solve(combo):
-        chosen = candidates[rows, combo]
-        chosen_ok = mask[rows, combo]
-        # A combination may only pick valid peaks where the anchor has any; anchors
-        # without peaks take index 0 (and are left out), so each combination is counted once.
-        allowed = jnp.all(jnp.where(has_peak, chosen_ok, combo == 0))
+        peak = jnp.minimum(combo, num_peaks - 1)
+        dropped = combo == num_peaks  # only with outlier_cost
+        chosen = candidates[rows, peak]
+        chosen_ok = mask[rows, peak] & ~dropped
+        # A combination may only pick valid peaks (or "left out") where the anchor has
+        # any; anchors without peaks take index 0 (and are left out), so each
+        # combination is counted once.
+        allowed = jnp.all(jnp.where(has_peak, chosen_ok | dropped, combo == 0))
         weights = chosen_ok.astype(candidates.dtype)
         fix = _solve(jnp.where(chosen_ok, chosen, 0.0), anchors, weights, num_headings, iterations)
-        if peak_values is None:
+        if peak_values is None and outlier_cost is None:
             score = fix.rms_residual
         else:
             squared = fix.num_used * jnp.square(fix.rms_residual)
-            prior = jnp.sum(jnp.where(chosen_ok, log_values[rows, combo], 0.0))
+            prior = jnp.sum(jnp.where(chosen_ok, log_values[rows, peak], 0.0))
             score = squared / (2.0 * residual_std**2) - prior
+            if outlier_cost is not None:
+                score = score + outlier_cost * jnp.sum(dropped)
         return fix, allowed & fix.valid, score
 
     fixes, usable, scores = jax.vmap(solve)(combos)
@@ -299,5 +314,6 @@ def bearing_pose_fix_candidates(
     fix = jax.tree_util.tree_map(lambda leaf: leaf[best], fixes)
     any_usable = jnp.any(usable)
     fix = fix._replace(valid=fix.valid & any_usable)
-    choice = jnp.where(has_peak & any_usable, combos[best], -1)
+    chosen = combos[best]
+    choice = jnp.where(has_peak & any_usable & (chosen < num_peaks), chosen, -1)
     return fix, choice
