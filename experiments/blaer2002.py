@@ -6,8 +6,8 @@ fast vision techniques" (ICRA 2002; ALGORITHMS.md section 2). Two worlds:
 * **indoor**: :func:`jaxloc.sim.room_world`, 12 rooms (regions) painted from
   ``wall_hues`` shared hues (null: each room its own hue); with ``uniform_decor`` the
   rooms of a hue share one wall shade, wallpaper, furniture colour and picture (they
-  differ by layout only), otherwise each room has its own. The lighting does not change between the map and the
-  queries: both only get camera noise (``noise_std``).
+  differ by layout only), otherwise each room has its own. The lighting does not change
+  between the map and the queries: both only get camera noise (``noise_std``).
 * **outdoor**: :func:`jaxloc.sim.building_world`, 8 blocks of coloured buildings
   (regions) under a sky. The reference images are the "map day": the renderer's sun and
   shading plus camera noise. The queries are taken later: the sun has moved

@@ -336,6 +336,7 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
 
     def statistic(function):
         return float(function(position_errors[fixed])) if fixed.any() else None
+
     return {
         "split": split,
         "num_files": len(all_packets),

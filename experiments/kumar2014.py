@@ -505,10 +505,12 @@ def _summary(result: dict) -> dict:
     out["blocked_fraction"] = float(np.mean(blocked))
     out["drift_estimate_median_rad_per_s"] = _stat(result["drift_estimate"], 50)
     out["drift_estimate_p10_p90_rad_per_s"] = [
-        _stat(result["drift_estimate"], 10), _stat(result["drift_estimate"], 90)
+        _stat(result["drift_estimate"], 10),
+        _stat(result["drift_estimate"], 90),
     ]
     out["per_ap_drift_estimate_p10_p90_rad_per_s"] = [
-        _stat(result["drift_estimates_per_ap"], 10), _stat(result["drift_estimates_per_ap"], 90)
+        _stat(result["drift_estimates_per_ap"], 10),
+        _stat(result["drift_estimates_per_ap"], 90),
     ]
     return out
 

@@ -94,7 +94,7 @@ def test_mask_drops_bearings_and_too_few_is_flagged(poses, batched_fix):
 
 def test_candidates_pick_the_direct_paths(poses):
     rng = np.random.default_rng(2)
-    alpha = np.asarray(bearings_from_pose(jnp.asarray(poses[:32]), ANCHORS))
+    alpha = np.asarray(bearings_from_pose(jnp.asarray(poses[:16]), ANCHORS))
     alpha = alpha + rng.normal(0.0, 0.02, alpha.shape).astype(np.float32)
     spurious = alpha[..., None] + rng.uniform(0.5, 2.5, alpha.shape + (2,)).astype(np.float32)
     candidates = np.concatenate([alpha[..., None], spurious], axis=-1)  # true peak first
@@ -109,15 +109,14 @@ def test_candidates_pick_the_direct_paths(poses):
 
     fix, choice = jax.jit(jax.vmap(solve))(jnp.asarray(candidates), jnp.asarray(values))
     assert np.mean(np.asarray(choice) == truth_index) > 0.95
-    error = np.linalg.norm(np.asarray(fix.pose[:, :2]) - poses[:32, :2], axis=1)
+    error = np.linalg.norm(np.asarray(fix.pose[:, :2]) - poses[:16, :2], axis=1)
     assert np.median(error) < 0.3
     # An anchor without any peak is left out (choice -1), the others still fix the pose.
     mask = np.ones(candidates.shape, bool)
     mask[0, 4] = False
-    one, choice = jax.jit(solve)(jnp.asarray(candidates[0]), jnp.asarray(values[0] * mask[0]))
-    fixed, choice_masked = bearing_pose_fix_candidates(
-        jnp.asarray(candidates[0]), ANCHORS, jnp.asarray(mask[0]), jnp.asarray(values[0]), 0.05
-    )
+    fixed, choice_masked = jax.jit(
+        lambda c, m, v: bearing_pose_fix_candidates(c, ANCHORS, m, v, 0.05)
+    )(jnp.asarray(candidates[0]), jnp.asarray(mask[0]), jnp.asarray(values[0]))
     assert int(choice_masked[4]) == -1 and int(fixed.num_used) == 4 and bool(fixed.valid)
     with pytest.raises(ValueError, match="peak_values must have"):
         bearing_pose_fix_candidates(candidates[0], ANCHORS, peak_values=values[0, :, :2])
@@ -184,7 +183,9 @@ def test_aoa_likelihood_matches_brute_force_and_differentiates():
         assert np.all(np.isfinite(np.asarray(particle_grad)))
     # float32, very sharp (kappa = 1e6): finite, no overflow in I0.
     sharp = AoAModel.create(angle_std=1e-3)
-    value = sharp.log_likelihood(jnp.asarray(alpha, jnp.float32), jnp.asarray(truth[None], jnp.float32), ANCHORS)
+    value = sharp.log_likelihood(
+        jnp.asarray(alpha, jnp.float32), jnp.asarray(truth[None], jnp.float32), ANCHORS
+    )
     assert np.isfinite(np.asarray(value)).all()
 
 

@@ -136,7 +136,9 @@ def test_atan2_against_float64_numpy_special_values_and_derivative():
     np.testing.assert_array_equal(np.signbit(ours[finite]), np.signbit(reference[finite]))
     # Exact derivative, zero at the origin; float64 goes to jnp.arctan2.
     grad = jax.grad(lambda v: geometry.atan2(v[0], v[1]))
-    np.testing.assert_allclose(grad(jnp.array([0.3, -0.7])), np.array([-0.7, -0.3]) / 0.58, rtol=1e-6)
+    np.testing.assert_allclose(
+        grad(jnp.array([0.3, -0.7])), np.array([-0.7, -0.3]) / 0.58, rtol=1e-6
+    )
     np.testing.assert_array_equal(grad(jnp.zeros(2)), 0.0)
     with jax.enable_x64(True):
         value = geometry.atan2(np.float64(1.0), np.float64(3.0))

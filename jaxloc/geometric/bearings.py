@@ -126,9 +126,7 @@ def _line_solve(bearings, anchors, weights, theta):
     trace = a[0, 0] + a[1, 1]
     safe = jnp.abs(det) > 1e-9 * jnp.maximum(trace * trace, 1e-30)
     det = jnp.where(safe, det, 1.0)
-    position = jnp.stack(
-        [a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]
-    ) / det
+    position = jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
     return jnp.where(safe, position, 0.0), safe
 
 
@@ -255,8 +253,7 @@ def bearing_pose_fix_candidates(
     candidates = jnp.asarray(candidates)
     if candidates.ndim != 2:
         raise ValueError(
-            "bearing_pose_fix_candidates: candidates must be [K, P], "
-            f"got {tuple(candidates.shape)}"
+            f"bearing_pose_fix_candidates: candidates must be [K, P], got {tuple(candidates.shape)}"
         )
     name = "bearing_pose_fix_candidates"
     candidates, anchors, mask = _check_inputs(name, candidates, anchors, mask)

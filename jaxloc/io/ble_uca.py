@@ -548,9 +548,7 @@ def solve_pose(measured, beacon_xy, weights=None, min_beacons: int = 3) -> dict:
             f"{max(3, min_beacons)}"
         )
     m, b = measured[ok], beacon_xy[ok]
-    fix = geometric.bearing_pose_fix(
-        jnp.asarray(-m, jnp.float32), jnp.asarray(b, jnp.float32)
-    )
+    fix = geometric.bearing_pose_fix(jnp.asarray(-m, jnp.float32), jnp.asarray(b, jnp.float32))
     if not bool(fix.valid):
         raise ValueError("solve_pose: the beacons' bearings give no well-posed fix")
     x, y, theta = (float(v) for v in np.asarray(fix.pose, np.float64))

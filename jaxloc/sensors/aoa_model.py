@@ -106,7 +106,9 @@ class AoAModel:
         try:
             outlier = float(outlier_weight)
         except (TypeError, ValueError):
-            raise ValueError(f"AoAModel outlier_weight must be a number, got {outlier_weight!r}")
+            raise ValueError(
+                f"AoAModel outlier_weight must be a number, got {outlier_weight!r}"
+            ) from None
         if not 0.0 < outlier < 1.0:
             raise ValueError(f"AoAModel outlier_weight must be in (0, 1), got {outlier}")
         stored = None
@@ -206,7 +208,9 @@ class AoAModel:
         state = jnp.asarray(state, anchors.dtype)
         truth = bearings_from_pose(state, anchors)
         key_vm, key_out, key_uniform = jax.random.split(key, 3)
-        noise = self.angle_std.astype(truth.dtype) * jax.random.normal(key_vm, truth.shape, truth.dtype)
+        noise = self.angle_std.astype(truth.dtype) * jax.random.normal(
+            key_vm, truth.shape, truth.dtype
+        )
         noisy = wrap_angle(truth + noise)
         outlier = jax.random.uniform(key_out, truth.shape) < self.outlier_weight
         uniform = jax.random.uniform(
