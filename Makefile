@@ -18,12 +18,13 @@ run: $(STAMP)
 	$(PY) -m experiments.run $(ARGS)
 
 # Two pytest workers (pytest-xdist): the suite is dominated by XLA compilation, which
-# is mostly single-threaded, so two processes use both cores. `make test WORKERS=0`
-# runs in one process.
+# is mostly single-threaded, so two processes use both cores; work stealing keeps the
+# long end-to-end tests from piling up on one worker. `make test WORKERS=0` runs in
+# one process.
 WORKERS ?= 2
 
 test: $(STAMP)
-	$(PY) -m pytest tests -n $(WORKERS) $(ARGS)
+	$(PY) -m pytest tests -n $(WORKERS) --dist worksteal $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m experiments.bench $(ARGS)
