@@ -86,6 +86,8 @@ def test_default_experiment_writes_all_outputs(tmp_path):
         "chunk_size=200",
         "experiment.world.rooms_per_side=2",
         "experiment.world.resolution=0.1",
+        "experiment.speed=1.0",  # with dt 0.3: a third of the default tour's steps
+        "experiment.dt=0.3",
         "experiment.num_beams=61",
         "experiment.global_seeds=2",
         "experiment.global_num_particles=500",
@@ -162,6 +164,8 @@ def test_calibrate_beam_experiment_small(tmp_path):
         "progress=false",
         "experiment.world.rooms_per_side=2",
         "experiment.world.resolution=0.1",
+        "experiment.speed=1.0",  # with dt 0.3: a third of the default tour's steps
+        "experiment.dt=0.3",
         "experiment.num_beams=30",
         "experiment.gd.steps=150",
         "experiment.em.iterations=50",
