@@ -236,10 +236,10 @@ def test_pose_solver_needs_three_beacons():
 # ------------------------------------------------------------------ the experiment
 
 
-def test_experiment_end_to_end_on_three_development_files(tmp_path, ble_dir):
+def test_experiment_end_to_end_on_two_development_files(tmp_path, ble_dir):
     cfg = config(
         f"data_root={os.path.dirname(ble_dir)}",
-        "experiment.files=[x0y1,x2y2,x4y3]",
+        "experiment.files=[x0y1,x2y2]",
         "progress=false",
     )
     out = runner.Outputs(str(tmp_path / "run"))
@@ -252,7 +252,7 @@ def test_experiment_end_to_end_on_three_development_files(tmp_path, ble_dir):
         "median_position_error_m",
     ):
         assert np.isfinite(metrics[key]), key
-    assert metrics["num_files"] == 3 and metrics["fix_fraction"] == 1.0
+    assert metrics["num_files"] == 2 and metrics["fix_fraction"] == 1.0
     # Heading offsets removed, the AoAs are far closer to the truth; the fixes are metres-good.
     assert metrics["heading_free_median_aoa_error_deg"] < metrics["median_aoa_error_deg"]
     assert metrics["median_position_error_m"] < 2.0

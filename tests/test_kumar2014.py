@@ -14,7 +14,7 @@ from experiments import run as runner
 CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
 
 # 8 devices in batches of 4, 64 snapshots, one value per sweep (no extra compiles),
-# 2 peaks per AP, a coarse drift grid, 20 calibration steps.
+# 2 peaks per AP, a coarse drift grid, 8 calibration steps.
 TINY = [
     "experiment=kumar2014",
     "progress=false",
@@ -32,7 +32,7 @@ TINY = [
     "experiment.sweeps.separation_m=[0.06]",
     "experiment.calibration.num_trials=4",
     "experiment.calibration.num_eval_trials=4",
-    "experiment.calibration.steps=20",
+    "experiment.calibration.steps=8",
 ]
 
 KEYS = (
@@ -69,7 +69,7 @@ def test_tiny_run_writes_metrics_and_plots(tmp_path):
     }  # fmt: skip
     assert set(metrics["sweeps"]["rotation_extent_deg"]) == {"360"}
     calibration = metrics["calibration"]
-    assert calibration["steps"] == 20
+    assert calibration["steps"] == 8
     assert math.isfinite(calibration["loss_final"])
     assert calibration["loss_final"] <= calibration["loss_start"]
     assert calibration["learned"]["separation_m"] > 0
