@@ -76,7 +76,16 @@ import numpy as np
 import optax
 from omegaconf import DictConfig, ListConfig
 
-from experiments.run import ConfigError, Outputs, bounded_number, positive_int
+from experiments.run import (
+    ConfigError,
+    Outputs,
+    bounded_number,
+    config_int,
+    config_list,
+    config_node,
+    config_number,
+    positive_int,
+)
 from jaxloc.geometric import bearing_pose_fix, bearing_pose_fix_candidates
 from jaxloc.geometry import wrap_angle
 from jaxloc.sensors.aoa import (
@@ -95,30 +104,10 @@ __all__ = ["check_config", "kumar2014_experiment", "run_trials"]
 # ------------------------------------------------------------------ config checks
 
 
-def _node(exp, name: str, path: str = "experiment"):
-    node = exp.get(name)
-    if not isinstance(node, DictConfig):
-        raise ConfigError(f"{path}.{name} is missing or not a mapping")
-    return node
-
-
-def _num(node, name, path, low=None, high=None, low_open=False) -> float:
-    return bounded_number(node.get(name), f"{path}.{name}", low, high, low_open)
-
-
-def _int(node, name, path) -> int:
-    return positive_int(node.get(name), f"{path}.{name}")
-
-
-def _list(node, name, path, low=None, high=None, low_open=False, length=None) -> list[float]:
-    value = node.get(name)
-    if not isinstance(value, list | tuple | ListConfig) or len(value) == 0:
-        raise ConfigError(f"{path}.{name} must be a non-empty list of numbers, got {value!r}")
-    if length is not None and len(value) != length:
-        raise ConfigError(f"{path}.{name} must have {length} numbers, got {list(value)}")
-    return [
-        bounded_number(v, f"{path}.{name}[{i}]", low, high, low_open) for i, v in enumerate(value)
-    ]
+_node = config_node
+_num = config_number
+_int = config_int
+_list = config_list
 
 
 def _int_list(node, name, path) -> list[int]:

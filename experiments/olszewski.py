@@ -55,9 +55,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from omegaconf import DictConfig, ListConfig
+from omegaconf import DictConfig
 
-from experiments.run import ConfigError, Outputs, bounded_number, positive_int
+from experiments.run import (
+    ConfigError,
+    Outputs,
+    config_int,
+    config_list,
+    config_node,
+    config_number,
+)
 from jaxloc import filters, geometric, maps, sim
 from jaxloc.calibration import fit
 from jaxloc.motion import OdometryMotionModel
@@ -80,30 +87,10 @@ METHODS = ("odometry", "laser", "laser_texture")
 # ------------------------------------------------------------------ config checks
 
 
-def _node(exp, name: str):
-    node = exp.get(name)
-    if not isinstance(node, DictConfig):
-        raise ConfigError(f"experiment.{name} is missing or not a mapping")
-    return node
-
-
-def _num(node, name, path, low=None, high=None, low_open=False) -> float:
-    return bounded_number(node.get(name), f"{path}.{name}", low, high, low_open)
-
-
-def _int(node, name, path) -> int:
-    return positive_int(node.get(name), f"{path}.{name}")
-
-
-def _list(node, name, path, low=None, high=None, low_open=False, length=None) -> list[float]:
-    value = node.get(name)
-    if not isinstance(value, list | tuple | ListConfig) or len(value) == 0:
-        raise ConfigError(f"{path}.{name} must be a non-empty list of numbers, got {value!r}")
-    if length is not None and len(value) != length:
-        raise ConfigError(f"{path}.{name} must have {length} numbers, got {list(value)}")
-    return [
-        bounded_number(v, f"{path}.{name}[{i}]", low, high, low_open) for i, v in enumerate(value)
-    ]
+_node = config_node
+_num = config_number
+_int = config_int
+_list = config_list
 
 
 def check_config(exp: DictConfig) -> dict:

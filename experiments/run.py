@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from jaxloc import filters, geometry, io, maps, metrics, sim
 from jaxloc.motion import MissingOdometryMotionModel, OdometryMotionModel
@@ -82,6 +82,38 @@ def bounded_number(value, where: str, low=None, high=None, low_open=False) -> fl
         high_text = "inf" if high is None else f"{high:g}"
         raise ConfigError(f"{where} must be in {left}{low_text}, {high_text}], got {value}")
     return value
+
+
+def config_node(exp: DictConfig, name: str, path: str = "experiment") -> DictConfig:
+    """``exp[name]`` if it is a mapping, else a one-line ConfigError naming ``path.name``."""
+    node = exp.get(name)
+    if not isinstance(node, DictConfig):
+        raise ConfigError(f"{path}.{name} is missing or not a mapping")
+    return node
+
+
+def config_number(node, name: str, path: str, low=None, high=None, low_open=False) -> float:
+    """:func:`bounded_number` of ``node[name]``, named ``path.name`` in the error."""
+    return bounded_number(node.get(name), f"{path}.{name}", low, high, low_open)
+
+
+def config_int(node, name: str, path: str) -> int:
+    """:func:`positive_int` of ``node[name]``, named ``path.name`` in the error."""
+    return positive_int(node.get(name), f"{path}.{name}")
+
+
+def config_list(
+    node, name: str, path: str, low=None, high=None, low_open=False, length=None
+) -> list[float]:
+    """``node[name]`` as a non-empty list of bounded numbers (``length`` of them if given)."""
+    value = node.get(name)
+    if not isinstance(value, list | tuple | ListConfig) or len(value) == 0:
+        raise ConfigError(f"{path}.{name} must be a non-empty list of numbers, got {value!r}")
+    if length is not None and len(value) != length:
+        raise ConfigError(f"{path}.{name} must have {length} numbers, got {list(value)}")
+    return [
+        bounded_number(v, f"{path}.{name}[{i}]", low, high, low_open) for i, v in enumerate(value)
+    ]
 
 
 def check_top_level(cfg: DictConfig) -> None:
