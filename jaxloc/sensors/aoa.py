@@ -72,7 +72,7 @@ import numpy as np
 import optax
 from jaxtyping import Array, Bool, Complex, Float
 
-from jaxloc.geometry import atan2, sincos, wrap_angle
+from jaxloc.geometry import atan2, circular_mean, sincos, wrap_angle
 from jaxloc.sensors._common import check_count, concrete
 
 __all__ = [
@@ -438,6 +438,18 @@ def phase_difference_aoa(
 # --------------------------------------------------------------------------- peaks
 
 
+def _check_spectrum(name: str, spectrum, azimuths):
+    """A spectrum and its azimuth grid: two non-empty vectors of one length."""
+    spectrum = _check_vector(f"{name} spectrum", spectrum)
+    azimuths = _check_vector(f"{name} azimuths", azimuths)
+    if spectrum.shape != azimuths.shape:
+        raise ValueError(
+            f"{name}: spectrum and azimuths must have the same length, "
+            f"got {spectrum.shape[0]} and {azimuths.shape[0]}"
+        )
+    return spectrum, azimuths
+
+
 def spectrum_peaks(
     spectrum: Float[Array, "A"],
     azimuths: Float[Array, "A"],
@@ -458,13 +470,7 @@ def spectrum_peaks(
         ``(angles [k], values [k], valid [k])`` sorted by value, descending; where fewer
         than ``k`` peaks exist the rest have ``valid=False``, value 0 and angle 0.
     """
-    spectrum = _check_vector("spectrum_peaks spectrum", spectrum)
-    azimuths = _check_vector("spectrum_peaks azimuths", azimuths)
-    if spectrum.shape != azimuths.shape:
-        raise ValueError(
-            f"spectrum_peaks: spectrum and azimuths must have the same length, "
-            f"got {spectrum.shape[0]} and {azimuths.shape[0]}"
-        )
+    spectrum, azimuths = _check_spectrum("spectrum_peaks", spectrum, azimuths)
     k = check_count("spectrum_peaks k", k)
     separation = float(min_separation)
     if not math.isfinite(separation) or separation < 0:
@@ -500,19 +506,13 @@ def soft_argmax_azimuth(
 ) -> Float[Array, ""]:
     """Differentiable circular soft-argmax: ``atan2(sum w sin(alpha), sum w cos(alpha))``.
 
-    ``w = softmax(P / temperature)``; as ``temperature -> 0`` this tends to the azimuth of
+    ``w = softmax(P / temperature)`` (:func:`jaxloc.geometry.circular_mean`; 0 when the
+    resultant vanishes); as ``temperature -> 0`` this tends to the azimuth of
     the maximum (``0.01`` to ``0.05`` suits a max-normalised spectrum on a 1-degree grid).
     """
-    spectrum = _check_vector("soft_argmax_azimuth spectrum", spectrum)
-    azimuths = _check_vector("soft_argmax_azimuth azimuths", azimuths)
-    if spectrum.shape != azimuths.shape:
-        raise ValueError(
-            f"soft_argmax_azimuth: spectrum and azimuths must have the same length, "
-            f"got {spectrum.shape[0]} and {azimuths.shape[0]}"
-        )
+    spectrum, azimuths = _check_spectrum("soft_argmax_azimuth", spectrum, azimuths)
     temperature = _check_positive_value("soft_argmax_azimuth temperature", temperature)
-    weights = jax.nn.softmax(spectrum / temperature)
-    return atan2(jnp.sum(weights * jnp.sin(azimuths)), jnp.sum(weights * jnp.cos(azimuths)))
+    return circular_mean(azimuths, jax.nn.softmax(spectrum / temperature))
 
 
 # --------------------------------------------------------------------------- gyro drift
