@@ -89,10 +89,8 @@ from experiments.run import (
 from jaxloc.geometric import bearing_pose_fix, bearing_pose_fix_candidates
 from jaxloc.geometry import wrap_angle
 from jaxloc.sensors.aoa import (
-    compensate_gyro_drift,
     estimate_gyro_drift,
     phase_difference_aoa,
-    profile_sharpness,
     relative_channels,
     sar_spectrum,
     spectrum_peaks,
@@ -341,36 +339,18 @@ def _sar_estimates(relative, orientations, settings, azimuths, aps, sim):
 
 
 def _estimate_drift(relative, gyro, times, radius, wavelength, azimuths, spectrum):
-    """The device's gyroscope drift (rad/s): the grid drift maximising the *summed*
-    :func:`~jaxloc.sensors.aoa.profile_sharpness` of every AP's compensated profile,
-    refined by a parabola through the best grid point and its neighbours (the drift is
-    common to all APs; one AP's sharpness alone is easily misled by multipath). Also the
-    per-AP estimates of :func:`~jaxloc.sensors.aoa.estimate_gyro_drift`, for reference."""
+    """The device's gyroscope drift (rad/s) from every AP's channels at once
+    (:func:`~jaxloc.sensors.aoa.estimate_gyro_drift` with ``[K, N]`` channels: summed
+    sharpness, grid + parabola), and each AP's own estimate, for reference."""
     low, high = spectrum["drift_range"]
     count = spectrum["num_drifts"]
-    grid = jnp.linspace(low, high, count, dtype=jnp.float32)
 
-    def score(drift):
-        orientations = compensate_gyro_drift(gyro, times, drift)
-        return jnp.sum(
-            jax.vmap(lambda h: profile_sharpness(h, orientations, radius, wavelength, azimuths))(
-                relative
-            )
+    def estimate(channels):
+        return estimate_gyro_drift(
+            channels, gyro, times, radius, wavelength, azimuths, "grid", (low, high), count
         )
 
-    scores = jax.lax.map(score, grid)
-    best = jnp.clip(jnp.argmax(scores), 1, count - 2)
-    left, mid, right = scores[best - 1], scores[best], scores[best + 1]
-    curvature = left - 2.0 * mid + right
-    safe = jnp.where(curvature < 0, curvature, -1.0)
-    offset = jnp.where(curvature < 0, 0.5 * (left - right) / safe, 0.0)
-    joint = grid[best] + jnp.clip(offset, -1.0, 1.0) * (grid[1] - grid[0])
-    per_ap = jax.vmap(
-        lambda h: estimate_gyro_drift(
-            h, gyro, times, radius, wavelength, azimuths, "grid", (low, high), count
-        )
-    )(relative)
-    return joint, per_ap
+    return estimate(relative), jax.vmap(estimate)(relative)
 
 
 def _device(key, extent, drift, settings, num_paths):

@@ -452,6 +452,38 @@ def test_gyro_drift_recovered_by_grid_and_gradient(seed, drift):
     assert float(after) > float(before)
 
 
+def test_gyro_drift_from_several_access_points_sums_their_sharpness():
+    azimuths = jnp.linspace(-jnp.pi, jnp.pi, 180, endpoint=False)
+    drift = 0.06
+    path = twist_fn(jax.random.PRNGKey(3), N, 1.5 * math.pi, 0.01, 5e-4, drift, 4.0)
+    offsets = jnp.asarray([[0.0, 0.0], [0.1, 0.0]])
+    relative = []
+    for index, ap in enumerate(([6.0, -4.0], [-5.0, 3.0], [2.0, 7.0])):
+        h = channels_fn(
+            jax.random.PRNGKey(60 + index), jnp.asarray(ap), path.centres,
+            path.true_orientations, offsets, LAMBDA, noise_std=0.05,
+        )  # fmt: skip
+        relative.append(aoa.relative_channels(h[:, 0], h[:, 1]))
+    relative = jnp.stack(relative)  # [K, N]
+    joint = _drift_estimate(path.measured_orientations, path.times, relative, azimuths, "grid")
+    assert abs(float(joint) - drift) < 0.012
+
+    # The joint criterion is the sum of the single-AP ones: it scores its own estimate
+    # at least as high as each AP's own estimate.
+    def summed(d):
+        compensated = aoa.compensate_gyro_drift(path.measured_orientations, path.times, d)
+        return sum(float(sharpness_fn(h, compensated, 0.1, LAMBDA, azimuths)) for h in relative)
+
+    for h in relative:
+        single = _drift_estimate(path.measured_orientations, path.times, h, azimuths, "grid")
+        assert summed(joint) >= summed(single) - 1e-4
+    with pytest.raises(ValueError, match=r"channels\[0\]: channels and orientations"):
+        aoa.estimate_gyro_drift(
+            jnp.ones((2, N), jnp.complex64), path.measured_orientations[:-1],
+            path.times[:-1], 0.1, LAMBDA, azimuths,
+        )  # fmt: skip
+
+
 # --------------------------------------------------------------------------- jit, vmap, grad
 
 

@@ -592,7 +592,7 @@ def profile_sharpness(
 
 
 def estimate_gyro_drift(
-    channels: Complex[Array, "N"],
+    channels: Complex[Array, "N"] | Complex[Array, "K N"],
     orientations: Float[Array, "N"],
     times: Float[Array, "N"],
     radius: float | Float[Array, ""],
@@ -607,6 +607,9 @@ def estimate_gyro_drift(
     """Gyroscope drift (rad/s) maximising :func:`profile_sharpness` of the compensated profile.
 
     The compensated orientations are ``phi_i = orientations_i - drift * times_i``.
+    ``channels`` is one access point's ``[N]`` or several ``[K, N]`` recorded during the
+    same twist: the drift is the device's, so their sharpness is summed (one AP's
+    sharpness alone is easily misled by multipath).
 
     - ``method="grid"``: evaluates ``num_drifts`` drifts evenly spaced over
       ``drift_range`` (inclusive) and refines the best one by the vertex of the parabola
@@ -621,7 +624,15 @@ def estimate_gyro_drift(
     Both are jit-able with ``method``, ``num_drifts`` and ``num_steps`` static.
     """
     name = "estimate_gyro_drift"
-    channels, orientations = _check_channels(name, channels, orientations)
+    channels = jnp.asarray(channels)
+    if channels.ndim == 2:
+        for row in range(channels.shape[0]):
+            _check_channels(f"{name} channels[{row}]", channels[row], orientations)
+        orientations = _check_vector(f"{name} orientations", orientations)
+        if channels.shape[0] == 0:
+            raise ValueError(f"{name}: channels [K, N] needs at least one access point")
+    else:
+        channels, orientations = _check_channels(name, channels, orientations)
     times = _check_vector(f"{name} times", times)
     if times.shape != orientations.shape:
         raise ValueError(
@@ -639,7 +650,11 @@ def estimate_gyro_drift(
 
     def sharpness(drift):
         compensated = compensate_gyro_drift(orientations, times, drift)
-        return profile_sharpness(channels, compensated, radius, wavelength, azimuths)
+
+        def one(h):
+            return profile_sharpness(h, compensated, radius, wavelength, azimuths)
+
+        return jnp.sum(jax.vmap(one)(channels)) if channels.ndim == 2 else one(channels)
 
     if method == "grid":
         low, high = (float(v) for v in drift_range)
