@@ -20,10 +20,11 @@ here were chosen on them), eval files ``x1*, x3*`` (held out, reported once).
 packet Bartlett peak vs the documented truth, receiver 0-deg axis along map +y),
 ``music_median_aoa_error_deg`` (per packet MUSIC on the rotation snapshots),
 ``heading_free_median_aoa_error_deg`` (per packet Bartlett after removing the position's
-heading offset estimated, at the true position, from the OTHER three beacons' pooled
-AoAs), ``median_position_error_m`` (x, y and heading solved jointly from the four pooled
-AoAs); extras: ``mean_position_error_m``, ``median_heading_offset_deg``, the tone per
-beacon, and ``files`` (per file: pooled AoA errors, heading, pose estimate, error).
+heading offset estimated, at the true position, from the OTHER three beacons: the
+circular mean of their per packet errors), ``median_position_error_m`` (x, y and
+heading solved jointly from the four pooled AoAs); extras: ``mean_position_error_m``,
+``median_heading_offset_deg``, the tone per beacon, and ``files`` (per file: pooled AoA
+errors, heading, pose estimate, error).
 """
 
 from __future__ import annotations
@@ -223,6 +224,14 @@ def _heading_from(pooled: dict, truth: dict, beacons) -> float:
     return float(np.angle(np.mean(np.exp(1j * np.asarray(offsets)))))
 
 
+def _heading_from_packets(found: dict, beacons) -> float:
+    """Heading offset (compass, radians): circular mean of ``truth - AoA`` over every
+    packet of ``beacons`` (each packet weighs the same; on the dev files this gave
+    5.5 deg heading-free median against 6.1 for the mean of the pooled offsets)."""
+    offsets = np.concatenate([found[b]["truth"] - found[b]["bartlett"] for b in beacons])
+    return float(np.angle(np.mean(np.exp(1j * offsets))))
+
+
 # ------------------------------------------------------------------ experiment
 
 
@@ -266,7 +275,7 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
             errors["bartlett"].append(np.abs(ble_uca.wrap(item["bartlett"] - item["truth"])))
             errors["music"].append(np.abs(ble_uca.wrap(item["music"] - item["truth"])))
             others = [o for o in beacons if o != b]
-            heading = _heading_from(pooled, truth, others) if others else 0.0
+            heading = _heading_from_packets(found, others) if others else 0.0
             errors["heading_free"].append(
                 np.abs(ble_uca.wrap(item["bartlett"] + heading - item["truth"]))
             )

@@ -45,6 +45,10 @@ Sweeps (``sweeps.num_trials`` trials each, all else as the main run): rotation e
 number of paths, gyroscope drift (with and without compensation), the SAR pair's antenna
 separation (the baseline pair unchanged).
 
+Drift methods (``drift_methods``): grid search vs gradient ascent (optax Adam) of
+:func:`~jaxloc.sensors.aoa.estimate_gyro_drift` on the same new twists per true drift,
+absolute errors and the time per twist of each.
+
 Calibration: the antenna separation and antenna 2's phase offset learned by Adam
 (optax) from simulated twists with known AoA (``calibration.num_trials`` devices),
 starting from wrong values. The loss is one minus the *coherent* matched-filter
@@ -59,9 +63,9 @@ true values.
 ``baseline_median_aoa_error_deg``, ``median_position_error_m``,
 ``p90_position_error_m``, ``median_heading_error_deg`` (SAR, drift-compensated,
 candidates fix); extras: ``main`` (per method: AoA and pose error statistics, valid
-fractions, drift estimates, CDF points), ``sweeps``, ``calibration``, sizes and wall
-times. Plots: ``kumar2014_cdf.png`` (AoA and position error CDFs, SAR vs baseline) and
-``kumar2014_sweeps.png`` (the three sweeps and the calibration loss).
+fractions, drift estimates, CDF points), ``sweeps``, ``drift_methods``, ``calibration``,
+sizes and wall times. Plots: ``kumar2014_cdf.png`` (AoA and position error CDFs, SAR vs
+baseline) and ``kumar2014_sweeps.png`` (the three sweeps and the calibration loss).
 """
 
 from __future__ import annotations
@@ -102,12 +106,6 @@ __all__ = ["check_config", "kumar2014_experiment", "run_trials"]
 # ------------------------------------------------------------------ config checks
 
 
-_node = config_node
-_num = config_number
-_int = config_int
-_list = config_list
-
-
 def _int_list(node, name, path) -> list[int]:
     value = node.get(name)
     if not isinstance(value, list | tuple | ListConfig) or len(value) == 0:
@@ -116,7 +114,7 @@ def _int_list(node, name, path) -> list[int]:
 
 
 def _range(node, name, path, low=None, high=None) -> tuple[float, float]:
-    pair = _list(node, name, path, low, high, length=2)
+    pair = config_list(node, name, path, low, high, length=2)
     if pair[1] < pair[0]:
         raise ConfigError(f"{path}.{name} must be [low, high] with low <= high, got {pair}")
     return pair[0], pair[1]
@@ -124,11 +122,11 @@ def _range(node, name, path, low=None, high=None) -> tuple[float, float]:
 
 def check_config(exp: DictConfig) -> dict:
     """Every field of ``experiment``, checked up front (one-line ConfigError messages)."""
-    f = _node(exp, "floor")
+    f = config_node(exp, "floor")
     floor = {
-        "width": _num(f, "width", "experiment.floor", 1.0, 1000.0),
-        "height": _num(f, "height", "experiment.floor", 1.0, 1000.0),
-        "margin": _num(f, "margin", "experiment.floor", 0.0, 100.0),
+        "width": config_number(f, "width", "experiment.floor", 1.0, 1000.0),
+        "height": config_number(f, "height", "experiment.floor", 1.0, 1000.0),
+        "margin": config_number(f, "margin", "experiment.floor", 0.0, 100.0),
     }
     if 2 * floor["margin"] >= min(floor["width"], floor["height"]):
         raise ConfigError("experiment.floor.margin must be below half the floor's width and height")
@@ -144,41 +142,41 @@ def check_config(exp: DictConfig) -> dict:
         ap_list.append(
             [bounded_number(v, f"experiment.access_points[{i}][{j}]") for j, v in enumerate(ap)]
         )
-    r = _node(exp, "radio")
+    r = config_node(exp, "radio")
     p = "experiment.radio"
     radio = {
-        "wavelength_m": _num(r, "wavelength_m", p, 0.0, 10.0, True),
-        "separation_m": _num(r, "separation_m", p, 0.0, 1.0, True),
-        "baseline_separation_m": _num(r, "baseline_separation_m", p, 0.0, 1.0, True),
-        "phase_offset_rad": _num(r, "phase_offset_rad", p, -math.pi, math.pi),
-        "noise_std": _num(r, "noise_std", p, 0.0, 10.0),
-        "num_paths": _int(r, "num_paths", p),
+        "wavelength_m": config_number(r, "wavelength_m", p, 0.0, 10.0, True),
+        "separation_m": config_number(r, "separation_m", p, 0.0, 1.0, True),
+        "baseline_separation_m": config_number(r, "baseline_separation_m", p, 0.0, 1.0, True),
+        "phase_offset_rad": config_number(r, "phase_offset_rad", p, -math.pi, math.pi),
+        "noise_std": config_number(r, "noise_std", p, 0.0, 10.0),
+        "num_paths": config_int(r, "num_paths", p),
         "reflection_gain": _range(r, "reflection_gain", p, 0.0, 10.0),
         "extra_path_m": _range(r, "extra_path_m", p, 0.0, 1000.0),
-        "blocked_probability": _num(r, "blocked_probability", p, 0.0, 1.0),
-        "blocked_gain": _num(r, "blocked_gain", p, 0.0, 1.0),
+        "blocked_probability": config_number(r, "blocked_probability", p, 0.0, 1.0),
+        "blocked_gain": config_number(r, "blocked_gain", p, 0.0, 1.0),
     }
-    t = _node(exp, "twist")
+    t = config_node(exp, "twist")
     p = "experiment.twist"
     twist = {
-        "num_snapshots": _int(t, "num_snapshots", p),
-        "duration_s": _num(t, "duration_s", p, 0.0, 600.0, True),
-        "rotation_extent_deg": _num(t, "rotation_extent_deg", p, 0.0, 720.0, True),
-        "translation_std_m": _num(t, "translation_std_m", p, 0.0, 1.0),
-        "gyro_noise_std_rad": _num(t, "gyro_noise_std_rad", p, 0.0, 1.0),
-        "gyro_drift_rad_per_s": _num(t, "gyro_drift_rad_per_s", p, -1.0, 1.0),
+        "num_snapshots": config_int(t, "num_snapshots", p),
+        "duration_s": config_number(t, "duration_s", p, 0.0, 600.0, True),
+        "rotation_extent_deg": config_number(t, "rotation_extent_deg", p, 0.0, 720.0, True),
+        "translation_std_m": config_number(t, "translation_std_m", p, 0.0, 1.0),
+        "gyro_noise_std_rad": config_number(t, "gyro_noise_std_rad", p, 0.0, 1.0),
+        "gyro_drift_rad_per_s": config_number(t, "gyro_drift_rad_per_s", p, -1.0, 1.0),
     }
     if twist["num_snapshots"] < 8:
         raise ConfigError("experiment.twist.num_snapshots must be at least 8")
-    s = _node(exp, "spectrum")
+    s = config_node(exp, "spectrum")
     p = "experiment.spectrum"
     spectrum = {
-        "azimuth_step_deg": _num(s, "azimuth_step_deg", p, 0.0, 30.0, True),
-        "num_peaks": _int(s, "num_peaks", p),
-        "min_peak_separation_deg": _num(s, "min_peak_separation_deg", p, 0.0, 180.0),
-        "drift_azimuth_step_deg": _num(s, "drift_azimuth_step_deg", p, 0.0, 30.0, True),
-        "drift_range": _list(s, "drift_range", p, -1.0, 1.0, length=2),
-        "num_drifts": _int(s, "num_drifts", p),
+        "azimuth_step_deg": config_number(s, "azimuth_step_deg", p, 0.0, 30.0, True),
+        "num_peaks": config_int(s, "num_peaks", p),
+        "min_peak_separation_deg": config_number(s, "min_peak_separation_deg", p, 0.0, 180.0),
+        "drift_azimuth_step_deg": config_number(s, "drift_azimuth_step_deg", p, 0.0, 30.0, True),
+        "drift_range": config_list(s, "drift_range", p, -1.0, 1.0, length=2),
+        "num_drifts": config_int(s, "num_drifts", p),
     }
     if spectrum["drift_range"][1] <= spectrum["drift_range"][0]:
         raise ConfigError("experiment.spectrum.drift_range must be [low, high] with low < high")
@@ -189,30 +187,42 @@ def check_config(exp: DictConfig) -> dict:
             "experiment.spectrum.num_peaks: num_peaks ** (number of access points) must be "
             "<= 20000 (the candidate fix solves every combination)"
         )
-    po = _node(exp, "pose")
-    pose = {"residual_std_deg": _num(po, "residual_std_deg", "experiment.pose", 0.0, 90.0, True)}
+    po = config_node(exp, "pose")
+    pose = {
+        "residual_std_deg": config_number(
+            po, "residual_std_deg", "experiment.pose", 0.0, 90.0, True
+        )
+    }
     outlier = po.get("outlier_cost")
     if outlier is not None:
-        outlier = _num(po, "outlier_cost", "experiment.pose", 0.0, None, True)
+        outlier = config_number(po, "outlier_cost", "experiment.pose", 0.0, None, True)
     pose["outlier_cost"] = outlier
-    sw = _node(exp, "sweeps")
+    sw = config_node(exp, "sweeps")
     p = "experiment.sweeps"
     sweeps = {
-        "num_trials": _int(sw, "num_trials", p),
-        "rotation_extent_deg": _list(sw, "rotation_extent_deg", p, 0.0, 720.0, True),
+        "num_trials": config_int(sw, "num_trials", p),
+        "rotation_extent_deg": config_list(sw, "rotation_extent_deg", p, 0.0, 720.0, True),
         "num_paths": _int_list(sw, "num_paths", p),
-        "gyro_drift_rad_per_s": _list(sw, "gyro_drift_rad_per_s", p, -1.0, 1.0),
-        "separation_m": _list(sw, "separation_m", p, 0.0, 1.0, True),
+        "gyro_drift_rad_per_s": config_list(sw, "gyro_drift_rad_per_s", p, -1.0, 1.0),
+        "separation_m": config_list(sw, "separation_m", p, 0.0, 1.0, True),
     }
-    c = _node(exp, "calibration")
+    dm = config_node(exp, "drift_methods")
+    p = "experiment.drift_methods"
+    drift_methods = {
+        "num_trials": config_int(dm, "num_trials", p),
+        "gyro_drift_rad_per_s": config_list(dm, "gyro_drift_rad_per_s", p, -1.0, 1.0),
+        "gradient_steps": config_int(dm, "gradient_steps", p),
+        "learning_rate": config_number(dm, "learning_rate", p, 0.0, 10.0, True),
+    }
+    c = config_node(exp, "calibration")
     p = "experiment.calibration"
     calibration = {
-        "num_trials": _int(c, "num_trials", p),
-        "num_eval_trials": _int(c, "num_eval_trials", p),
-        "steps": _int(c, "steps", p),
-        "learning_rate": _num(c, "learning_rate", p, 0.0, 10.0, True),
-        "separation_start_m": _num(c, "separation_start_m", p, 0.0, 1.0, True),
-        "phase_offset_start_rad": _num(c, "phase_offset_start_rad", p, -math.pi, math.pi),
+        "num_trials": config_int(c, "num_trials", p),
+        "num_eval_trials": config_int(c, "num_eval_trials", p),
+        "steps": config_int(c, "steps", p),
+        "learning_rate": config_number(c, "learning_rate", p, 0.0, 10.0, True),
+        "separation_start_m": config_number(c, "separation_start_m", p, 0.0, 1.0, True),
+        "phase_offset_start_rad": config_number(c, "phase_offset_start_rad", p, -math.pi, math.pi),
     }
     return {
         "floor": floor,
@@ -221,9 +231,10 @@ def check_config(exp: DictConfig) -> dict:
         "twist": twist,
         "spectrum": spectrum,
         "pose": pose,
-        "num_trials": _int(exp, "num_trials", "experiment"),
-        "batch_size": _int(exp, "batch_size", "experiment"),
+        "num_trials": config_int(exp, "num_trials", "experiment"),
+        "batch_size": config_int(exp, "batch_size", "experiment"),
         "sweeps": sweeps,
+        "drift_methods": drift_methods,
         "calibration": calibration,
     }
 
@@ -427,6 +438,90 @@ def run_trials(key, settings, num_trials, extent_rad, drift, num_paths, bar=None
             bar.update(1)
     merged = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *parts)
     return jax.tree_util.tree_map(lambda x: x[:num_trials], merged)
+
+
+# ------------------------------------------------------------------ drift: grid vs gradient
+
+
+@functools.partial(jax.jit, static_argnames=("settings_key",))
+def _drift_inputs(keys, drift, settings_key):
+    """Simulated twists for the drift comparison: relative channels ``[B, K, N]`` (phase
+    offset removed), gyroscope orientations and times ``[B, N]``."""
+    settings = _SETTINGS[settings_key]
+    radio = settings["radio"]
+    extent = math.radians(settings["twist"]["rotation_extent_deg"])
+
+    def one(key):
+        sim = _simulate(key, settings, extent, drift, radio["num_paths"])
+        relative = relative_channels(sim["twisting"][..., 0], sim["twisting"][..., 1])
+        relative = relative * jnp.exp(-1j * jnp.float32(radio["phase_offset_rad"]))
+        return relative, sim["gyro"], sim["times"]
+
+    return jax.vmap(one)(keys)
+
+
+@functools.partial(jax.jit, static_argnames=("settings_key", "method"))
+def _drift_batch(relative, gyro, times, settings_key, method):
+    """``estimate_gyro_drift`` (summed sharpness over the APs) per twist of a batch."""
+    settings = _SETTINGS[settings_key]
+    radio, spectrum, dm = settings["radio"], settings["spectrum"], settings["drift_methods"]
+    azimuths = _grid(spectrum["drift_azimuth_step_deg"])
+
+    def one(channels, orientations, t):
+        return estimate_gyro_drift(
+            channels, orientations, t, radio["separation_m"], radio["wavelength_m"], azimuths,
+            method, tuple(spectrum["drift_range"]), spectrum["num_drifts"],
+            dm["gradient_steps"], dm["learning_rate"],
+        )  # fmt: skip
+
+    return jax.vmap(one)(relative, gyro, times)
+
+
+def compare_drift_methods(key, settings, bar=None) -> dict:
+    """Grid search vs gradient ascent (optax Adam from 0) on the same simulated twists, per
+    true drift of ``settings["drift_methods"]``: absolute error statistics (rad/s) and the
+    time per twist of each (compiled, after one warm-up batch; simulation not included)."""
+    dm = settings["drift_methods"]
+    skey = _settings_key(settings)
+    batch = min(settings["batch_size"], dm["num_trials"])
+    num_batches = -(-dm["num_trials"] // batch)
+    rows, seconds = {}, {m: 0.0 for m in _DRIFT_METHODS}
+    for i, drift in enumerate(dm["gyro_drift_rad_per_s"]):
+        keys = jax.random.split(jax.random.fold_in(key, i), num_batches * batch)
+        estimates = {m: [] for m in _DRIFT_METHODS}
+        for index in range(num_batches):
+            inputs = _drift_inputs(keys[index * batch : (index + 1) * batch], drift, skey)
+            jax.block_until_ready(inputs)
+            for method in _DRIFT_METHODS:
+                if i == 0 and index == 0:  # compile outside the timing
+                    jax.block_until_ready(_drift_batch(*inputs, skey, method))
+                start = time.perf_counter()
+                value = jax.block_until_ready(_drift_batch(*inputs, skey, method))
+                seconds[method] += time.perf_counter() - start
+                estimates[method].append(np.asarray(value))
+            if bar is not None:
+                bar.update(1)
+        row = {}
+        for method in _DRIFT_METHODS:
+            error = np.abs(np.concatenate(estimates[method])[: dm["num_trials"]] - drift)
+            row[method] = {
+                "median_abs_error_rad_per_s": float(np.median(error)),
+                "p90_abs_error_rad_per_s": float(np.percentile(error, 90)),
+                "within_0_02_fraction": float(np.mean(error <= 0.02)),
+            }
+        rows[f"{drift:g}"] = row
+    total = len(dm["gyro_drift_rad_per_s"]) * num_batches * batch
+    return {
+        "by_drift": rows,
+        "ms_per_twist": {m: 1e3 * seconds[m] / total for m in _DRIFT_METHODS},
+        "num_trials": dm["num_trials"],
+        "gradient_steps": dm["gradient_steps"],
+        "learning_rate": dm["learning_rate"],
+        "num_drifts": settings["spectrum"]["num_drifts"],
+    }
+
+
+_DRIFT_METHODS = ("grid", "gradient")
 
 
 # ------------------------------------------------------------------ summaries
@@ -700,8 +795,12 @@ def kumar2014_experiment(cfg: DictConfig, out: Outputs) -> dict:
     batches = lambda n: -(-n // min(batch, n))  # noqa: E731
     num_sweep_runs = len(sw["rotation_extent_deg"]) + len(sw["num_paths"])
     num_sweep_runs += len(sw["gyro_drift_rad_per_s"]) + len(sw["separation_m"])
+    dm = settings["drift_methods"]
+    num_drift_batches = len(dm["gyro_drift_rad_per_s"]) * batches(dm["num_trials"])
     bar = tqdm(
-        total=batches(settings["num_trials"]) + num_sweep_runs * batches(sw["num_trials"]),
+        total=batches(settings["num_trials"])
+        + num_sweep_runs * batches(sw["num_trials"])
+        + num_drift_batches,
         desc="kumar2014", unit="batch", disable=not bool(cfg.progress), leave=False,
     )  # fmt: skip
     times = {}
@@ -741,8 +840,12 @@ def kumar2014_experiment(cfg: DictConfig, out: Outputs) -> dict:
             radio["num_paths"], bar,
         )  # fmt: skip
         sweeps["separation_m"][f"{value:g}"] = _summary(result)
-    bar.close()
     times["sweeps_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    drift_methods = compare_drift_methods(jax.random.fold_in(k_sweep, 400), settings, bar)
+    bar.close()
+    times["drift_methods_s"] = time.perf_counter() - start
 
     start = time.perf_counter()
     calibration = calibrate(k_cal, settings)
@@ -769,6 +872,7 @@ def kumar2014_experiment(cfg: DictConfig, out: Outputs) -> dict:
             },
         },
         "sweeps": sweeps,
+        "drift_methods": drift_methods,
         "calibration": calibration,
         "sizes": {
             "num_trials": settings["num_trials"],

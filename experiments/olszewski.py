@@ -87,22 +87,18 @@ METHODS = ("odometry", "laser", "laser_texture")
 # ------------------------------------------------------------------ config checks
 
 
-_node = config_node
-_num = config_number
-_int = config_int
-_list = config_list
-
-
 def check_config(exp: DictConfig) -> dict:
     """Every field of ``experiment``, checked up front (one-line ConfigError messages)."""
-    c = _node(exp, "corridor")
+    c = config_node(exp, "corridor")
     corridor = {
-        "length": _num(c, "length", "experiment.corridor", 5.0),
-        "width": _num(c, "width", "experiment.corridor", 1.0, 10.0),
-        "contrast": _num(c, "contrast", "experiment.corridor", 0.0, 1.0),
-        "door_probability": _num(c, "door_probability", "experiment.corridor", 0.0, 1.0),
-        "poster_probability": _num(c, "poster_probability", "experiment.corridor", 0.0, 1.0),
-        "plain_length": _list(
+        "length": config_number(c, "length", "experiment.corridor", 5.0),
+        "width": config_number(c, "width", "experiment.corridor", 1.0, 10.0),
+        "contrast": config_number(c, "contrast", "experiment.corridor", 0.0, 1.0),
+        "door_probability": config_number(c, "door_probability", "experiment.corridor", 0.0, 1.0),
+        "poster_probability": config_number(
+            c, "poster_probability", "experiment.corridor", 0.0, 1.0
+        ),
+        "plain_length": config_list(
             c, "plain_length", "experiment.corridor", 0.0, low_open=True, length=2
         ),
     }
@@ -110,56 +106,70 @@ def check_config(exp: DictConfig) -> dict:
         raise ConfigError("experiment.corridor door_probability + poster_probability must be <= 1")
     if corridor["plain_length"][1] < corridor["plain_length"][0]:
         raise ConfigError("experiment.corridor.plain_length must be [min, max] with min <= max")
-    cam = _node(exp, "camera")
+    cam = config_node(exp, "camera")
     camera = {
-        "height": _int(cam, "height", "experiment.camera"),
-        "width": _int(cam, "width", "experiment.camera"),
-        "elevation_max_deg": _num(cam, "elevation_max_deg", "experiment.camera", 0.0, 89.0, True),
-        "elevation_min_deg": _num(cam, "elevation_min_deg", "experiment.camera", 0.0, 89.0, True),
-        "noise_std": _num(cam, "noise_std", "experiment.camera", 0.0, 0.5),
+        "height": config_int(cam, "height", "experiment.camera"),
+        "width": config_int(cam, "width", "experiment.camera"),
+        "elevation_max_deg": config_number(
+            cam, "elevation_max_deg", "experiment.camera", 0.0, 89.0, True
+        ),
+        "elevation_min_deg": config_number(
+            cam, "elevation_min_deg", "experiment.camera", 0.0, 89.0, True
+        ),
+        "noise_std": config_number(cam, "noise_std", "experiment.camera", 0.0, 0.5),
     }
-    w = _node(exp, "window")
-    heights = _list(w, "height_range_m", "experiment.window", -5.0, 5.0, length=2)
+    w = config_node(exp, "window")
+    heights = config_list(w, "height_range_m", "experiment.window", -5.0, 5.0, length=2)
     if heights[1] <= heights[0]:
         raise ConfigError("experiment.window.height_range_m must be [low, high] with low < high")
     window = WallWindow(
-        width_m=_num(w, "width_m", "experiment.window", 0.0, 20.0, True),
-        num_columns=_int(w, "num_columns", "experiment.window"),
-        num_rows=_int(w, "num_rows", "experiment.window"),
+        width_m=config_number(w, "width_m", "experiment.window", 0.0, 20.0, True),
+        num_columns=config_int(w, "num_columns", "experiment.window"),
+        num_rows=config_int(w, "num_rows", "experiment.window"),
         height_range_m=(heights[0], heights[1]),
         elevation_max_deg=camera["elevation_max_deg"],
         elevation_min_deg=camera["elevation_min_deg"],
-        num_coefficients=_int(w, "num_coefficients", "experiment.window"),
+        num_coefficients=config_int(w, "num_coefficients", "experiment.window"),
     )
     if window.num_coefficients > window.num_rows:
         raise ConfigError("experiment.window.num_coefficients must be <= num_rows")
-    la = _node(exp, "laser")
+    la = config_node(exp, "laser")
     laser = {
-        "num_beams": _int(la, "num_beams", "experiment.laser"),
-        "field_of_view_deg": _num(la, "field_of_view_deg", "experiment.laser", 0.0, 360.0, True),
-        "max_range": _num(la, "max_range", "experiment.laser", 0.0, 100.0, True),
-        "sigma": _num(la, "sigma", "experiment.laser", 0.0, 1.0, True),
-        "resolution": _num(la, "resolution", "experiment.laser", 0.0, 0.5, True),
-        "max_lines": _int(la, "max_lines", "experiment.laser"),
-        "min_points": _int(la, "min_points", "experiment.laser"),
-        "inlier_threshold": _num(la, "inlier_threshold", "experiment.laser", 0.0, 1.0, True),
+        "num_beams": config_int(la, "num_beams", "experiment.laser"),
+        "field_of_view_deg": config_number(
+            la, "field_of_view_deg", "experiment.laser", 0.0, 360.0, True
+        ),
+        "max_range": config_number(la, "max_range", "experiment.laser", 0.0, 100.0, True),
+        "sigma": config_number(la, "sigma", "experiment.laser", 0.0, 1.0, True),
+        "resolution": config_number(la, "resolution", "experiment.laser", 0.0, 0.5, True),
+        "max_lines": config_int(la, "max_lines", "experiment.laser"),
+        "min_points": config_int(la, "min_points", "experiment.laser"),
+        "inlier_threshold": config_number(
+            la, "inlier_threshold", "experiment.laser", 0.0, 1.0, True
+        ),
     }
     if laser["min_points"] < 2:
         raise ConfigError("experiment.laser.min_points must be at least 2")
-    d = _node(exp, "displacement")
+    d = config_node(exp, "displacement")
     displacement = {
-        "distances": _list(
+        "distances": config_list(
             d, "distances", "experiment.displacement", 0.0, 0.9 * corridor["width"], True
         ),
-        "contrasts": _list(d, "contrasts", "experiment.displacement", 0.0, 1.0),
-        "contrast_distance": _num(
+        "contrasts": config_list(d, "contrasts", "experiment.displacement", 0.0, 1.0),
+        "contrast_distance": config_number(
             d, "contrast_distance", "experiment.displacement", 0.0, corridor["width"], True
         ),
-        "num_pairs": _int(d, "num_pairs", "experiment.displacement"),
-        "max_displacement": _num(d, "max_displacement", "experiment.displacement", 0.0, 5.0, True),
-        "heading_std_deg": _num(d, "heading_std_deg", "experiment.displacement", 0.0, 30.0),
-        "max_shift": _int(d, "max_shift", "experiment.displacement"),
-        "min_distinctness": _num(d, "min_distinctness", "experiment.displacement", 0.0, 1.0),
+        "num_pairs": config_int(d, "num_pairs", "experiment.displacement"),
+        "max_displacement": config_number(
+            d, "max_displacement", "experiment.displacement", 0.0, 5.0, True
+        ),
+        "heading_std_deg": config_number(
+            d, "heading_std_deg", "experiment.displacement", 0.0, 30.0
+        ),
+        "max_shift": config_int(d, "max_shift", "experiment.displacement"),
+        "min_distinctness": config_number(
+            d, "min_distinctness", "experiment.displacement", 0.0, 1.0
+        ),
     }
     if 2 * displacement["max_shift"] >= window.num_columns:
         raise ConfigError(
@@ -171,35 +181,41 @@ def check_config(exp: DictConfig) -> dict:
             "experiment.displacement.max_displacement must be within max_shift columns "
             f"({displacement['max_shift'] * window.spacing:g} m)"
         )
-    r = _node(exp, "run")
+    r = config_node(exp, "run")
     run = {
-        "start_x": _num(r, "start_x", "experiment.run", 0.5, corridor["length"]),
-        "end_x": _num(r, "end_x", "experiment.run", 0.5, corridor["length"]),
-        "weave": _list(r, "weave", "experiment.run", 0.2, corridor["width"] - 0.2, length=2),
-        "num_weaves": _int(r, "num_weaves", "experiment.run"),
-        "speed": _num(r, "speed", "experiment.run", 0.0, 5.0, True),
-        "dt": _num(r, "dt", "experiment.run", 0.0, 5.0, True),
-        "odometry_alphas": _list(r, "odometry_alphas", "experiment.run", 0.0, 1.0, True, length=4),
-        "odometry_scale_error": _num(r, "odometry_scale_error", "experiment.run", -0.5, 0.5),
-        "filter_alphas": _list(r, "filter_alphas", "experiment.run", 0.0, 1.0, True, length=4),
-        "init_std": _list(r, "init_std", "experiment.run", 0.0, 5.0, length=3),
-        "num_particles": _int(r, "num_particles", "experiment.run"),
-        "num_runs": _int(r, "num_runs", "experiment.run"),
-        "mapping_step": _num(r, "mapping_step", "experiment.run", 0.0, 5.0, True),
+        "start_x": config_number(r, "start_x", "experiment.run", 0.5, corridor["length"]),
+        "end_x": config_number(r, "end_x", "experiment.run", 0.5, corridor["length"]),
+        "weave": config_list(r, "weave", "experiment.run", 0.2, corridor["width"] - 0.2, length=2),
+        "num_weaves": config_int(r, "num_weaves", "experiment.run"),
+        "speed": config_number(r, "speed", "experiment.run", 0.0, 5.0, True),
+        "dt": config_number(r, "dt", "experiment.run", 0.0, 5.0, True),
+        "odometry_alphas": config_list(
+            r, "odometry_alphas", "experiment.run", 0.0, 1.0, True, length=4
+        ),
+        "odometry_scale_error": config_number(
+            r, "odometry_scale_error", "experiment.run", -0.5, 0.5
+        ),
+        "filter_alphas": config_list(
+            r, "filter_alphas", "experiment.run", 0.0, 1.0, True, length=4
+        ),
+        "init_std": config_list(r, "init_std", "experiment.run", 0.0, 5.0, length=3),
+        "num_particles": config_int(r, "num_particles", "experiment.run"),
+        "num_runs": config_int(r, "num_runs", "experiment.run"),
+        "mapping_step": config_number(r, "mapping_step", "experiment.run", 0.0, 5.0, True),
     }
     if run["end_x"] <= run["start_x"] + 1.0:
         raise ConfigError("experiment.run.end_x must be at least 1 m beyond start_x")
-    m = _node(exp, "model")
+    m = config_node(exp, "model")
     model = {
-        "angle_std_deg": _num(m, "angle_std_deg", "experiment.model", 0.0, 90.0, True),
-        "offset_std": _num(m, "offset_std", "experiment.model", 0.0, 5.0, True),
-        "line_outlier": _num(m, "line_outlier", "experiment.model", 0.0, 1.0, True),
-        "temperature": _num(m, "temperature", "experiment.model", 0.0, 1e3, True),
-        "range_weight": _num(m, "range_weight", "experiment.model", 0.0, 1e3, True),
-        "texture_outlier": _num(m, "texture_outlier", "experiment.model", 0.0, 1.0, True),
-        "min_texture_strength": _num(m, "min_texture_strength", "experiment.model", 0.0),
-        "num_texture_walls": _int(m, "num_texture_walls", "experiment.model"),
-        "max_texture_distance": _num(
+        "angle_std_deg": config_number(m, "angle_std_deg", "experiment.model", 0.0, 90.0, True),
+        "offset_std": config_number(m, "offset_std", "experiment.model", 0.0, 5.0, True),
+        "line_outlier": config_number(m, "line_outlier", "experiment.model", 0.0, 1.0, True),
+        "temperature": config_number(m, "temperature", "experiment.model", 0.0, 1e3, True),
+        "range_weight": config_number(m, "range_weight", "experiment.model", 0.0, 1e3, True),
+        "texture_outlier": config_number(m, "texture_outlier", "experiment.model", 0.0, 1.0, True),
+        "min_texture_strength": config_number(m, "min_texture_strength", "experiment.model", 0.0),
+        "num_texture_walls": config_int(m, "num_texture_walls", "experiment.model"),
+        "max_texture_distance": config_number(
             m, "max_texture_distance", "experiment.model", 0.0, 20.0, True
         ),
     }
@@ -207,13 +223,15 @@ def check_config(exp: DictConfig) -> dict:
         raise ConfigError("experiment.model line_outlier and texture_outlier must be below 1")
     if model["num_texture_walls"] > laser["max_lines"]:
         raise ConfigError("experiment.model.num_texture_walls must be <= laser.max_lines")
-    k = _node(exp, "calibration")
+    k = config_node(exp, "calibration")
     calibration = {
-        "num_runs": _int(k, "num_runs", "experiment.calibration"),
-        "steps": _int(k, "steps", "experiment.calibration"),
-        "learning_rate": _num(k, "learning_rate", "experiment.calibration", 0.0, 10.0, True),
-        "num_candidates": _int(k, "num_candidates", "experiment.calibration"),
-        "candidate_range_m": _num(
+        "num_runs": config_int(k, "num_runs", "experiment.calibration"),
+        "steps": config_int(k, "steps", "experiment.calibration"),
+        "learning_rate": config_number(
+            k, "learning_rate", "experiment.calibration", 0.0, 10.0, True
+        ),
+        "num_candidates": config_int(k, "num_candidates", "experiment.calibration"),
+        "candidate_range_m": config_number(
             k, "candidate_range_m", "experiment.calibration", 0.0, 10.0, True
         ),
     }

@@ -165,11 +165,12 @@ def test_aoa_likelihood_matches_brute_force_and_differentiates():
         ref = brute_force_log_likelihood(model, peaks, particles, ANCHORS)
         np.testing.assert_allclose(np.asarray(got), ref, rtol=1e-9, atol=1e-9)
 
+        @jax.jit
         def total(log_std, logit):
             m = model.replace(log_angle_std=log_std, outlier_logit=logit)
             return jnp.sum(m.log_likelihood(peaks, particles, jnp.asarray(ANCHORS, jnp.float64)))
 
-        grads = jax.grad(total, argnums=(0, 1))(model.log_angle_std, model.outlier_logit)
+        grads = jax.jit(jax.grad(total, argnums=(0, 1)))(model.log_angle_std, model.outlier_logit)
         for index, g in enumerate(grads):
             args = [model.log_angle_std, model.outlier_logit]
             hi, lo = list(args), list(args)
@@ -177,8 +178,10 @@ def test_aoa_likelihood_matches_brute_force_and_differentiates():
             lo[index] = lo[index] - 1e-6
             numeric = (total(*hi) - total(*lo)) / 2e-6
             assert float(g) == pytest.approx(float(numeric), rel=1e-5)
-        particle_grad = jax.grad(
-            lambda p: jnp.sum(model.log_likelihood(peaks, p, jnp.asarray(ANCHORS, jnp.float64)))
+        particle_grad = jax.jit(
+            jax.grad(
+                lambda p: jnp.sum(model.log_likelihood(peaks, p, jnp.asarray(ANCHORS, jnp.float64)))
+            )
         )(particles)
         assert np.all(np.isfinite(np.asarray(particle_grad)))
     # float32, very sharp (kappa = 1e6): finite, no overflow in I0.

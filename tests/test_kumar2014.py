@@ -30,6 +30,9 @@ TINY = [
     "experiment.sweeps.num_paths=[4]",
     "experiment.sweeps.gyro_drift_rad_per_s=[0.1]",
     "experiment.sweeps.separation_m=[0.06]",
+    "experiment.drift_methods.num_trials=4",
+    "experiment.drift_methods.gyro_drift_rad_per_s=[0.1]",
+    "experiment.drift_methods.gradient_steps=5",
     "experiment.calibration.num_trials=4",
     "experiment.calibration.num_eval_trials=4",
     "experiment.calibration.steps=8",
@@ -68,6 +71,11 @@ def test_tiny_run_writes_metrics_and_plots(tmp_path):
         "rotation_extent_deg", "num_paths", "gyro_drift_rad_per_s", "separation_m"
     }  # fmt: skip
     assert set(metrics["sweeps"]["rotation_extent_deg"]) == {"360"}
+    drift = metrics["drift_methods"]
+    assert set(drift["by_drift"]) == {"0.1"}
+    for method in ("grid", "gradient"):
+        assert math.isfinite(drift["by_drift"]["0.1"][method]["median_abs_error_rad_per_s"])
+        assert drift["ms_per_twist"][method] > 0
     calibration = metrics["calibration"]
     assert calibration["steps"] == 8
     assert math.isfinite(calibration["loss_final"])
@@ -87,6 +95,7 @@ def test_tiny_run_writes_metrics_and_plots(tmp_path):
         ("experiment.sweeps.num_paths=[0]", "sweeps.num_paths"),
         ("experiment.twist.rotation_extent_deg=abc", "rotation_extent_deg"),
         ("experiment.floor.margin=30.0", "floor.margin"),
+        ("experiment.drift_methods.gradient_steps=0", "drift_methods.gradient_steps"),
     ],
 )
 def test_bad_config_raises_one_line(tmp_path, override, match):

@@ -53,6 +53,11 @@ experiment:
     num_paths: [1, 2, 4, 8]
     gyro_drift_rad_per_s: [0.0, 0.05, 0.1, 0.2]
     separation_m: [0.03, 0.06, 0.09]   # SAR pair only (lambda / 2, lambda, 1.5 lambda)
+  drift_methods:               # gyroscope drift by grid search vs gradient ascent (optax), same twists
+    num_trials: 100
+    gyro_drift_rad_per_s: [0.0, 0.05, 0.1, 0.2]
+    gradient_steps: 150        # Adam steps from drift 0
+    learning_rate: 0.02        # radians of accumulated drift per step
   calibration:
     num_trials: 32             # twists with known AoA (5 APs each)
     num_eval_trials: 64        # held-out twists
