@@ -31,6 +31,9 @@ Three fitted parameter sets, plus the hand-tuned one:
 * ``robust_e2e_likelihood_field``: as ``tempered_e2e_likelihood_field`` on windows
   whose odometry is further corrupted, per step and per Adam step, by a draw from the
   filter's own odometry model (alphas x ``experiment.filter_fit.robust_odometry_noise``);
+* ``mixed_e2e_likelihood_field``: as ``tempered_e2e_likelihood_field``, every window
+  scored at each corruption level of ``experiment.filter_fit.mixed_odometry_noise``
+  (``0``: as recorded) and the losses averaged;
 * ``default``: the config sensor as it is.
 
 The tempering factor ``experiment.temperature`` is static and the same for every set
@@ -38,6 +41,8 @@ but the two that learn it (a per-beam NLL assumes independent beams and cannot c
 it; the filter's tracking error can). Every set then
 tracks every log of ``experiment.eval_datasets`` (held out) and
 ``experiment.dev_eval_datasets`` (reference) with the filter of ``experiment=carmen``.
+``experiment.sets`` (null: all) restricts the fitted and tracked sets to a list that
+includes ``default``.
 """
 
 from __future__ import annotations
@@ -94,10 +99,15 @@ SETS = (
     "e2e_likelihood_field",
     "tempered_e2e_likelihood_field",
     "robust_e2e_likelihood_field",
+    "mixed_e2e_likelihood_field",
 )
 """The parameter sets, in report order."""
 
-LEARNED_TEMPERATURE_SETS = ("tempered_e2e_likelihood_field", "robust_e2e_likelihood_field")
+LEARNED_TEMPERATURE_SETS = (
+    "tempered_e2e_likelihood_field",
+    "robust_e2e_likelihood_field",
+    "mixed_e2e_likelihood_field",
+)
 """Sets whose tempering factor is learned (the others share ``experiment.temperature``)."""
 
 TRACKED_DIVERGED_FRACTION = 0.05
@@ -182,6 +192,30 @@ def check_config(cfg: DictConfig) -> dict:
             f"experiment.filter_fit.robust_odometry_noise must be a number > 0, got {noise!r}"
         )
     settings["filter_fit"]["robust_odometry_noise"] = float(noise)
+    mixed = ff.get("mixed_odometry_noise")
+    levels = list(mixed) if OmegaConf.is_list(mixed) else None
+    if (
+        not levels
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
+        or not all(math.isfinite(float(v)) and float(v) >= 0.0 for v in levels)
+    ):
+        raise ConfigError(
+            "experiment.filter_fit.mixed_odometry_noise must be a non-empty list of numbers "
+            f">= 0, got {mixed!r}"
+        )
+    settings["filter_fit"]["mixed_odometry_noise"] = [float(v) for v in levels]
+    chosen = exp.get("sets")
+    if chosen is None:
+        settings["sets"] = list(SETS)
+    else:
+        names = list(chosen) if OmegaConf.is_list(chosen) else None
+        unknown = [n for n in names or [] if n not in SETS]
+        if not names or unknown or "default" not in names:
+            raise ConfigError(
+                f"experiment.sets must be null or a list of sets including 'default' "
+                f"(known: {', '.join(SETS)}), got {chosen!r}"
+            )
+        settings["sets"] = [n for n in SETS if n in names]
     if settings["filter_fit"]["soft_alpha"] > 1.0:
         raise ConfigError(
             f"experiment.filter_fit.soft_alpha must be in (0, 1], got {ff.soft_alpha}"
@@ -410,7 +444,7 @@ def filter_fit(
     *,
     window: int | None = None,
     learn_temperature: bool = False,
-    odometry_noise: float = 0.0,
+    odometry_noise: float | tuple[float, ...] = 0.0,
 ):
     """The likelihood field learned through the particle filter on the training logs.
 
@@ -429,7 +463,9 @@ def filter_fit(
     ``k``: ``u' ~ p(u' | 0, u)``, a fresh draw per Adam step. The training windows
     then carry (at least) the odometry error the filter claims to tolerate, so the
     loss rewards a likelihood that keeps track under it, not only one that is sharp
-    on the development logs' good odometry. ``window`` overrides ``filter_fit.window``.
+    on the development logs' good odometry. A tuple of levels scores every window once
+    per level (``0``: the window as recorded) and averages: the loss then asks for a
+    likelihood that tracks under each. ``window`` overrides ``filter_fit.window``.
     """
     from jaxloc.filters.differentiable import Soft, StopGradient
     from jaxloc.motion import OdometryMotionModel
@@ -439,12 +475,18 @@ def filter_fit(
     window = ff["window"] if window is None else int(window)
     num_particles = ff["num_particles"]
     motion, _ = build_models(cfg)
-    corruption = None
-    if odometry_noise > 0.0:
+    levels = (
+        tuple(odometry_noise) if isinstance(odometry_noise, tuple | list) else (odometry_noise,)
+    )
+    corruptions = []
+    for level in levels:
+        if level <= 0.0:
+            corruptions.append(None)
+            continue
         if not isinstance(motion, OdometryMotionModel):
             raise ConfigError("calibrate_carmen: odometry_noise needs the odometry motion model")
-        corruption = OdometryMotionModel.create(
-            alphas=[odometry_noise * float(a) for a in np.asarray(motion.alphas)]
+        corruptions.append(
+            OdometryMotionModel.create(alphas=[level * float(a) for a in np.asarray(motion.alphas)])
         )
     std = jnp.asarray(list(cfg.filter.init_std), jnp.float32)
     logs, lengths = [], []
@@ -478,37 +520,39 @@ def filter_fit(
             pose0 = jax.lax.dynamic_index_in_dim(poses, start, keepdims=False)
             noise = jax.random.normal(log_key, (num_particles, 3)) * std[None, :]
             particles = pose0[None, :] + noise
-            window_controls = window_of(controls)
-            if corruption is not None:
-                noise_keys = jax.random.split(jax.random.fold_in(log_key, 1), window)
-                window_controls = jax.vmap(
-                    lambda k, u: corruption.sample(k, jnp.zeros((1, 3), u.dtype), u)[0]
-                )(noise_keys, window_controls)
             window_scans = jax.tree_util.tree_map(window_of, scans)
-            if loss_kind == "evidence":
-                total = total + calibration.negative_log_evidence(
-                    motion,
-                    sensor,
-                    log_key,
-                    particles,
-                    window_controls,
-                    window_scans,
-                    grid,
-                    resampler,
-                )
-            else:
-                total = total + calibration.tracking_loss(
-                    motion,
-                    sensor,
-                    log_key,
-                    particles,
-                    window_controls,
-                    window_scans,
-                    window_of(poses),
-                    grid,
-                    resampler,
-                )
-        return total / len(lengths)
+            for level_index, corruption in enumerate(corruptions):
+                window_controls = window_of(controls)
+                if corruption is not None:
+                    noise_key = jax.random.fold_in(log_key, 1 + 100 * level_index)
+                    noise_keys = jax.random.split(noise_key, window)
+                    window_controls = jax.vmap(
+                        lambda k, u, c=corruption: c.sample(k, jnp.zeros((1, 3), u.dtype), u)[0]
+                    )(noise_keys, window_controls)
+                if loss_kind == "evidence":
+                    total = total + calibration.negative_log_evidence(
+                        motion,
+                        sensor,
+                        log_key,
+                        particles,
+                        window_controls,
+                        window_scans,
+                        grid,
+                        resampler,
+                    )
+                else:
+                    total = total + calibration.tracking_loss(
+                        motion,
+                        sensor,
+                        log_key,
+                        particles,
+                        window_controls,
+                        window_scans,
+                        window_of(poses),
+                        grid,
+                        resampler,
+                    )
+        return total / (len(lengths) * len(corruptions))
 
     start = calibration.uncached(lf_start)
     trainable = ("mixture_logits", "log_sigma")
@@ -538,7 +582,7 @@ def filter_fit(
         **ff,
         "window": window,
         "learn_temperature": bool(learn_temperature),
-        "odometry_noise": float(odometry_noise),
+        "odometry_noise": [float(v) for v in levels] if len(levels) > 1 else float(levels[0]),
     }
     return params, record
 
@@ -609,16 +653,17 @@ def track_log(cfg: DictConfig, name: str, models: dict, settings: dict) -> dict:
     return results
 
 
-def summary_counts(heldout: dict) -> dict:
-    """Per set: mean RMSE over the tracked held-out logs, their number, the median RMSE."""
+def summary_counts(heldout: dict, sets=SETS) -> dict:
+    """Per set: mean RMSE over the tracked held-out logs, their number, the median RMSE,
+    the number of tracked runs and the mean diverged fraction (all logs, all seeds)."""
     counts = {}
     logs = list(heldout)
     tracked_by_all = [
         n
         for n in logs
-        if all(heldout[n][s]["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for s in SETS)
+        if all(heldout[n][s]["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for s in sets)
     ]
-    for set_name in SETS:
+    for set_name in sets:
         rmse = np.array([heldout[n][set_name]["position_rmse_m"] for n in logs])
         tracked = np.array(
             [heldout[n][set_name]["diverged_fraction"] < TRACKED_DIVERGED_FRACTION for n in logs]
@@ -634,6 +679,9 @@ def summary_counts(heldout: dict) -> dict:
             "heldout_mean_rmse_tracked_m": float(rmse[tracked].mean()) if tracked.any() else None,
             "heldout_median_rmse_m": float(np.median(rmse)),
             "heldout_mean_rmse_tracked_by_all_m": float(common.mean()) if common.size else None,
+            "heldout_mean_diverged_fraction": float(
+                np.mean([heldout[n][set_name]["diverged_fraction"] for n in logs])
+            ),
         }
     counts["tracked_by_all_sets"] = tracked_by_all
     counts["tracked_threshold_diverged_fraction"] = TRACKED_DIVERGED_FRACTION
@@ -668,26 +716,28 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     data = training_data(cfg, settings, lf_start)
     data_time = time.perf_counter() - begin
     models, record = fit_models(cfg, settings, data, lf_start)
-    models["evidence_likelihood_field"], record["evidence_likelihood_field"] = filter_fit(
-        cfg, settings, lf_start, "evidence"
-    )
-    models["e2e_likelihood_field"], record["e2e_likelihood_field"] = filter_fit(
-        cfg, settings, lf_start, "tracking"
-    )
-    # The tempering factor learned with sigma and the weights (the tracking error, unlike
-    # a per-beam NLL, depends on it), on the clean windows and on windows whose odometry
-    # is further corrupted by the filter's own motion noise.
-    models["tempered_e2e_likelihood_field"], record["tempered_e2e_likelihood_field"] = filter_fit(
-        cfg, settings, lf_start, "tracking", learn_temperature=True
-    )
-    models["robust_e2e_likelihood_field"], record["robust_e2e_likelihood_field"] = filter_fit(
-        cfg,
-        settings,
-        lf_start,
-        "tracking",
-        learn_temperature=True,
-        odometry_noise=settings["filter_fit"]["robust_odometry_noise"],
-    )
+    # The likelihood field learned through the filter: the evidence, the tracking error,
+    # the tempering factor learned with sigma and the weights (the tracking error, unlike
+    # a per-beam NLL, depends on it) on the clean windows, on windows whose odometry is
+    # further corrupted by the filter's own motion noise, and on both at once.
+    ff = settings["filter_fit"]
+    through_filter = {
+        "evidence_likelihood_field": ("evidence", {}),
+        "e2e_likelihood_field": ("tracking", {}),
+        "tempered_e2e_likelihood_field": ("tracking", {"learn_temperature": True}),
+        "robust_e2e_likelihood_field": (
+            "tracking",
+            {"learn_temperature": True, "odometry_noise": ff["robust_odometry_noise"]},
+        ),
+        "mixed_e2e_likelihood_field": (
+            "tracking",
+            {"learn_temperature": True, "odometry_noise": tuple(ff["mixed_odometry_noise"])},
+        ),
+    }
+    for name, (loss_kind, options) in through_filter.items():
+        if name in settings["sets"]:
+            models[name], record[name] = filter_fit(cfg, settings, lf_start, loss_kind, **options)
+    models = {name: models[name] for name in settings["sets"]}
 
     heldout = {name: track_log(cfg, name, models, settings) for name in settings["eval"]}
     dev = {name: track_log(cfg, name, models, settings) for name in settings["dev_eval"]}
@@ -717,12 +767,14 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "heldout": heldout,
         "dev": dev,
         "fitted": fitted,
-        "summary": summary_counts(heldout) if heldout else {},
+        "summary": summary_counts(heldout, settings["sets"]) if heldout else {},
+        "sets": settings["sets"],
         "tracking_settings": tracking_settings,
         "temperature": settings["temperature"],
         "temperature_note": (
             "hand-tuned 1/k on the development logs for every set except "
-            "tempered_e2e_likelihood_field and robust_e2e_likelihood_field, which learn it"
+            + ", ".join(LEARNED_TEMPERATURE_SETS)
+            + ", which learn it"
         ),
         "train_datasets": settings["train"],
         "train_scans_per_log": data["scans_per_log"],
@@ -737,5 +789,5 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     result = _finite(result)
     from jaxloc import plotting
 
-    plotting.plot_heldout_rmse(heldout, SETS, out.path("heldout_rmse.png"))
+    plotting.plot_heldout_rmse(heldout, settings["sets"], out.path("heldout_rmse.png"))
     return result

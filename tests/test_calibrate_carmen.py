@@ -32,7 +32,19 @@ TINY = [
     "num_particles=64",
     "max_beams=20",
     "chunk_size=20",
+    # Every code path of the sets left out (tracking loss, learned temperature,
+    # corrupted windows) runs in mixed_e2e_likelihood_field; fewer compiles.
+    "experiment.sets=[default,em_beam,gd_beam,gd_likelihood_field,"
+    "evidence_likelihood_field,mixed_e2e_likelihood_field]",
 ]
+TINY_SETS = (
+    "default",
+    "em_beam",
+    "gd_beam",
+    "gd_likelihood_field",
+    "evidence_likelihood_field",
+    "mixed_e2e_likelihood_field",
+)
 
 
 def config(*overrides):
@@ -51,6 +63,10 @@ def config(*overrides):
         (["experiment.gd_steps=0"], "experiment.gd_steps"),
         (["experiment.filter_fit.soft_alpha=2.0"], "soft_alpha"),
         (["experiment.filter_fit.robust_odometry_noise=0"], "robust_odometry_noise"),
+        (["experiment.filter_fit.mixed_odometry_noise=[]"], "mixed_odometry_noise"),
+        (["experiment.filter_fit.mixed_odometry_noise=[0.0,-1.0]"], "mixed_odometry_noise"),
+        (["experiment.sets=[gd_beam]"], "experiment.sets"),
+        (["experiment.sets=[default,magic]"], "experiment.sets"),
         (["experiment.max_train_scans=-5"], "experiment.max_train_scans"),
         (["experiment.beam_max_range=-1"], "experiment.beam_max_range"),
         (["experiment.start_beam.z_hit=0.5"], "experiment.start_beam"),
@@ -117,13 +133,18 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
         assert key in metrics, key
     assert list(metrics["heldout"]) == ["freiburg-101"] and metrics["dev"] == {}
     per_set = metrics["heldout"]["freiburg-101"]
-    assert set(per_set) == set(calibrate_carmen.SETS)
+    assert set(per_set) == set(TINY_SETS) and metrics["sets"] == list(TINY_SETS)
     for values in per_set.values():
         assert values["steps"] == 20
         assert values["position_rmse_m"] >= 0.0 and 0.0 <= values["diverged_fraction"] <= 1.0
         assert values["wall_time_s"] >= 0.0
-    for name in calibrate_carmen.SETS:
+    assert set(metrics["summary"]) - {
+        "tracked_by_all_sets",
+        "tracked_threshold_diverged_fraction",
+    } == set(TINY_SETS)
+    for name in TINY_SETS:
         assert 0 <= metrics["summary"][name]["heldout_tracked_logs"] <= 1
+        assert 0.0 <= metrics["summary"][name]["heldout_mean_diverged_fraction"] <= 1.0
     assert metrics["tracking_settings"]["em_beam"]["num_particles"] == 16
     assert metrics["tracking_settings"]["default"]["num_particles"] == 64
     for name, params in metrics["fitted"].items():
@@ -138,7 +159,7 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
             assert metrics[name]["learn_temperature"] is True, name
         else:
             assert params["temperature"] == pytest.approx(0.3), name
-    assert metrics["robust_e2e_likelihood_field"]["odometry_noise"] == 1.0
-    assert metrics["tempered_e2e_likelihood_field"]["odometry_noise"] == 0.0
+    assert metrics["mixed_e2e_likelihood_field"]["odometry_noise"] == [0.0, 1.0]
+    assert "robust_e2e_likelihood_field" not in metrics["fitted"]
     assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
     assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])

@@ -1,10 +1,12 @@
 # @package _global_
 # Learning laser-model parameters from the CARMEN development logs (intel, aces, csail)
-# at their corrected poses, then pose tracking on the held-out logs with four parameter
+# at their corrected poses, then pose tracking on the held-out logs with nine parameter
 # sets: `default` (the hand-tuned likelihood field of configs/config.yaml), `em_beam`
 # (beam model by EM, Prob. Rob. table 6.2), `gd_beam` (beam model by Adam on the exact
-# beam NLL, same start and data) and `gd_likelihood_field` (likelihood field by Adam on
-# the measurement NLL, from the config defaults). Filter settings as experiment=carmen.
+# beam NLL, same start and data), `gd_likelihood_field` (likelihood field by Adam on
+# the measurement NLL, from the config defaults) and five likelihood fields learned
+# through the particle filter (see filter_fit below and experiments/calibrate_carmen.py).
+# Filter settings as experiment=carmen.
 experiment:
   name: calibrate_carmen
   # Training logs: development logs only (a held-out log here is a ConfigError).
@@ -73,3 +75,10 @@ experiment:
     # tempered_e2e_likelihood_field and robust_e2e_likelihood_field also learn the
     # tempering factor (sensors.Tempered).
     robust_odometry_noise: 1.0
+    # mixed_e2e_likelihood_field: every training window is scored at each of these
+    # corruption levels (0: as recorded) and the losses averaged, so the learned field
+    # must track both on the recorded odometry and under the filter's own motion noise.
+    mixed_odometry_noise: [0.0, 1.0]
+  # Parameter sets to fit and track (null: all; a list must include default), e.g.
+  # experiment.sets=[default,mixed_e2e_likelihood_field] for a quick held-out check.
+  sets: null
