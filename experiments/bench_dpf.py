@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxloc import filters
+from jaxloc import random as jl_random
 from jaxloc.filters import differentiable
 from jaxloc.motion import OdometryMotionModel
 from jaxloc.motion.linear import LinearGaussianMotionModel
@@ -645,6 +646,14 @@ def bench_elementwise(num_elements: int, say) -> dict:
     np_s, _ = median_time(lambda: rng.standard_normal(num_elements, dtype=F32), 5, 1)
     out["normal (threefry / ziggurat)"] = {
         "jax_ns_per_element": jax_s / num_elements * 1e9,
+        "numpy_ns_per_element": np_s / num_elements * 1e9,
+    }
+    # The same numbers, bit for bit, with the Threefry rounds unrolled (jaxloc.random;
+    # not yet used by the motion models: it changes the filters' float rounding).
+    fused = jax.jit(lambda k: jl_random.normal(k, (num_elements,), jnp.float32))
+    fused_s, _ = median_time(lambda: fused(key), 5, 1)
+    out["normal (jaxloc.random, unrolled threefry)"] = {
+        "jax_ns_per_element": fused_s / num_elements * 1e9,
         "numpy_ns_per_element": np_s / num_elements * 1e9,
     }
     for name, r in out.items():

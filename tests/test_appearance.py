@@ -243,10 +243,16 @@ def test_true_pose_is_the_most_likely(scene, visual_map):
 def test_gradients_match_finite_differences(references, panorama):
     poses, panoramas = references
     with jax.enable_x64(True):
+        histograms = jax.jit(jax.vmap(lambda p: column_histograms(p, BINS)))
         world = VisualMap.create(
-            jnp.asarray(poses, jnp.float64), jnp.asarray(panoramas, jnp.float64), BINS, S
+            jnp.asarray(poses, jnp.float64),
+            histograms(jnp.asarray(panoramas, jnp.float64)),
+            BINS,
+            S,
         )
-        observation = column_histograms(jnp.asarray(panorama, jnp.float64), BINS)
+        observation = jax.jit(column_histograms, static_argnums=1)(
+            jnp.asarray(panorama, jnp.float64), BINS
+        )
         # Headings with fractional column shifts (the features are piecewise linear).
         particles = jnp.array([[9.3, 14.2, 0.7123], [30.6, 7.9, -2.2871], [44.1, 21.7, 1.9]])
         for interpolate in (False, True):
@@ -259,7 +265,7 @@ def test_gradients_match_finite_differences(references, panorama):
             def total(m, p):
                 return jnp.sum(m.log_likelihood(observation, p, world) * jnp.array([1.0, -2, 3]))
 
-            grad_model, grad_pose = jax.grad(total, argnums=(0, 1))(model, particles)
+            grad_model, grad_pose = jax.jit(jax.grad(total, argnums=(0, 1)))(model, particles)
             eps = 1e-6
             for name in ("log_temperature", "segment_logits"):
                 value = getattr(model, name)
@@ -288,7 +294,7 @@ def test_gradients_match_finite_differences(references, panorama):
 
 def test_jit_vmap_and_filter_step(references, visual_map):
     poses, panoramas = references
-    observations = jax.vmap(lambda p: column_histograms(p, BINS))(panoramas[:4])
+    observations = jax.jit(jax.vmap(lambda p: column_histograms(p, BINS)))(panoramas[:4])
     particles = jnp.concatenate(
         [jax.random.uniform(jax.random.key(6), (64, 2), minval=0, maxval=60.0),
          jax.random.uniform(jax.random.key(7), (64, 1), minval=-3, maxval=3)], axis=1

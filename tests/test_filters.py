@@ -265,6 +265,8 @@ def test_step_jit_equals_eager_vmaps_and_does_not_retrace(corridor_grid):
     step(jax.random.key(2), jit_state)
     assert len(traces) == 1
     batched = filters.batch_filter(pf)
-    states = batched.init(jax.random.split(jax.random.key(3), 4), jnp.stack([particles] * 4))
-    states, infos = batched.step(jax.random.key(4), states, control, scan, corridor_grid)
+    states = jax.jit(batched.init)(
+        jax.random.split(jax.random.key(3), 4), jnp.stack([particles] * 4)
+    )
+    states, infos = jax.jit(batched.step)(jax.random.key(4), states, control, scan, corridor_grid)
     assert states.particles.shape == (4, 64, 3) and infos.mean.shape == (4, 3)

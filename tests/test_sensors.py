@@ -158,13 +158,14 @@ def test_true_pose_scores_best(room, beam_model):
     clean = BeamModel.create(
         z_hit=0.9, z_short=0.05, z_max=0.025, z_rand=0.025, sigma_hit=0.05, max_range=8.0
     )
-    z = clean.sample_ranges(jax.random.key(1), maps.raycast(room, truth, angles, 8.0))[0]
+    expected = jax.jit(maps.raycast, static_argnums=3)(room, truth, angles, 8.0)
+    z = jax.jit(clean.sample_ranges)(jax.random.key(1), expected)[0]
     offsets = jnp.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.2], [-0.4, 0.4, -0.3]])
     candidates = truth + offsets
     lf = LikelihoodFieldModel.create(max_range=8.0)
     for model, keep in ((beam_model, True), (lf, False)):
         scan = select_beams(z, angles, 61, 0.0, 8.0, keep_no_return=keep)
-        scores = model.log_likelihood(scan, candidates, room)
+        scores = jax.jit(model.log_likelihood)(scan, candidates, room)
         assert int(jnp.argmax(scores)) == 0
 
 
@@ -201,14 +202,16 @@ def test_models_jit_vmap_grad_and_no_retrace(room, beam_model):
     np.testing.assert_allclose(score(lf, poses), eager, rtol=1e-5)
     score(lf, poses + 0.01)
     assert len(traces) == 1
-    batch = jax.vmap(lambda p: lf.log_likelihood(scan, p, room))(jnp.stack([poses, poses]))
+    batch = jax.jit(jax.vmap(lambda p: lf.log_likelihood(scan, p, room)))(jnp.stack([poses, poses]))
     assert batch.shape == (2, 2)
-    grads = jax.grad(lambda m, p: m.log_likelihood(scan, p, room).sum(), argnums=(0, 1))(lf, poses)
+    grads = jax.jit(jax.grad(lambda m, p: m.log_likelihood(scan, p, room).sum(), argnums=(0, 1)))(
+        lf, poses
+    )
     assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grads))
     diff_beam = beam_model.replace(raycaster="differentiable")
-    g = jax.grad(lambda p: diff_beam.log_likelihood(scan, p, room).sum())(poses)
+    g = jax.jit(jax.grad(lambda p: diff_beam.log_likelihood(scan, p, room).sum()))(poses)
     assert bool(jnp.all(jnp.isfinite(g)))
-    g = jax.grad(lambda m: m.log_likelihood(scan, poses, room).sum())(beam_model)
+    g = jax.jit(jax.grad(lambda m: m.log_likelihood(scan, poses, room).sum()))(beam_model)
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(g))
 
 

@@ -35,11 +35,12 @@ def test_worlds_differ_by_key_and_single_equals_batched(worlds):
 
 
 def test_tours_stay_in_free_space(worlds):
+    trajectory = jax.jit(sim.waypoint_trajectory, static_argnums=1)
     for b in range(3):
         waypoints = worlds.waypoints[b]
         grid = jax.tree_util.tree_map(lambda x, b=b: x[b], worlds.grid)
         length = float(jnp.sum(jnp.linalg.norm(jnp.diff(waypoints, axis=0), axis=1)))
-        poses = sim.waypoint_trajectory(waypoints, int(length / 0.05) + 2, speed=0.5, dt=0.1)
+        poses = trajectory(waypoints, int(length / 0.05) + 2, speed=0.5, dt=0.1)
         assert bool(jnp.all(maps.is_free(grid, poses[:, :2])))
         assert float(jnp.min(maps.lookup_distance(grid, poses[:, :2]))) >= 0.3
         # Constant speed: consecutive positions are speed * dt apart (or 0 at the end).

@@ -138,7 +138,7 @@ def test_texture_energy_matches_brute_force(setup):
     # some of them over the invalid strip columns (u in [6.0, 6.5]).
     xs = np.concatenate([rng.uniform(1, 9, 12), [6.2, 0.1]])
     poses = jnp.asarray(np.stack([xs, np.full(14, 0.8), np.zeros(14)], 1), jnp.float32)
-    energy, enough = model.texture_energies(z, poses, world)
+    energy, enough = jax.jit(model.texture_energies)(z, poses, world)
     expected = _brute_energy(model, z, poses, world)
     np.testing.assert_array_equal(np.asarray(enough[:, 0]), np.isfinite(expected))
     ok = np.isfinite(expected)
@@ -149,10 +149,10 @@ def test_texture_peaks_at_the_true_along_wall_position(setup):
     _, world, z, model = setup
     xs = jnp.linspace(2.0, 6.0, 81)
     poses = jnp.stack([xs, jnp.full_like(xs, 0.8), jnp.zeros_like(xs)], 1)
-    log_p = model.log_likelihood(z, poses, world)
+    log_p = jax.jit(model.log_likelihood)(z, poses, world)
     assert abs(float(xs[jnp.argmax(log_p)]) - 4.0) < 0.051
     # Lines alone cannot tell the along-wall position apart.
-    lines = WallTextureModel.create(use_texture=False).log_likelihood(z, poses, world)
+    lines = jax.jit(WallTextureModel.create(use_texture=False).log_likelihood)(z, poses, world)
     np.testing.assert_allclose(lines, lines[0], atol=1e-4)
 
 
@@ -177,24 +177,25 @@ def test_jit_vmap_and_gradients(setup):
     jitted = jax.jit(lambda m, obs, p, w: m.log_likelihood(obs, p, w))(model, z, poses, world)
     np.testing.assert_allclose(jitted, eager, rtol=1e-5, atol=1e-4)
     stacked = jax.tree_util.tree_map(lambda a: jnp.stack([a, a]), z)
-    batched = jax.vmap(lambda obs: model.log_likelihood(obs, poses, world))(stacked)
+    batched = jax.jit(jax.vmap(lambda obs: model.log_likelihood(obs, poses, world)))(stacked)
     assert batched.shape == (2, poses.shape[0])
     np.testing.assert_allclose(batched[1], eager, rtol=1e-5, atol=1e-4)
 
     def loss(m):
         return jnp.sum(m.log_likelihood(z, poses, world))
 
-    grads = jax.grad(loss)(model)
+    grads = jax.jit(jax.grad(loss))(model)
     for name in ("log_temperature", "log_range_weight", "texture_outlier_logit", "log_offset_std"):
         assert np.isfinite(float(getattr(grads, name))), name
 
     # Finite differences in the temperature (texture term only: float32 sums).
     near = jnp.stack([jnp.linspace(3.9, 4.1, 5), jnp.full(5, 0.8), jnp.zeros(5)], 1)
 
+    @jax.jit
     def loss(m):
         return jnp.sum(m.texture_log_likelihood(z, near, world))
 
-    grads = jax.grad(loss)(model)
+    grads = jax.jit(jax.grad(loss))(model)
     step = 2e-2
     plus = model.replace(log_temperature=model.log_temperature + step)
     minus = model.replace(log_temperature=model.log_temperature - step)
@@ -229,5 +230,5 @@ def test_rendered_corridor_strips_and_observation():
     model = WallTextureModel.create(temperature=0.05, min_texture_strength=0.0)
     xs = jnp.linspace(2.3, 4.3, 41)
     poses = jnp.stack([xs, jnp.full_like(xs, 0.7), jnp.full_like(xs, 0.05)], 1)
-    log_p = model.log_likelihood(z, poses, world)
+    log_p = jax.jit(model.log_likelihood)(z, poses, world)
     assert abs(float(xs[jnp.argmax(log_p)]) - 3.3) <= 0.1

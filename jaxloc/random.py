@@ -1,0 +1,125 @@
+"""Random draws that equal ``jax.random``'s bit for bit, faster on the CPU.
+
+On the CPU, XLA lowers the Threefry-2x32 hash behind every ``jax.random`` draw as a
+rolled loop of five steps (four rounds each), so each step reads and writes the whole
+``[n]`` state from memory; drawing the particle filter's motion noise (``3 N B``
+normals per step) then costs more than the rest of the filter step. :func:`normal`
+computes the same hash with the twenty rounds written out, which XLA fuses with the
+``uniform -> erfinv`` transform into one elementwise pass.
+
+The output is ``jax.random.normal(key, shape, dtype)`` exactly (same counters, same
+bits, same float conversion) for Threefry keys under ``jax_threefry_partitionable``
+(the default since JAX 0.5), float32 or float64; for any other key implementation,
+setting or dtype it calls ``jax.random.normal`` itself. The tests compare the two bit
+for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jaxtyping import Array, Float, PRNGKeyArray
+
+__all__ = ["normal", "normal_columns", "threefry2x32"]
+
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_PARITY = np.uint32(0x1BD11BDA)
+
+
+def _rotate_left(x, distance: int):
+    return lax.shift_left(x, np.uint32(distance)) | lax.shift_right_logical(
+        x, np.uint32(32 - distance)
+    )
+
+
+def threefry2x32(key1: Array, key2: Array, count1: Array, count2: Array) -> tuple[Array, Array]:
+    """The Threefry-2x32 block cipher (20 rounds, Salmon et al. 2011), unrolled.
+
+    ``key1``, ``key2``: uint32 scalars; ``count1``, ``count2``: uint32 arrays of one
+    shape. Returns the two uint32 output words, equal to JAX's ``threefry2x32_p``.
+    """
+    keys = (key1, key2, key1 ^ key2 ^ _PARITY)
+    x1 = count1 + keys[0]
+    x2 = count2 + keys[1]
+    for block in range(5):
+        for distance in _ROTATIONS[block % 2]:
+            x1 = x1 + x2
+            x2 = x1 ^ _rotate_left(x2, distance)
+        x1 = x1 + keys[(block + 1) % 3]
+        x2 = x2 + keys[(block + 2) % 3] + np.uint32(block + 1)
+    return x1, x2
+
+
+def _is_threefry(key) -> bool:
+    if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return key.dtype == jnp.uint32 and key.shape == (2,)  # a raw (legacy) key
+    return "threefry" in str(jax.random.key_impl(key)).lower()
+
+
+def _fast_path(key, dtype, size: int) -> bool:
+    return (
+        dtype in (jnp.float32, jnp.float64)
+        and bool(jax.config.jax_threefry_partitionable)
+        and jnp.shape(key) in ((), (2,))
+        and _is_threefry(key)
+        and size < 2**32
+    )
+
+
+def _normal_from_counts(key, counts: Array, dtype) -> Array:
+    """The normals JAX draws at the flat element indices ``counts`` (uint32)."""
+    data = key if key.dtype == jnp.uint32 else jax.random.key_data(key)
+    out1, out2 = threefry2x32(data[0], data[1], jnp.zeros_like(counts), counts)
+    if dtype == jnp.float32:
+        bits = out1 ^ out2
+        mantissa = lax.shift_right_logical(bits, np.uint32(32 - 23))
+        one = np.array(1.0, np.float32).view(np.uint32)
+    else:
+        bits = lax.shift_left(out1.astype(jnp.uint64), np.uint64(32)) | out2.astype(jnp.uint64)
+        mantissa = lax.shift_right_logical(bits, np.uint64(64 - 52))
+        one = np.array(1.0, np.float64).view(np.uint64)
+    floats = lax.bitcast_convert_type(mantissa | one, dtype) - jnp.asarray(1.0, dtype)
+    low = np.nextafter(np.array(-1.0, dtype), np.array(0.0, dtype), dtype=dtype)
+    high = np.array(1.0, dtype)
+    uniform = lax.max(jnp.asarray(low, dtype), floats * (high - low) + low)
+    return np.array(np.sqrt(2), dtype) * lax.erf_inv(uniform)
+
+
+def normal(
+    key: PRNGKeyArray, shape: tuple[int, ...] = (), dtype=jnp.float32
+) -> Float[Array, "..."]:
+    """``jax.random.normal(key, shape, dtype)``, bit for bit, with a fused hash.
+
+    ``z = sqrt(2) erfinv(u)``, ``u`` uniform on ``(-1, 1)`` from 32 (float32) or 64
+    (float64) random bits per element. ``key`` is a single key (use ``jax.vmap`` for
+    several). Falls back to ``jax.random.normal`` where the bits would differ.
+    """
+    dtype = jnp.dtype(dtype)
+    shape = tuple(int(d) for d in shape)
+    size = math.prod(shape)
+    if not _fast_path(key, dtype, size):
+        return jax.random.normal(key, shape, dtype)
+    return _normal_from_counts(key, lax.iota(jnp.uint32, size), dtype).reshape(shape)
+
+
+def normal_columns(
+    key: PRNGKeyArray, rows: int, columns: int, dtype=jnp.float32
+) -> tuple[Float[Array, "R"], ...]:
+    """The ``columns`` columns ``[rows]`` of ``jax.random.normal(key, (rows, columns))``,
+    bit for bit.
+
+    Column ``j`` is hashed from the flat indices ``columns * i + j`` directly, so no
+    ``[rows, columns]`` array is formed and sliced with a stride (on the CPU, XLA does
+    not vectorise that well; a motion model uses each noise column separately).
+    """
+    dtype = jnp.dtype(dtype)
+    rows, columns = int(rows), int(columns)
+    if not _fast_path(key, dtype, rows * columns):
+        noise = jax.random.normal(key, (rows, columns), dtype)
+        return tuple(noise[:, j] for j in range(columns))
+    base = lax.iota(jnp.uint32, rows) * np.uint32(columns)
+    return tuple(_normal_from_counts(key, base + np.uint32(j), dtype) for j in range(columns))
