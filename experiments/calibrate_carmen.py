@@ -8,7 +8,7 @@ evenly spaced scans per log, beams selected as the runner does
 ``z*`` are ray-cast at the corrected laser poses with the model's own
 :meth:`~jaxloc.sensors.BeamModel.expected_ranges` (mounting ``laser_pose`` honoured).
 
-Three fitted parameter sets, plus the hand-tuned one:
+The parameter sets (``SETS``), besides the hand-tuned one:
 
 * ``em_beam``: :func:`jaxloc.calibration.em_beam_intrinsics` (Prob. Rob. table 6.2)
   from ``experiment.start_beam``;
@@ -34,6 +34,10 @@ Three fitted parameter sets, plus the hand-tuned one:
 * ``mixed_e2e_likelihood_field``: as ``tempered_e2e_likelihood_field``, every window
   scored at each corruption level of ``experiment.filter_fit.mixed_odometry_noise``
   (``0``: as recorded) and the losses averaged;
+* ``evidence_motion``: the odometry alphas learned on the same windows by the filter's
+  negative log-evidence (stop-gradient resampling), the ``default`` field frozen (read
+  bilinearly during the fit, so that the evidence is differentiable in the particle
+  poses); it tracks with the default field and the learned alphas;
 * ``default``: the config sensor as it is.
 
 The tempering factor ``experiment.temperature`` is static and the same for every set
@@ -100,8 +104,12 @@ SETS = (
     "tempered_e2e_likelihood_field",
     "robust_e2e_likelihood_field",
     "mixed_e2e_likelihood_field",
+    "evidence_motion",
 )
 """The parameter sets, in report order."""
+
+LEARNED_MOTION_SETS = ("evidence_motion",)
+"""Sets that track with learned odometry alphas (the others use ``motion.alphas``)."""
 
 LEARNED_TEMPERATURE_SETS = (
     "tempered_e2e_likelihood_field",
@@ -445,6 +453,7 @@ def filter_fit(
     window: int | None = None,
     learn_temperature: bool = False,
     odometry_noise: float | tuple[float, ...] = 0.0,
+    learn_motion: bool = False,
 ):
     """The likelihood field learned through the particle filter on the training logs.
 
@@ -466,6 +475,9 @@ def filter_fit(
     on the development logs' good odometry. A tuple of levels scores every window once
     per level (``0``: the window as recorded) and averages: the loss then asks for a
     likelihood that tracks under each. ``window`` overrides ``filter_fit.window``.
+
+    ``learn_motion=True`` trains the odometry alphas instead (``raw_alphas``, from
+    ``motion.alphas``), the likelihood field ``lf_start`` frozen; returns the motion model.
     """
     from jaxloc.filters.differentiable import Soft, StopGradient
     from jaxloc.motion import OdometryMotionModel
@@ -506,7 +518,13 @@ def filter_fit(
         lengths.append(int(log.num_scans))
     resampler = StopGradient() if loss_kind == "evidence" else Soft(ff["soft_alpha"])
 
-    def loss(sensor, data, key):
+    # Learning the alphas, the frozen field is read bilinearly: with the nearest cell the
+    # evidence is piecewise constant in the particle poses, so the reparameterised motion
+    # draws get no gradient (tried: the alphas did not move from their start).
+    frozen_sensor = calibration.uncached(lf_start).replace(interpolation="bilinear")
+
+    def loss(params, data, key):
+        motion_now, sensor = (params, frozen_sensor) if learn_motion else (motion, params)
         total = jnp.float32(0.0)
         for index, ((controls, scans, poses, grid), length) in enumerate(
             zip(data, lengths, strict=True)
@@ -531,7 +549,7 @@ def filter_fit(
                     )(noise_keys, window_controls)
                 if loss_kind == "evidence":
                     total = total + calibration.negative_log_evidence(
-                        motion,
+                        motion_now,
                         sensor,
                         log_key,
                         particles,
@@ -542,7 +560,7 @@ def filter_fit(
                     )
                 else:
                     total = total + calibration.tracking_loss(
-                        motion,
+                        motion_now,
                         sensor,
                         log_key,
                         particles,
@@ -556,7 +574,11 @@ def filter_fit(
 
     start = calibration.uncached(lf_start)
     trainable = ("mixture_logits", "log_sigma")
-    if learn_temperature:
+    if learn_motion:
+        if not isinstance(motion, OdometryMotionModel):
+            raise ConfigError("calibrate_carmen: evidence_motion needs the odometry motion model")
+        start, trainable = motion, ("raw_alphas",)
+    elif learn_temperature:
         start = Tempered.create(start)
         trainable = (*trainable, "log_temperature")
     result = calibration.fit(
@@ -568,9 +590,13 @@ def filter_fit(
         key=jax.random.key(int(cfg.seed) + 17),
         trainable=trainable,
         progress=bool(cfg.progress),
-        description=f"likelihood field through the filter ({loss_kind})",
+        description=(
+            f"odometry alphas through the filter ({loss_kind})"
+            if learn_motion
+            else f"likelihood field through the filter ({loss_kind})"
+        ),
     )
-    params = result.params.to_sensor() if learn_temperature else result.params
+    params = result.params.to_sensor() if learn_temperature and not learn_motion else result.params
     record = {
         "loss": loss_kind,
         "start_loss": float(result.losses[0]),
@@ -582,6 +608,7 @@ def filter_fit(
         **ff,
         "window": window,
         "learn_temperature": bool(learn_temperature),
+        "learn_motion": bool(learn_motion),
         "odometry_noise": [float(v) for v in levels] if len(levels) > 1 else float(levels[0]),
     }
     return params, record
@@ -590,18 +617,23 @@ def filter_fit(
 # ------------------------------------------------------------------ evaluation
 
 
-def track_log(cfg: DictConfig, name: str, models: dict, settings: dict) -> dict:
-    """Track one log with every parameter set; per set the ``summarise`` metrics and timing."""
+def track_log(
+    cfg: DictConfig, name: str, models: dict, settings: dict, motions: dict | None = None
+) -> dict:
+    """Track one log with every parameter set; per set the ``summarise`` metrics and timing.
+    ``motions`` maps a set to its learned motion model (else the config's)."""
     run_cfg = _config_for(cfg, name)
     log, grid = _load_carmen(run_cfg)
     limit = settings["max_eval_scans"] or log.num_scans
     steps = min(limit, log.num_scans)
-    motion, _ = build_models(run_cfg)
-    controls, motion, _ = carmen_controls(run_cfg, log, motion)
-    controls = jax.tree_util.tree_map(lambda x: x[:steps], controls)
+    config_motion, _ = build_models(run_cfg)
     reference = log.poses[:steps]
     results = {}
     for set_name, model in models.items():
+        learned_motion = (motions or {}).get(set_name)
+        motion = config_motion if learned_motion is None else learned_motion
+        controls, motion, _ = carmen_controls(run_cfg, log, motion)
+        controls = jax.tree_util.tree_map(lambda x: x[:steps], controls)
         is_beam = isinstance(model, BeamModel)
         scans = laser_observations(log.ranges[:steps], log.beam_angles, run_cfg, model)
         sensor = prepare_sensor(model, grid)
@@ -733,19 +765,29 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
             "tracking",
             {"learn_temperature": True, "odometry_noise": tuple(ff["mixed_odometry_noise"])},
         ),
+        # The odometry alphas learned by the filter's evidence, the default field frozen.
+        "evidence_motion": ("evidence", {"learn_motion": True}),
     }
+    motions = {}
     for name, (loss_kind, options) in through_filter.items():
-        if name in settings["sets"]:
-            models[name], record[name] = filter_fit(cfg, settings, lf_start, loss_kind, **options)
+        if name not in settings["sets"]:
+            continue
+        fitted_model, record[name] = filter_fit(cfg, settings, lf_start, loss_kind, **options)
+        if name in LEARNED_MOTION_SETS:
+            models[name], motions[name] = lf_start, fitted_model
+        else:
+            models[name] = fitted_model
     models = {name: models[name] for name in settings["sets"]}
 
-    heldout = {name: track_log(cfg, name, models, settings) for name in settings["eval"]}
-    dev = {name: track_log(cfg, name, models, settings) for name in settings["dev_eval"]}
+    heldout = {name: track_log(cfg, name, models, settings, motions) for name in settings["eval"]}
+    dev = {name: track_log(cfg, name, models, settings, motions) for name in settings["dev_eval"]}
 
     fitted = {
         name: (_beam_params(m) if isinstance(m, BeamModel) else _lf_params(m))
         for name, m in models.items()
     }
+    for name, learned in motions.items():
+        fitted[name]["alphas"] = [float(a) for a in np.asarray(learned.alphas)]
     fitted["start_beam"] = _beam_params(settings["start_beam"])
     tracking_settings = {
         name: {
@@ -756,7 +798,9 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
             "max_range": float(m.max_range),
             "max_beams": int(cfg.max_beams),
             "temperature": float(m.temperature),
-            "alphas": [float(a) for a in cfg.motion.alphas],
+            "alphas": [float(a) for a in np.asarray(motions[name].alphas)]
+            if name in motions
+            else [float(a) for a in cfg.motion.alphas],
             "resampler": str(cfg.filter.resampler),
             "ess_threshold": float(cfg.filter.ess_threshold),
             "recovery": bool(cfg.recovery.enabled),

@@ -32,18 +32,19 @@ TINY = [
     "num_particles=64",
     "max_beams=20",
     "chunk_size=20",
-    # Every code path of the sets left out (tracking loss, learned temperature,
-    # corrupted windows) runs in mixed_e2e_likelihood_field; fewer compiles.
+    # Every code path of the sets left out runs in these: the tracking loss, learned
+    # temperature and corrupted windows in mixed_e2e_likelihood_field, the evidence loss
+    # in evidence_motion (fewer compiles).
     "experiment.sets=[default,em_beam,gd_beam,gd_likelihood_field,"
-    "evidence_likelihood_field,mixed_e2e_likelihood_field]",
+    "mixed_e2e_likelihood_field,evidence_motion]",
 ]
 TINY_SETS = (
     "default",
     "em_beam",
     "gd_beam",
     "gd_likelihood_field",
-    "evidence_likelihood_field",
     "mixed_e2e_likelihood_field",
+    "evidence_motion",
 )
 
 
@@ -161,5 +162,11 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
             assert params["temperature"] == pytest.approx(0.3), name
     assert metrics["mixed_e2e_likelihood_field"]["odometry_noise"] == [0.0, 1.0]
     assert "robust_e2e_likelihood_field" not in metrics["fitted"]
+    # evidence_motion: the default field with learned alphas (a few steps from 0.05).
+    learned = metrics["fitted"]["evidence_motion"]
+    assert learned["sigma"] == pytest.approx(metrics["fitted"]["default"]["sigma"])
+    assert len(learned["alphas"]) == 4 and all(0.0 < a < 0.2 for a in learned["alphas"])
+    assert metrics["tracking_settings"]["evidence_motion"]["alphas"] == learned["alphas"]
+    assert metrics["evidence_motion"]["learn_motion"] is True
     assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
     assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])
