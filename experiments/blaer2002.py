@@ -92,9 +92,14 @@ from jaxloc.sensors import (
     summed_jeffrey_divergence,
     summed_l1_distance,
 )
-from jaxloc.vision import OmniCamera, image_mask, warp_to_omni
+from jaxloc.vision import (
+    OmniCamera,
+    image_mask,
+    panorama_to_omni_uint8,
+    superstructure_bitmap,
+)
 
-__all__ = ["blaer2002_experiment", "omni_features", "superstructure_bitmap"]
+__all__ = ["blaer2002_experiment", "omni_features"]
 
 WORLDS = ("indoor", "outdoor")
 FEATURES = ("raw", "normalized")
@@ -256,23 +261,6 @@ def check_config(exp: DictConfig) -> dict:
 # ------------------------------------------------------------------ the camera
 
 
-def superstructure_bitmap(camera: OmniCamera, wedges) -> np.ndarray:
-    """Bool ``[H, W]``: True on the robot's fixed superstructure seen in the mirror.
-
-    Each wedge ``(bearing_deg, width_deg)`` blocks every pixel whose bearing (robot
-    frame, counter-clockwise, 0 = forward, the camera module's ``phi``) is within
-    ``width_deg / 2`` of ``bearing_deg``, from the centre to the rim: a mast or a strut
-    standing beside the mirror.
-    """
-    rows, cols = np.mgrid[0 : camera.image_height, 0 : camera.image_width].astype(np.float64)
-    bearing = np.arctan2(float(camera.cy) - rows, cols - float(camera.cx))
-    blocked = np.zeros(camera.image_shape, bool)
-    for centre_deg, width_deg in wedges:
-        offset = np.angle(np.exp(1j * (bearing - math.radians(centre_deg))))
-        blocked |= np.abs(offset) <= 0.5 * math.radians(width_deg)
-    return blocked
-
-
 def _radius_of_elevation(camera: dict, elevation_deg: float) -> float:
     """Omni-image radius of an elevation (linear: ``+e_max`` at the body, ``-e_min`` at the rim)."""
     top, bottom = camera["elevation_max_deg"], camera["elevation_min_deg"]
@@ -315,12 +303,6 @@ def _mask(optics: OmniCamera, superstructure, camera: dict, elevation_deg: float
     if not mask.any():
         raise ConfigError("experiment.camera: the mask leaves no pixel to histogram")
     return mask
-
-
-def to_omni(panorama, optics: OmniCamera):
-    """The 8-bit omni image ``[H, W, 3]`` uint8 of a panorama (elevation rising inwards)."""
-    image = warp_to_omni(panorama[::-1], optics)
-    return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
 
 
 # ------------------------------------------------------------------ batched image work
@@ -373,7 +355,7 @@ def _changes_chunk(keys, panoramas, strength, use_cast, people_rate, low, high, 
 @functools.partial(jax.jit, static_argnames="bins")
 def _features_chunk(panoramas, optics, mask, bins):
     def one(panorama):
-        image = to_omni(panorama, optics)
+        image = panorama_to_omni_uint8(panorama, optics)
         raw = color_histogram(image, mask, bins)
         normalized = color_histogram(image, mask, bins, normalize=True)
         return normalize_counts(raw), normalize_counts(normalized)
@@ -768,7 +750,7 @@ def _plot(path: str, metrics: dict, material: dict, optics: OmniCamera) -> None:
         (axes[0, 1], outdoor["references"][reference], f"outdoor reference {reference}"),
         (axes[0, 2], outdoor["queries"][query], f"query {query}, {gaps.min():.1f} m away"),
     ):
-        image = np.asarray(to_omni(panorama, optics)).astype(np.float64) / 255.0
+        image = np.asarray(panorama_to_omni_uint8(panorama, optics)).astype(np.float64) / 255.0
         image[~mask] = 0.4 * image[~mask] + 0.3  # masked pixels greyed out
         axis.imshow(image)
         axis.set_title(f"{title} (region {region}; grey = masked)", fontsize=9)

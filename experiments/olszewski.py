@@ -65,7 +65,7 @@ from experiments.run import (
     config_node,
     config_number,
 )
-from jaxloc import filters, geometric, maps, sim
+from jaxloc import filters, geometric, sim
 from jaxloc.calibration import fit
 from jaxloc.motion import OdometryMotionModel
 from jaxloc.sensors import (
@@ -259,17 +259,8 @@ class _Sensors:
         self.scene = scene
         self.settings = settings
         corridor, laser, camera = settings["corridor"], settings["laser"], settings["camera"]
-        margin, res = 0.2, laser["resolution"]
-        cols = int(round((corridor["length"] + 2 * margin) / res))
-        rows = int(round((corridor["width"] + 2 * margin) / res))
-        x = -margin + (np.arange(cols) + 0.5) * res
-        y = -margin + (np.arange(rows) + 0.5) * res
-        inside = (
-            (x[None, :] > 0) & (x[None, :] < corridor["length"])
-            & (y[:, None] > 0) & (y[:, None] < corridor["width"])
-        )  # fmt: skip
-        self.grid = maps.OccupancyGrid.create(
-            np.where(inside, 0, 100).astype(np.int8), res, (-margin, -margin, 0.0)
+        self.grid = sim.corridor_grid(
+            corridor["length"], corridor["width"], laser["resolution"], margin=0.2
         )
         self.beam = BeamModel.create(
             z_hit=0.97, z_short=0.01, z_max=0.01, z_rand=0.01,

@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 
 from experiments import blaer2002
 from experiments import run as runner
-from jaxloc.vision import OmniCamera
+from jaxloc.vision import OmniCamera, superstructure_bitmap
 
 CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
 
@@ -107,10 +107,10 @@ def test_superstructure_bitmap_blocks_the_wedges():
     camera = OmniCamera.create(
         cx=15.5, cy=15.5, inner_radius=2.0, outer_radius=15.0, image_height=32, image_width=32
     )
-    blocked = blaer2002.superstructure_bitmap(camera, [(180.0, 20.0)])
+    blocked = superstructure_bitmap(camera, [(180.0, 20.0)])
     assert blocked[16, 2] and blocked[15, 5]  # behind: left of the centre (x < cx)
     assert not blocked[16, 29] and not blocked[2, 16] and not blocked[29, 16]
-    strut = blaer2002.superstructure_bitmap(camera, [(90.0, 6.0)])
+    strut = superstructure_bitmap(camera, [(90.0, 6.0)])
     assert strut[3, 15] and strut[3, 16] and not strut[28, 15]  # 90 deg: up in the image
 
 

@@ -75,3 +75,15 @@ def test_scans_follow_the_ray_cast_for_a_pure_hit_model(worlds):
     finite = np.isfinite(residual)
     assert finite.mean() > 0.9
     assert abs(residual[finite].std() - 0.01) < 0.003
+
+
+def test_corridor_grid_frees_the_rectangle():
+    grid = sim.corridor_grid(3.0, 1.0, 0.1, margin=0.2)
+    occupied = np.asarray(grid.occupied)
+    assert occupied.shape == (14, 34)  # (1 + 0.4) / 0.1 rows, (3 + 0.4) / 0.1 columns
+    # Cell centres at -0.15, -0.05, 0.05, ...: columns 2..31 and rows 2..11 are free.
+    assert not occupied[2:12, 2:32].any()
+    assert occupied[:2].all() and occupied[12:].all()
+    assert occupied[:, :2].all() and occupied[:, 32:].all()
+    with pytest.raises(ValueError, match="corridor_grid"):
+        sim.corridor_grid(3.0, 0.0, 0.1)

@@ -26,7 +26,7 @@ from jaxloc.sim.panorama import (
     shadow_mask,
 )
 from jaxloc.sim.trajectories import noisy_odometry, true_increments, waypoint_trajectory
-from jaxloc.sim.worlds import IndoorWorld, indoor_world
+from jaxloc.sim.worlds import IndoorWorld, corridor_grid, indoor_world
 
 __all__ = [
     "IndoorWorld",
@@ -37,6 +37,7 @@ __all__ = [
     "add_noise",
     "apply_lighting",
     "building_world",
+    "corridor_grid",
     "corridor_world",
     "free_grid_positions",
     "free_space_mask",

@@ -23,11 +23,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc.maps import OccupancyGrid
 
-__all__ = ["IndoorWorld", "indoor_world"]
+__all__ = ["IndoorWorld", "corridor_grid", "indoor_world"]
 
 
 class IndoorWorld(NamedTuple):
@@ -127,3 +128,27 @@ def indoor_world(
             ]
     stops.append(stops[0])
     return IndoorWorld(grid, jnp.stack(stops).astype(jnp.float32))
+
+
+def corridor_grid(
+    length: float, width: float, resolution: float, margin: float = 0.2
+) -> OccupancyGrid:
+    """Occupancy grid of the free rectangle ``(0, length) x (0, width)`` (metres), walls
+    all around: cells whose centre lies strictly inside are free (0), the others occupied
+    (100), over ``[-margin, length + margin] x [-margin, width + margin]``, origin at
+    ``(-margin, -margin)``. The laser twin of :func:`jaxloc.sim.corridor_world`'s walls.
+    NumPy, outside ``jit``."""
+    values = [float(v) for v in (length, width, resolution, margin)]
+    if not all(np.isfinite(values)) or min(values[:3]) <= 0 or values[3] < 0:
+        raise ValueError(
+            "corridor_grid: length, width and resolution must be > 0 and margin >= 0, got "
+            f"{length}, {width}, {resolution}, {margin}"
+        )
+    cols = int(round((length + 2 * margin) / resolution))
+    rows = int(round((width + 2 * margin) / resolution))
+    x = -margin + (np.arange(cols) + 0.5) * resolution
+    y = -margin + (np.arange(rows) + 0.5) * resolution
+    inside = (x[None, :] > 0) & (x[None, :] < length) & (y[:, None] > 0) & (y[:, None] < width)
+    return OccupancyGrid.create(
+        np.where(inside, 0, 100).astype(np.int8), resolution, (-margin, -margin, 0.0)
+    )

@@ -64,6 +64,8 @@ __all__ = [
     "unwarp",
     "unwarp_maps",
     "warp_to_omni",
+    "panorama_to_omni_uint8",
+    "superstructure_bitmap",
 ]
 
 _TWO_PI = 2.0 * math.pi
@@ -397,6 +399,23 @@ def annulus_mask(camera: OmniCamera) -> Bool[Array, "H W"]:
     )
 
 
+def superstructure_bitmap(camera: OmniCamera, wedges) -> np.ndarray:
+    """Bool ``[H, W]`` (NumPy): True on a robot's fixed superstructure seen in the mirror.
+
+    Each wedge ``(bearing_deg, width_deg)`` blocks every pixel whose bearing (robot
+    frame, counter-clockwise, 0 = forward, the ``phi`` of this module) is within
+    ``width_deg / 2`` of ``bearing_deg``, from the centre to the rim: a mast or a strut
+    standing beside the mirror. Pass it to :func:`image_mask` / :func:`panorama_mask`.
+    """
+    rows, cols = np.mgrid[0 : camera.image_height, 0 : camera.image_width].astype(np.float64)
+    bearing = np.arctan2(float(camera.cy) - rows, cols - float(camera.cx))
+    blocked = np.zeros(camera.image_shape, bool)
+    for centre_deg, width_deg in wedges:
+        offset = np.angle(np.exp(1j * (bearing - math.radians(centre_deg))))
+        blocked |= np.abs(offset) <= 0.5 * math.radians(width_deg)
+    return blocked
+
+
 def image_mask(camera: OmniCamera, superstructure=None) -> Bool[Array, "H W"]:
     """Useful omni-image pixels: the annulus minus the robot's superstructure.
 
@@ -528,3 +547,13 @@ def rotate_panorama(
     left = jnp.take(panorama, columns, axis=1)
     right = jnp.take(panorama, jnp.mod(columns + 1, width), axis=1)
     return (1.0 - fraction) * left + fraction * right
+
+
+def panorama_to_omni_uint8(panorama: Float[Array, "Hp Wp C"], camera: OmniCamera):
+    """The 8-bit omni image ``[H, W, C]`` (uint8) of a rendered panorama
+    (:mod:`jaxloc.sim.panorama`: row 0 the highest elevation) seen through a mirror whose
+    elevation rises *inwards* (the highest elevation at the inner circle, as in Blaer &
+    Allen's camera): :func:`warp_to_omni` of the row-flipped panorama, clipped to
+    ``[0, 1]`` and rounded to 0..255."""
+    image = warp_to_omni(panorama[::-1], camera)
+    return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
