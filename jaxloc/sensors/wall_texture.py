@@ -81,6 +81,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
+from jaxloc import geometry
 from jaxloc.sensors.texture import dct_features, texture_strength, wall_image
 
 __all__ = [
@@ -176,10 +177,6 @@ class WallTextureObservation(NamedTuple):
 # Geometry of poses against the map's walls.
 
 
-def _wrap(angle):
-    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
-
-
 def _wall_geometry(start, direction, length, poses):
     """Per pose and wall: sensor-frame normal angle ``a``, distance ``c``, foot ``u``,
     orientation sign and whether the foot lies on the segment; each ``[N, L]``."""
@@ -192,7 +189,7 @@ def _wall_geometry(start, direction, length, poses):
     toward = jnp.where(side >= 0.0, -1.0, 1.0)
     normal_x, normal_y = -ty * toward, tx * toward
     world_angle = jnp.arctan2(normal_y, normal_x)
-    angle = _wrap(world_angle - poses[:, None, 2])
+    angle = geometry.wrap_angle(world_angle - poses[:, None, 2])
     # +w (robot frame, counter-clockwise from the normal) is the world direction
     # world_angle + pi/2; its dot product with t is normal x t.
     sign = normal_x * ty - normal_y * tx
@@ -541,7 +538,9 @@ class WallTextureModel:
         observed line and map wall, ``-inf`` where the foot is off the wall."""
         predicted_angle, predicted_offset, on_wall = predicted_wall_lines(poses, world)
         sigma_a, sigma_c = jnp.exp(self.log_angle_std), jnp.exp(self.log_offset_std)
-        angle_error = _wrap(angle[None, :, None] - predicted_angle[:, None, :]) / sigma_a
+        angle_error = (
+            geometry.wrap_angle(angle[None, :, None] - predicted_angle[:, None, :]) / sigma_a
+        )
         offset_error = (offset[None, :, None] - predicted_offset[:, None, :]) / sigma_c
         score = (
             -0.5 * (angle_error**2 + offset_error**2)
