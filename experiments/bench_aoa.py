@@ -393,19 +393,11 @@ def bench_sar(sizes: AoaSizes, say) -> dict:
         **{f"jax_{name}": _max_difference(reference, s) for name, s in spectra.items()},
     }
     differences.pop("jax_vmap")
-    best = min(timings, key=lambda name: timings[name]["jax_median_s"])
-    result = {
-        "work_per_call": work,
-        "unit": "snapshot x azimuth evaluations / s",
-        "jax": timings,
-        "numpy_complex_exp": exp_timing,
-        "best_jax_variant": best,
-        "ratio_numpy_over_best_jax": timings[best]["ratio_numpy_over_jax"],
-        "max_abs_difference_vs_jax_vmap": differences,
-        "tolerance": TOLERANCE,
-        "agree": bool(all(d < TOLERANCE for d in differences.values())),
-        "true_azimuth_recovered_fraction": _recovered_fraction(reference, azimuths, truth),
-    }
+    result = _variants_result(
+        timings, {"numpy_complex_exp": exp_timing}, differences, reference, azimuths, truth,
+        work, "snapshot x azimuth evaluations / s",
+    )  # fmt: skip
+    best = result["best_jax_variant"]
     v = timings["vmap"]
     say(
         f"  sar B={sizes.access_points} N={sizes.snapshots} A={sizes.azimuths}: jax vmap "
@@ -414,6 +406,24 @@ def bench_sar(sizes: AoaSizes, say) -> dict:
         f"(max |diff| {max(differences.values()):.1e})"
     )
     return result
+
+
+def _variants_result(timings, extra, differences, reference, azimuths, truth, work, unit):
+    """The report of a benchmark with several JAX variants (``timings``): the fastest, its
+    ratio, the differences against the ``vmap`` variant and whether all agree."""
+    best = min(timings, key=lambda name: timings[name]["jax_median_s"])
+    return {
+        "work_per_call": work,
+        "unit": unit,
+        "jax": timings,
+        **extra,
+        "best_jax_variant": best,
+        "ratio_numpy_over_best_jax": timings[best]["ratio_numpy_over_jax"],
+        "max_abs_difference_vs_jax_vmap": differences,
+        "tolerance": TOLERANCE,
+        "agree": bool(all(d < TOLERANCE for d in differences.values())),
+        "true_azimuth_recovered_fraction": _recovered_fraction(reference, azimuths, truth),
+    }
 
 
 def bench_bartlett(sizes: AoaSizes, say) -> dict:
@@ -440,19 +450,11 @@ def bench_bartlett(sizes: AoaSizes, say) -> dict:
         "numpy_beams": _max_difference(reference, numpy_bartlett(snapshots, positions, azimuths)),
         "jax_loop": _max_difference(reference, spectra["loop"]),
     }
-    best = min(timings, key=lambda name: timings[name]["jax_median_s"])
-    result = {
-        "work_per_call": work,
-        "unit": "packet x azimuth / s",
-        "jax": timings,
-        "numpy_beams": beams_timing,
-        "best_jax_variant": best,
-        "ratio_numpy_over_best_jax": timings[best]["ratio_numpy_over_jax"],
-        "max_abs_difference_vs_jax_vmap": differences,
-        "tolerance": TOLERANCE,
-        "agree": bool(all(d < TOLERANCE for d in differences.values())),
-        "true_azimuth_recovered_fraction": _recovered_fraction(reference, azimuths, truth),
-    }
+    result = _variants_result(
+        timings, {"numpy_beams": beams_timing}, differences, reference, azimuths, truth, work,
+        "packet x azimuth / s",
+    )  # fmt: skip
+    best = result["best_jax_variant"]
     v = timings["vmap"]
     say(
         f"  bartlett B={sizes.access_points} T={sizes.packets} M={sizes.antennas} "

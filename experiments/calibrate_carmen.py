@@ -547,28 +547,12 @@ def filter_fit(
                     window_controls = jax.vmap(
                         lambda k, u, c=corruption: c.sample(k, jnp.zeros((1, 3), u.dtype), u)[0]
                     )(noise_keys, window_controls)
+                run = (motion_now, sensor, log_key, particles, window_controls, window_scans)
                 if loss_kind == "evidence":
-                    total = total + calibration.negative_log_evidence(
-                        motion_now,
-                        sensor,
-                        log_key,
-                        particles,
-                        window_controls,
-                        window_scans,
-                        grid,
-                        resampler,
-                    )
+                    total = total + calibration.negative_log_evidence(*run, grid, resampler)
                 else:
                     total = total + calibration.tracking_loss(
-                        motion_now,
-                        sensor,
-                        log_key,
-                        particles,
-                        window_controls,
-                        window_scans,
-                        window_of(poses),
-                        grid,
-                        resampler,
+                        *run, window_of(poses), grid, resampler
                     )
         return total / (len(lengths) * len(corruptions))
 
