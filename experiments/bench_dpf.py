@@ -484,7 +484,12 @@ def _jax_args(problem: Problem, num: int, seed: int):
 
 
 def _numpy_model(problem: Problem):
-    factories = {"linear": NumpyLinear, "landmark": NumpyLandmark, "landmark_cv": NumpyLandmarkCV}
+    factories = {
+        "linear": NumpyLinear,
+        "landmark": NumpyLandmark,
+        "landmark_fused_draws": NumpyLandmark,
+        "landmark_cv": NumpyLandmarkCV,
+    }
     return factories[problem.name](problem)
 
 
@@ -649,7 +654,7 @@ def bench_elementwise(num_elements: int, say) -> dict:
         "numpy_ns_per_element": np_s / num_elements * 1e9,
     }
     # The same numbers, bit for bit, with the Threefry rounds unrolled (jaxloc.random;
-    # not yet used by the motion models: it changes the filters' float rounding).
+    # the motion model's optional fused_draws, timed in the filter as landmark_fused_draws).
     fused = jax.jit(lambda k: jl_random.normal(k, (num_elements,), jnp.float32))
     fused_s, _ = median_time(lambda: fused(key), 5, 1)
     out["normal (jaxloc.random, unrolled threefry)"] = {
@@ -674,9 +679,18 @@ def run_dpf_benchmarks(quick: bool, say: Callable[[str], None] | None = None) ->
         say = lambda text: print(text, file=sys.stderr, flush=True)
     sizes = QUICK if quick else FULL
     start = time.perf_counter()
+    landmark = landmark_problem(sizes.batch, sizes.steps, sizes.landmarks)
+    # The same filter with the odometry noise drawn by jaxloc.random (bit-identical
+    # draws, unrolled Threefry; off by default in the library, see OdometryMotionModel).
+    fused = dataclasses.replace(
+        landmark,
+        name="landmark_fused_draws",
+        motion=landmark.motion.replace(fused_draws=True),
+    )
     problems = [
         linear_problem(sizes.batch, sizes.steps),
-        landmark_problem(sizes.batch, sizes.steps, sizes.landmarks),
+        landmark,
+        fused,
         landmark_cv_problem(sizes.batch, sizes.steps, sizes.landmarks),
     ]
     filter_results: dict = {}
@@ -691,7 +705,7 @@ def run_dpf_benchmarks(quick: bool, say: Callable[[str], None] | None = None) ->
         gradient_results[problem.name] = bench_gradient(
             problem, sizes.gradient_particles, sizes, say
         )
-    ot = bench_ot(problems[1], sizes, say)
+    ot = bench_ot(landmark, sizes, say)
     elementwise = bench_elementwise(sizes.batch * max(sizes.particles), say)
 
     largest = f"N={max(sizes.particles)}"

@@ -521,7 +521,9 @@ def filter_fit(
     # Learning the alphas, the frozen field is read bilinearly: with the nearest cell the
     # evidence is piecewise constant in the particle poses, so the reparameterised motion
     # draws get no gradient (tried: the alphas did not move from their start).
-    frozen_sensor = calibration.uncached(lf_start).replace(interpolation="bilinear")
+    frozen_sensor = (
+        calibration.uncached(lf_start).replace(interpolation="bilinear") if learn_motion else None
+    )
 
     def loss(params, data, key):
         motion_now, sensor = (params, frozen_sensor) if learn_motion else (motion, params)

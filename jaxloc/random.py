@@ -60,11 +60,18 @@ def _is_threefry(key) -> bool:
     return "threefry" in str(jax.random.key_impl(key)).lower()
 
 
+def _single_key(key) -> bool:
+    """One key: a typed key of shape ``()`` or a raw ``uint32[2]`` key."""
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jnp.shape(key) == ()
+    return key.dtype == jnp.uint32 and jnp.shape(key) == (2,)
+
+
 def _fast_path(key, dtype, size: int) -> bool:
     return (
         dtype in (jnp.float32, jnp.float64)
         and bool(jax.config.jax_threefry_partitionable)
-        and jnp.shape(key) in ((), (2,))
+        and _single_key(key)
         and _is_threefry(key)
         and size < 2**32
     )

@@ -166,6 +166,9 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
     learned = metrics["fitted"]["evidence_motion"]
     assert learned["sigma"] == pytest.approx(metrics["fitted"]["default"]["sigma"])
     assert len(learned["alphas"]) == 4 and all(0.0 < a < 0.2 for a in learned["alphas"])
+    # ...and they did move: with the field read at the nearest cell the evidence had no
+    # gradient in the particle poses and the alphas stayed at their start exactly.
+    assert max(abs(a - 0.05) for a in learned["alphas"]) > 1e-4
     assert metrics["tracking_settings"]["evidence_motion"]["alphas"] == learned["alphas"]
     assert metrics["evidence_motion"]["learn_motion"] is True
     assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10

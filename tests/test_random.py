@@ -69,3 +69,26 @@ def test_threefry_matches_jax_bits():
     counts = jnp.arange(1000, dtype=jnp.uint32)
     a, b = jl_random.threefry2x32(data[0], data[1], jnp.zeros_like(counts), counts)
     _same(a ^ b, jax.random.bits(key, (1000,), jnp.uint32))
+
+
+def test_several_keys_are_not_taken_for_one():
+    keys = jax.random.split(jax.random.key(0), 2)  # typed, shape (2,): two keys, not one
+    with pytest.raises(Exception) as expected:
+        jax.random.normal(keys, (3,))
+    with pytest.raises(type(expected.value)):
+        jl_random.normal(keys, (3,))
+
+
+def test_odometry_fused_draws_sample_the_same_motion():
+    from jaxloc.motion import OdometryMotionModel
+
+    plain = OdometryMotionModel.create(alphas=(0.05, 0.02, 0.05, 0.02))
+    fused = OdometryMotionModel.create(alphas=(0.05, 0.02, 0.05, 0.02), fused_draws=True)
+    poses = jax.random.normal(jax.random.key(1), (500, 3))
+    control = jnp.array([0.3, 0.02, 0.1])
+    key = jax.random.key(4)
+    a = jax.jit(plain.sample)(key, poses, control)
+    b = jax.jit(fused.sample)(key, poses, control)
+    # The same draws; only XLA's rounding of the arithmetic around them may differ.
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-5)
+    assert not np.allclose(np.asarray(a), np.asarray(poses), atol=1e-3)

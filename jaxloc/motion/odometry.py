@@ -30,6 +30,7 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import geometry
+from jaxloc.random import normal_columns
 
 __all__ = ["OdometryMotionModel", "decompose_odometry"]
 
@@ -88,6 +89,10 @@ class OdometryMotionModel:
     min_rot_std: float = struct.field(pytree_node=False, default=1e-3)
     min_trans_std: float = struct.field(pytree_node=False, default=1e-3)
     min_translation: float = struct.field(pytree_node=False, default=0.01)
+    # The same normal draws through jaxloc.random (unrolled Threefry, several times
+    # faster on the CPU); off by default: fusing them changes XLA's float rounding of
+    # the filter around them, and the recorded tracking results use the plain draws.
+    fused_draws: bool = struct.field(pytree_node=False, default=False)
 
     @classmethod
     def create(
@@ -96,8 +101,11 @@ class OdometryMotionModel:
         min_rot_std: float = 1e-3,
         min_trans_std: float = 1e-3,
         min_translation: float = 0.01,
+        fused_draws: bool = False,
     ) -> OdometryMotionModel:
-        """Build from readable ``alphas = (a1, a2, a3, a4)`` (each > 0)."""
+        """Build from readable ``alphas = (a1, a2, a3, a4)`` (each > 0). ``fused_draws``:
+        draw the noise with :func:`jaxloc.random.normal_columns` (bit for bit the same
+        numbers as ``jax.random.normal``, faster; see the field's comment)."""
         values = [float(a) for a in alphas]
         if len(values) != 4:
             raise ValueError(f"odometry alphas: expected 4 values (a1..a4), got {len(values)}")
@@ -108,7 +116,9 @@ class OdometryMotionModel:
             if not value > 0.0:
                 raise ValueError(f"odometry {name} must be > 0, got {value}")
         raw = softplus_inverse(jnp.asarray(values, dtype=jnp.float32))
-        return cls(raw, float(min_rot_std), float(min_trans_std), float(min_translation))
+        return cls(
+            raw, float(min_rot_std), float(min_trans_std), float(min_translation), bool(fused_draws)
+        )
 
     @property
     def alphas(self) -> Float[Array, "4"]:
@@ -135,10 +145,14 @@ class OdometryMotionModel:
         # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the
         # flat element index either way), about 2x faster on the CPU, where a trailing
         # axis of 3 keeps XLA from vectorising the rolled Threefry loop.
-        noise = _flat_normal(key, poses.shape[0], 3, poses.dtype)
-        rot1_hat = rot1 + s_rot1 * noise[:, 0]
-        trans_hat = trans + s_trans * noise[:, 1]
-        rot2_hat = rot2 + s_rot2 * noise[:, 2]
+        if self.fused_draws:
+            noise = normal_columns(key, poses.shape[0], 3, poses.dtype)
+        else:
+            flat = _flat_normal(key, poses.shape[0], 3, poses.dtype)
+            noise = (flat[:, 0], flat[:, 1], flat[:, 2])
+        rot1_hat = rot1 + s_rot1 * noise[0]
+        trans_hat = trans + s_trans * noise[1]
+        rot2_hat = rot2 + s_rot2 * noise[2]
         heading = poses[:, 2] + rot1_hat
         return jnp.stack(
             [
