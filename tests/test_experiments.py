@@ -170,7 +170,7 @@ def test_calibrate_beam_experiment_small(tmp_path):
         "experiment.gd.steps=150",
         "experiment.em.iterations=50",
         "experiment.tracking_particles=100",
-        "experiment.tracking_seeds=2",
+        "experiment.tracking_seeds=1",  # the tracking is only checked for its keys
         "experiment.motion_fit.steps=2",
         "experiment.motion_fit.num_steps=10",
         "experiment.motion_fit.num_particles=16",

@@ -438,6 +438,48 @@ def test_landmark_log_likelihood_derivatives_match_finite_differences():
         assert np.all(np.isfinite(np.asarray(grad)))
 
 
+def test_landmark_log_likelihood_unrolled_and_array_forms_agree(monkeypatch):
+    """Small maps sum landmark by landmark, large ones as one [N, L] array: the two
+    forms give the same value and derivatives (float64), and a 40-landmark map (the
+    array form) matches scipy."""
+    from jaxloc.sensors import landmarks as landmarks_lib
+
+    rng = np.random.default_rng(5)
+    with jax.enable_x64(True):
+        observed = jnp.asarray([True, False, True, True])
+        ranges = jnp.where(observed, jnp.asarray(rng.uniform(1.0, 5.0, 4)), 0.0)
+        positions = jnp.asarray(rng.normal(size=(7, 2)))
+        args = (ranges, positions, jnp.asarray(LANDMARKS, jnp.float64), jnp.asarray(-0.2))
+        weights = jnp.asarray(rng.normal(size=7))
+
+        def value_and_grads():
+            def loss(z, p, marks, s):
+                value = landmarks_lib.range_log_likelihood(z, observed, p, marks, s)
+                return jnp.sum(weights * value), value
+
+            grads, value = jax.grad(loss, argnums=(0, 1, 2, 3), has_aux=True)(*args)
+            primal = landmarks_lib.range_log_likelihood(args[0], observed, *args[1:])
+            np.testing.assert_allclose(primal, value, rtol=1e-13)  # the jvp's value
+            return grads, primal
+
+        unrolled_grads, unrolled_value = value_and_grads()
+        monkeypatch.setattr(landmarks_lib, "_UNROLL_LANDMARKS", 0)
+        array_grads, array_value = value_and_grads()
+        np.testing.assert_allclose(array_value, unrolled_value, rtol=1e-13)
+        for a, u in zip(array_grads, unrolled_grads, strict=True):
+            np.testing.assert_allclose(a, u, rtol=1e-12, atol=1e-13)
+    monkeypatch.undo()
+    many = rng.uniform(-10.0, 10.0, (40, 2)).astype(np.float32)
+    assert many.shape[0] > landmarks_lib._UNROLL_LANDMARKS
+    poses = rng.normal(size=(30, 3)).astype(np.float32)
+    ranges = rng.uniform(1.0, 15.0, 40).astype(np.float32)
+    mask = rng.uniform(size=40) > 0.2
+    model = LandmarkRangeModel.create(range_std=0.5)
+    value = jax.jit(model.log_likelihood)(LandmarkRanges(ranges, mask), poses, many)
+    reference = np_landmark_log_likelihood(ranges, poses.astype(float), many, 0.5, mask)
+    np.testing.assert_allclose(value, reference, rtol=1e-5, atol=1e-3)
+
+
 def test_landmark_sample_statistics():
     model = LandmarkRangeModel.create(range_std=0.2, landmarks=LANDMARKS)
     pose = jnp.array([1.0, 0.5, 0.3])

@@ -13,8 +13,10 @@ from experiments import run as runner
 
 CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
 
-# An 8 m corridor, 24 x 256 panoramas, 1.6 m wall windows, 4 pairs per condition, one
-# 3 m drive with 64 particles, 3 calibration steps.
+# An 8 m corridor, 24 x 256 panoramas, 1.6 m wall windows, 8 pairs per condition, one
+# 2.9 m drive with 64 particles, 3 calibration steps. Every batch of poses has 16 of them
+# (8 pairs, the mapping run every 0.5 m of 8 m, the 16-step drive), so the renderer, the
+# ray caster and the line fit compile once per corridor instead of once per batch size.
 TINY = [
     "experiment=olszewski",
     "progress=false",
@@ -25,10 +27,10 @@ TINY = [
     "experiment.window.num_columns=32",
     "experiment.laser.num_beams=121",
     "experiment.displacement.contrasts=[0.0,1.0]",
-    "experiment.displacement.num_pairs=4",
+    "experiment.displacement.num_pairs=8",
     "experiment.displacement.max_shift=8",
     "experiment.displacement.max_displacement=0.3",
-    "experiment.run.end_x=4.5",
+    "experiment.run.end_x=4.3",
     "experiment.run.num_weaves=1",
     "experiment.run.num_particles=64",
     "experiment.run.num_runs=1",
@@ -62,13 +64,14 @@ def test_tiny_run_writes_metrics_and_plot(tmp_path):
     plain = metrics["displacement"]["by_contrast"]["0"]
     assert plain["accepted_fraction"] < 0.5  # textureless walls: the matcher refuses
     for row in metrics["displacement"]["by_distance"].values():
-        assert 0.0 <= row["accepted_fraction"] <= 1.0 and row["num_pairs"] == 4
+        assert 0.0 <= row["accepted_fraction"] <= 1.0 and row["num_pairs"] == 8
     calibration = metrics["calibration"]
     assert calibration["steps"] == 3
     assert math.isfinite(calibration["train_loss_final"])
     assert calibration["after"]["temperature"] > 0
     assert 0.0 <= metrics["texture_measured_fraction"] <= 1.0
     assert metrics["sizes"]["num_particles"] == 64
+    assert metrics["sizes"]["num_steps"] == 16  # the shared batch size (see TINY)
 
 
 @pytest.mark.parametrize(

@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
+
+from jaxloc import random as jl_random
 
 __all__ = ["LinearGaussianMotionModel", "check_noise_std", "check_matrix"]
 
@@ -138,11 +139,9 @@ class LinearGaussianMotionModel:
         self, key: PRNGKeyArray, particles: Float[Array, "N D"], control=None
     ) -> Float[Array, "N D"]:
         """Reparameterised draw ``x'_i = A x_i + b(u) + s * eps_i``, ``eps_i ~ N(0, I_D)``."""
-        # Drawn flat and reshaped: the same numbers as a [N, D] draw (JAX hashes the
-        # flat element index either way), about 2x faster on the CPU for small D.
-        eps = jax.random.normal(key, (particles.size,), dtype=particles.dtype).reshape(
-            particles.shape
-        )
+        # The numbers of jax.random.normal(key, (N, D)), bit for bit, drawn by
+        # jaxloc.random.normal (the hash unrolled and fused: about 2x faster on the CPU).
+        eps = jl_random.normal(key, particles.shape, dtype=particles.dtype)
         return self.mean(particles, control) + self.noise_std[None, :] * eps
 
     def log_prob(

@@ -84,21 +84,37 @@ def range_log_likelihood(
     then costs one multiply per particle instead of transposing the ``[N, L]`` graph:
     the particle filter's gradient step is dominated by this transpose otherwise.
     """
-    return _range_log_likelihood_parts(ranges, observed, positions, landmarks, log_std)[0]
+    return _range_log_likelihood_value(ranges, observed, positions, landmarks, log_std)
 
 
-def _range_log_likelihood_parts(ranges, observed, positions, landmarks, log_std):
-    dx = positions[:, 0:1] - landmarks[None, :, 0]
-    dy = positions[:, 1:2] - landmarks[None, :, 1]
+# Up to this many landmarks the primal sums over j landmark by landmark, so that every
+# intermediate is a per-particle [N] array. XLA fuses the particles' own computation
+# (the motion model's sin/cos) into its consumers; an [N, L] consumer evaluates it once
+# per landmark. Larger maps use the [N, L] form (no unrolled code to compile).
+_UNROLL_LANDMARKS = 32
+
+
+def _log_density(dx, dy, z, m, log_std):
+    """``m log N(z; hypot(dx, dy), s^2)`` elementwise (0 where ``m`` is false)."""
     squared = dx * dx + dy * dy
     positive = squared > 0.0
     distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
-    inv_std = jnp.exp(-log_std)
-    residual = (ranges[None, :] - distance) * inv_std
-    mask = observed[None, :]
-    log_density = -0.5 * residual * residual - log_std - _HALF_LOG_2PI
-    value = jnp.sum(jnp.where(mask, log_density, 0.0), axis=-1)
-    return value, (dx, dy, positive, distance, residual, mask, inv_std)
+    residual = (z - distance) * jnp.exp(-log_std)
+    return jnp.where(m, -0.5 * residual * residual - log_std - _HALF_LOG_2PI, 0.0)
+
+
+def _range_log_likelihood_value(ranges, observed, positions, landmarks, log_std):
+    x, y = positions[:, 0], positions[:, 1]
+    if landmarks.shape[0] > _UNROLL_LANDMARKS:
+        dx = x[:, None] - landmarks[None, :, 0]
+        dy = y[:, None] - landmarks[None, :, 1]
+        terms = _log_density(dx, dy, ranges[None, :], observed[None, :], log_std)
+        return jnp.sum(terms, axis=-1)
+    total = jnp.zeros_like(x)
+    for j in range(landmarks.shape[0]):
+        dx, dy = x - landmarks[j, 0], y - landmarks[j, 1]
+        total = total + _log_density(dx, dy, ranges[j], observed[j], log_std)
+    return total
 
 
 def _is_zero(tangent) -> bool:
@@ -108,11 +124,22 @@ def _is_zero(tangent) -> bool:
 def _range_log_likelihood_jvp(primals, tangents):
     ranges, observed, positions, landmarks, log_std = primals
     t_ranges, _, t_positions, t_landmarks, t_log_std = tangents
-    value, (dx, dy, positive, distance, residual, mask, inv_std) = _range_log_likelihood_parts(
-        ranges, observed, positions, landmarks, log_std
-    )
+    # Value and tangent from [N, L] arrays, whatever the number of landmarks: summed
+    # over j from primal values before the tangents meet them, they leave reverse mode
+    # a few [N] residuals per step. (The landmark-by-landmark value of the primal made
+    # the filter's gradient step 1.5x slower here; the two values agree to rounding.)
+    inv_std = jnp.exp(-log_std)
+    dx = positions[:, 0:1] - landmarks[None, :, 0]
+    dy = positions[:, 1:2] - landmarks[None, :, 1]
+    squared = dx * dx + dy * dy
+    positive = squared > 0.0
+    distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+    residual = (ranges[None, :] - distance) * inv_std
+    mask = observed[None, :]
     # c_ij = m_j r_ij / s, the sensitivity of log p_i to d_ij (negated) and to z_j.
     c = jnp.where(mask, residual * inv_std, 0.0)
+    log_density = -0.5 * residual * residual - log_std - _HALF_LOG_2PI
+    value = jnp.sum(jnp.where(mask, log_density, 0.0), axis=-1)
     out = jnp.zeros_like(value)
     if not (_is_zero(t_positions) and _is_zero(t_landmarks)):
         inv_distance = jnp.where(positive, 1.0 / jnp.where(positive, distance, 1.0), 0.0)
