@@ -83,6 +83,10 @@ def range_log_likelihood(
     with ``(p_i - l_j) / d_ij := 0`` where a particle sits on a landmark. Reverse mode
     then costs one multiply per particle instead of transposing the ``[N, L]`` graph:
     the particle filter's gradient step is dominated by this transpose otherwise.
+
+    Up to 32 landmarks the value is summed landmark by landmark (per-particle arrays;
+    faster inside a filter step); under differentiation the rule sums the same terms as
+    one ``[N, L]`` array, so the two values agree to float rounding, not bit for bit.
     """
     return _range_log_likelihood_value(ranges, observed, positions, landmarks, log_std)
 
