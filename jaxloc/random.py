@@ -3,9 +3,18 @@
 On the CPU, XLA lowers the Threefry-2x32 hash behind every ``jax.random`` draw as a
 rolled loop of five steps (four rounds each), so each step reads and writes the whole
 ``[n]`` state from memory; drawing the particle filter's motion noise (``3 N B``
-normals per step) then costs more than the rest of the filter step. :func:`normal`
-computes the same hash with the twenty rounds written out, which XLA fuses with the
-``uniform -> erfinv`` transform into one elementwise pass.
+normals per step) then costs more than the rest of the filter step. Both functions
+here compute the same hash with the twenty rounds written out:
+
+* :func:`normal` runs them as the single pass of a loop that XLA cannot remove (its
+  bound is not a compile-time constant), so that, like JAX's own loop, it hands two
+  materialised words to the ``uniform -> erfinv`` transform. Everything after the
+  hash is then compiled exactly as after ``jax.random.normal``: a drop-in replacement
+  that changes neither the numbers nor the float rounding of the computation that
+  consumes them (a whole CARMEN tracking run gives the same metrics to the last digit).
+* :func:`normal_columns` fuses the hash with the transform into one elementwise pass
+  per column; the numbers are the same, but XLA then fuses (and rounds) the consumers
+  differently.
 
 The output is ``jax.random.normal(key, shape, dtype)`` exactly (same counters, same
 bits, same float conversion) for Threefry keys under ``jax_threefry_partitionable``
@@ -77,10 +86,31 @@ def _fast_path(key, dtype, size: int) -> bool:
     )
 
 
-def _normal_from_counts(key, counts: Array, dtype) -> Array:
+def _threefry_materialised(key1, key2, counts: Array) -> tuple[Array, Array]:
+    """:func:`threefry2x32` of ``(0, counts)`` as the one pass of a ``while`` loop.
+
+    The bound ``1 + [popcount(key1) > 32]`` is always 1, but XLA cannot fold it, so the
+    loop stays and its outputs are stored, as those of JAX's own Threefry loop are.
+    """
+    bound = 1 + (lax.population_count(key1) > 32).astype(jnp.int32)
+
+    def body(carry):
+        step, high, low = carry
+        return (step + 1, *threefry2x32(key1, key2, high, low))
+
+    _, out1, out2 = lax.while_loop(
+        lambda carry: carry[0] < bound, body, (jnp.int32(0), jnp.zeros_like(counts), counts)
+    )
+    return out1, out2
+
+
+def _normal_from_counts(key, counts: Array, dtype, materialise: bool = False) -> Array:
     """The normals JAX draws at the flat element indices ``counts`` (uint32)."""
     data = key if key.dtype == jnp.uint32 else jax.random.key_data(key)
-    out1, out2 = threefry2x32(data[0], data[1], jnp.zeros_like(counts), counts)
+    if materialise:
+        out1, out2 = _threefry_materialised(data[0], data[1], counts)
+    else:
+        out1, out2 = threefry2x32(data[0], data[1], jnp.zeros_like(counts), counts)
     if dtype == jnp.float32:
         bits = out1 ^ out2
         mantissa = lax.shift_right_logical(bits, np.uint32(32 - 23))
@@ -99,18 +129,21 @@ def _normal_from_counts(key, counts: Array, dtype) -> Array:
 def normal(
     key: PRNGKeyArray, shape: tuple[int, ...] = (), dtype=jnp.float32
 ) -> Float[Array, "..."]:
-    """``jax.random.normal(key, shape, dtype)``, bit for bit, with a fused hash.
+    """``jax.random.normal(key, shape, dtype)``, bit for bit, with the hash unrolled.
 
     ``z = sqrt(2) erfinv(u)``, ``u`` uniform on ``(-1, 1)`` from 32 (float32) or 64
     (float64) random bits per element. ``key`` is a single key (use ``jax.vmap`` for
-    several). Falls back to ``jax.random.normal`` where the bits would differ.
+    several). A drop-in replacement: the computation around it compiles (and rounds)
+    as around ``jax.random.normal`` (see the module docstring). Falls back to
+    ``jax.random.normal`` where the bits would differ.
     """
     dtype = jnp.dtype(dtype)
     shape = tuple(int(d) for d in shape)
     size = math.prod(shape)
     if not _fast_path(key, dtype, size):
         return jax.random.normal(key, shape, dtype)
-    return _normal_from_counts(key, lax.iota(jnp.uint32, size), dtype).reshape(shape)
+    counts = lax.iota(jnp.uint32, size)
+    return _normal_from_counts(key, counts, dtype, materialise=True).reshape(shape)
 
 
 def normal_columns(

@@ -92,3 +92,46 @@ def test_odometry_fused_draws_sample_the_same_motion():
     # The same draws; only XLA's rounding of the arithmetic around them may differ.
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-5)
     assert not np.allclose(np.asarray(a), np.asarray(poses), atol=1e-3)
+
+
+def _likelihood_field_run(motion):
+    """A jitted 8-step likelihood-field filter run in a 10 x 4 m corridor."""
+    from jaxloc import filters
+    from jaxloc.sensors import LikelihoodFieldModel, select_beams
+    from jaxloc.sim import corridor_grid
+
+    grid = corridor_grid(10.0, 4.0, 0.1)
+    sensor = LikelihoodFieldModel.create(sigma=0.2, max_range=10.0).precompute(grid)
+    steps = 8
+    angles = jnp.linspace(-1.5, 1.5, 9)
+    scan = select_beams(jnp.full((9,), 1.9), angles, 9, 0.0, 10.0)
+    scans = jax.tree_util.tree_map(lambda x: jnp.stack([x] * steps), scan)
+    controls = jnp.tile(jnp.array([[0.2, 0.0, 0.05]]), (steps, 1))
+    particles = jnp.array([[3.0, 2.0, 0.0]]) + 0.2 * jax.random.normal(jax.random.key(2), (300, 3))
+
+    def run(key):
+        pf = filters.particle_filter(motion, sensor, ess_threshold=1.0)
+        final, infos, _ = filters.run(pf, key, pf.init(key, particles), controls, scans, grid)
+        return final.log_evidence, infos.mean, infos.covariance
+
+    return jax.jit(run)(jax.random.key(9))
+
+
+def test_filter_with_jaxloc_draws_equals_jax_random_to_the_bit(monkeypatch):
+    """The drop-in claim: a jitted likelihood-field filter run whose odometry noise comes
+    from jaxloc.random.normal (the default) gives the log-evidence and estimates of the
+    same run drawing with jax.random.normal, bit for bit (XLA compiles the consumers
+    alike)."""
+    from jaxloc.motion import OdometryMotionModel
+    from jaxloc.motion import odometry as odometry_lib
+
+    motion = OdometryMotionModel.create(alphas=(0.05, 0.02, 0.05, 0.02))
+    ours = _likelihood_field_run(motion)
+
+    def jax_draws(key, rows, columns, dtype):
+        return jax.random.normal(key, (rows * columns,), dtype=dtype).reshape(rows, columns)
+
+    monkeypatch.setattr(odometry_lib, "_flat_normal", jax_draws)
+    reference = _likelihood_field_run(motion)
+    for a, b in zip(ours, reference, strict=True):
+        _same(a, b)

@@ -30,7 +30,7 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import geometry
-from jaxloc.random import normal_columns
+from jaxloc.random import normal, normal_columns
 
 __all__ = ["OdometryMotionModel", "decompose_odometry"]
 
@@ -61,8 +61,10 @@ def _noise_magnitude(rot: Float[Array, "..."]) -> Float[Array, "..."]:
 
 
 def _flat_normal(key: PRNGKeyArray, rows: int, columns: int, dtype) -> Float[Array, "R C"]:
-    """``jax.random.normal(key, (rows, columns))``, bit for bit, drawn as ``[rows * columns]``."""
-    return jax.random.normal(key, (rows * columns,), dtype=dtype).reshape(rows, columns)
+    """``jax.random.normal(key, (rows, columns))``, bit for bit, drawn as ``[rows * columns]``
+    by :func:`jaxloc.random.normal` (the hash unrolled; the consumers compile and round
+    as with ``jax.random.normal``)."""
+    return normal(key, (rows * columns,), dtype=dtype).reshape(rows, columns)
 
 
 def softplus_inverse(x: Float[Array, "..."]) -> Float[Array, "..."]:
@@ -89,9 +91,9 @@ class OdometryMotionModel:
     min_rot_std: float = struct.field(pytree_node=False, default=1e-3)
     min_trans_std: float = struct.field(pytree_node=False, default=1e-3)
     min_translation: float = struct.field(pytree_node=False, default=0.01)
-    # The same normal draws through jaxloc.random (unrolled Threefry, several times
-    # faster on the CPU); off by default: fusing them changes XLA's float rounding of
-    # the filter around them, and the recorded tracking results use the plain draws.
+    # The same normal draws fused into their consumers (jaxloc.random.normal_columns);
+    # off by default: fusing changes XLA's float rounding of the filter around them
+    # (the recorded tracking results use the default draws, which are as fast).
     fused_draws: bool = struct.field(pytree_node=False, default=False)
 
     @classmethod
@@ -143,8 +145,10 @@ class OdometryMotionModel:
         rot1, trans, rot2 = decompose_odometry(control, self.min_translation)
         s_rot1, s_trans, s_rot2 = self.noise_std(rot1, trans, rot2)
         # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the
-        # flat element index either way), about 2x faster on the CPU, where a trailing
-        # axis of 3 keeps XLA from vectorising the rolled Threefry loop.
+        # flat element index either way), faster on the CPU, where a trailing axis of 3
+        # keeps XLA from vectorising the hash. The default path gives the results of
+        # jax.random.normal to the last bit; fused_draws the same numbers, rounded
+        # differently downstream (and, since the default hash is unrolled too, no faster).
         if self.fused_draws:
             noise = normal_columns(key, poses.shape[0], 3, poses.dtype)
         else:
