@@ -487,7 +487,6 @@ def _numpy_model(problem: Problem):
     factories = {
         "linear": NumpyLinear,
         "landmark": NumpyLandmark,
-        "landmark_fused_draws": NumpyLandmark,
         "landmark_cv": NumpyLandmarkCV,
     }
     return factories[problem.name](problem)
@@ -547,6 +546,19 @@ def bench_gradient(problem: Problem, num: int, sizes: DPFSizes, say) -> dict:
     )
     grads = compiled_gradient(*args)
     finite = all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grads))
+    # The two halves of reverse mode, timed apart: the forward half runs the filter and
+    # stores what the backward half needs (returned as the vjp closure's residuals).
+    models, rest = args[0], args[1:]
+
+    def loss(m):
+        return jnp.sum(forward(m, *rest)[0])
+
+    vjp_forward = jax.jit(lambda m: jax.vjp(loss, m))
+    vjp_backward = jax.jit(lambda pullback: pullback(jnp.ones((), jnp.float32)))
+    _, pullback = vjp_forward(models)
+    residual_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(pullback))
+    vjp_forward_s, _ = median_time(lambda: vjp_forward(models), sizes.repetitions, sizes.warmup)
+    vjp_backward_s, _ = median_time(lambda: vjp_backward(pullback), sizes.repetitions, sizes.warmup)
     result = {
         "particles": num,
         "batch": problem.controls.shape[0],
@@ -559,11 +571,17 @@ def bench_gradient(problem: Problem, num: int, sizes: DPFSizes, say) -> dict:
         "forward_times_s": forward_times,
         "gradient_times_s": gradient_times,
         "gradient_finite": finite,
+        "vjp_forward_half_ms_per_step": vjp_forward_s / steps * 1e3,
+        "vjp_backward_half_ms_per_step": vjp_backward_s / steps * 1e3,
+        "vjp_residual_mb_per_step": residual_bytes / steps / 1e6,
     }
     say(
         f"  gradient {problem.name} N={num}: forward {result['forward_ms_per_step']:.3f} "
         f"ms/step, gradient {result['gradient_ms_per_step']:.3f} ms/step, "
-        f"ratio {result['ratio_gradient_over_forward']:.2f}x"
+        f"ratio {result['ratio_gradient_over_forward']:.2f}x; vjp halves "
+        f"{result['vjp_forward_half_ms_per_step']:.3f} + "
+        f"{result['vjp_backward_half_ms_per_step']:.3f} ms/step, residuals "
+        f"{result['vjp_residual_mb_per_step']:.2f} MB/step"
     )
     return result
 
@@ -653,8 +671,8 @@ def bench_elementwise(num_elements: int, say) -> dict:
         "jax_ns_per_element": jax_s / num_elements * 1e9,
         "numpy_ns_per_element": np_s / num_elements * 1e9,
     }
-    # The same numbers, bit for bit, with the Threefry rounds unrolled (jaxloc.random;
-    # the motion model's optional fused_draws, timed in the filter as landmark_fused_draws).
+    # The same numbers, bit for bit, with the Threefry rounds unrolled (jaxloc.random,
+    # what the motion models draw with).
     fused = jax.jit(lambda k: jl_random.normal(k, (num_elements,), jnp.float32))
     fused_s, _ = median_time(lambda: fused(key), 5, 1)
     out["normal (jaxloc.random, unrolled threefry)"] = {
@@ -669,7 +687,9 @@ def bench_elementwise(num_elements: int, say) -> dict:
     return out
 
 
-def run_dpf_benchmarks(quick: bool, say: Callable[[str], None] | None = None) -> dict:
+def run_dpf_benchmarks(
+    quick: bool, say: Callable[[str], None] | None = None, gradient_particles: int | None = None
+) -> dict:
     """Run the particle-filter benchmarks; returns a JSON-serialisable results dict.
 
     ``quick``: tiny sizes (< 60 s). Prints a table to stdout and progress to ``say``
@@ -678,19 +698,15 @@ def run_dpf_benchmarks(quick: bool, say: Callable[[str], None] | None = None) ->
     if say is None:
         say = lambda text: print(text, file=sys.stderr, flush=True)
     sizes = QUICK if quick else FULL
+    if gradient_particles is not None:
+        if int(gradient_particles) < 1:
+            raise ValueError(f"gradient_particles must be >= 1, got {gradient_particles}")
+        sizes = dataclasses.replace(sizes, gradient_particles=int(gradient_particles))
     start = time.perf_counter()
     landmark = landmark_problem(sizes.batch, sizes.steps, sizes.landmarks)
-    # The same filter with the odometry noise drawn by jaxloc.random (bit-identical
-    # draws, unrolled Threefry; off by default in the library, see OdometryMotionModel).
-    fused = dataclasses.replace(
-        landmark,
-        name="landmark_fused_draws",
-        motion=landmark.motion.replace(fused_draws=True),
-    )
     problems = [
         linear_problem(sizes.batch, sizes.steps),
         landmark,
-        fused,
         landmark_cv_problem(sizes.batch, sizes.steps, sizes.landmarks),
     ]
     filter_results: dict = {}
@@ -756,6 +772,7 @@ def format_dpf_table(results: dict) -> str:
     header = (
         f"{'gradient (StopGradient)':<24}{'N':>6}{'forward ms/step':>17}"
         f"{'grad ms/step':>14}{'grad/fwd':>10}{'compile':>10}"
+        f"{'vjp fwd half':>14}{'vjp bwd half':>14}{'residual MB':>13}"
     )
     lines += [header, "-" * len(header)]
     for name, r in results["gradient"].items():
@@ -763,6 +780,9 @@ def format_dpf_table(results: dict) -> str:
             f"{name:<24}{r['particles']:>6}{r['forward_ms_per_step']:>17.3f}"
             f"{r['gradient_ms_per_step']:>14.3f}{r['ratio_gradient_over_forward']:>9.2f}x"
             f"{r['gradient_compile_s']:>9.1f}s"
+            f"{r['vjp_forward_half_ms_per_step']:>14.3f}"
+            f"{r['vjp_backward_half_ms_per_step']:>14.3f}"
+            f"{r['vjp_residual_mb_per_step']:>13.2f}"
         )
     lines.append(f"target: gradient/forward <= {TARGETS['gradient'][1]:g}x")
     lines.append("")
@@ -791,9 +811,17 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (smoke test, < 60 s)")
     parser.add_argument("--output", default=None, help="optional JSON report path")
+    parser.add_argument(
+        "--gradient-particles",
+        type=int,
+        default=None,
+        help="particles of the gradient benchmark (default 1,000; 200 with --quick)",
+    )
     args = parser.parse_args(argv)
+    if args.gradient_particles is not None and args.gradient_particles < 1:
+        parser.error(f"--gradient-particles must be >= 1, got {args.gradient_particles}")
     jax.config.update("jax_numpy_rank_promotion", "raise")
-    results = run_dpf_benchmarks(args.quick)
+    results = run_dpf_benchmarks(args.quick, gradient_particles=args.gradient_particles)
     if args.output:
         with open(args.output, "w") as stream:
             json.dump(results, stream, indent=2)

@@ -3,18 +3,16 @@
 On the CPU, XLA lowers the Threefry-2x32 hash behind every ``jax.random`` draw as a
 rolled loop of five steps (four rounds each), so each step reads and writes the whole
 ``[n]`` state from memory; drawing the particle filter's motion noise (``3 N B``
-normals per step) then costs more than the rest of the filter step. Both functions
-here compute the same hash with the twenty rounds written out:
-
-* :func:`normal` runs them as the single pass of a loop that XLA cannot remove (its
-  bound is not a compile-time constant), so that, like JAX's own loop, it hands two
-  materialised words to the ``uniform -> erfinv`` transform. Everything after the
-  hash is then compiled exactly as after ``jax.random.normal``: a drop-in replacement
-  that changes neither the numbers nor the float rounding of the computation that
-  consumes them (a whole CARMEN tracking run gives the same metrics to the last digit).
-* :func:`normal_columns` fuses the hash with the transform into one elementwise pass
-  per column; the numbers are the same, but XLA then fuses (and rounds) the consumers
-  differently.
+normals per step) then costs more than the rest of the filter step. :func:`normal`
+computes the same hash with the twenty rounds written out, as the single pass of a
+loop that XLA cannot remove (its bound is not a compile-time constant), so that, like
+JAX's own loop, it hands two materialised words to the ``uniform -> erfinv``
+transform. Everything after the hash is then compiled exactly as after
+``jax.random.normal``: :func:`normal` is a drop-in replacement that changes
+neither the numbers nor the float rounding of the computation that consumes them
+(``tests/test_random.py`` compares a whole filter run bit for bit). Fusing the
+unrolled hash into its consumers instead (tried) gives the same numbers but lets XLA
+round the consumers differently, and was no faster in the particle filter.
 
 The output is ``jax.random.normal(key, shape, dtype)`` exactly (same counters, same
 bits, same float conversion) for Threefry keys under ``jax_threefry_partitionable``
@@ -33,7 +31,7 @@ import numpy as np
 from jax import lax
 from jaxtyping import Array, Float, PRNGKeyArray
 
-__all__ = ["normal", "normal_columns", "threefry2x32"]
+__all__ = ["normal", "threefry2x32"]
 
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 _PARITY = np.uint32(0x1BD11BDA)
@@ -104,13 +102,10 @@ def _threefry_materialised(key1, key2, counts: Array) -> tuple[Array, Array]:
     return out1, out2
 
 
-def _normal_from_counts(key, counts: Array, dtype, materialise: bool = False) -> Array:
+def _normal_from_counts(key, counts: Array, dtype) -> Array:
     """The normals JAX draws at the flat element indices ``counts`` (uint32)."""
     data = key if key.dtype == jnp.uint32 else jax.random.key_data(key)
-    if materialise:
-        out1, out2 = _threefry_materialised(data[0], data[1], counts)
-    else:
-        out1, out2 = threefry2x32(data[0], data[1], jnp.zeros_like(counts), counts)
+    out1, out2 = _threefry_materialised(data[0], data[1], counts)
     if dtype == jnp.float32:
         bits = out1 ^ out2
         mantissa = lax.shift_right_logical(bits, np.uint32(32 - 23))
@@ -139,27 +134,10 @@ def normal(
     """
     dtype = jnp.dtype(dtype)
     shape = tuple(int(d) for d in shape)
+    if any(d < 0 for d in shape):
+        raise ValueError(f"jaxloc.random.normal: shape must have non-negative sizes, got {shape}")
     size = math.prod(shape)
     if not _fast_path(key, dtype, size):
         return jax.random.normal(key, shape, dtype)
     counts = lax.iota(jnp.uint32, size)
-    return _normal_from_counts(key, counts, dtype, materialise=True).reshape(shape)
-
-
-def normal_columns(
-    key: PRNGKeyArray, rows: int, columns: int, dtype=jnp.float32
-) -> tuple[Float[Array, "R"], ...]:
-    """The ``columns`` columns ``[rows]`` of ``jax.random.normal(key, (rows, columns))``,
-    bit for bit.
-
-    Column ``j`` is hashed from the flat indices ``columns * i + j`` directly, so no
-    ``[rows, columns]`` array is formed and sliced with a stride (on the CPU, XLA does
-    not vectorise that well; a motion model uses each noise column separately).
-    """
-    dtype = jnp.dtype(dtype)
-    rows, columns = int(rows), int(columns)
-    if not _fast_path(key, dtype, rows * columns):
-        noise = jax.random.normal(key, (rows, columns), dtype)
-        return tuple(noise[:, j] for j in range(columns))
-    base = lax.iota(jnp.uint32, rows) * np.uint32(columns)
-    return tuple(_normal_from_counts(key, base + np.uint32(j), dtype) for j in range(columns))
+    return _normal_from_counts(key, counts, dtype).reshape(shape)

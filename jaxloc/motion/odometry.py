@@ -30,7 +30,7 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import geometry
-from jaxloc.random import normal, normal_columns
+from jaxloc.random import normal
 
 __all__ = ["OdometryMotionModel", "decompose_odometry"]
 
@@ -91,10 +91,6 @@ class OdometryMotionModel:
     min_rot_std: float = struct.field(pytree_node=False, default=1e-3)
     min_trans_std: float = struct.field(pytree_node=False, default=1e-3)
     min_translation: float = struct.field(pytree_node=False, default=0.01)
-    # The same normal draws fused into their consumers (jaxloc.random.normal_columns);
-    # off by default: fusing changes XLA's float rounding of the filter around them
-    # (the recorded tracking results use the default draws, which are as fast).
-    fused_draws: bool = struct.field(pytree_node=False, default=False)
 
     @classmethod
     def create(
@@ -103,11 +99,8 @@ class OdometryMotionModel:
         min_rot_std: float = 1e-3,
         min_trans_std: float = 1e-3,
         min_translation: float = 0.01,
-        fused_draws: bool = False,
     ) -> OdometryMotionModel:
-        """Build from readable ``alphas = (a1, a2, a3, a4)`` (each > 0). ``fused_draws``:
-        draw the noise with :func:`jaxloc.random.normal_columns` (bit for bit the same
-        numbers as ``jax.random.normal``, faster; see the field's comment)."""
+        """Build from readable ``alphas = (a1, a2, a3, a4)`` (each > 0)."""
         values = [float(a) for a in alphas]
         if len(values) != 4:
             raise ValueError(f"odometry alphas: expected 4 values (a1..a4), got {len(values)}")
@@ -118,9 +111,7 @@ class OdometryMotionModel:
             if not value > 0.0:
                 raise ValueError(f"odometry {name} must be > 0, got {value}")
         raw = softplus_inverse(jnp.asarray(values, dtype=jnp.float32))
-        return cls(
-            raw, float(min_rot_std), float(min_trans_std), float(min_translation), bool(fused_draws)
-        )
+        return cls(raw, float(min_rot_std), float(min_trans_std), float(min_translation))
 
     @property
     def alphas(self) -> Float[Array, "4"]:
@@ -144,19 +135,14 @@ class OdometryMotionModel:
         """Draw ``x' ~ p(x' | x, u)`` for every particle (table 5.6)."""
         rot1, trans, rot2 = decompose_odometry(control, self.min_translation)
         s_rot1, s_trans, s_rot2 = self.noise_std(rot1, trans, rot2)
-        # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the
-        # flat element index either way), faster on the CPU, where a trailing axis of 3
-        # keeps XLA from vectorising the hash. The default path gives the results of
-        # jax.random.normal to the last bit; fused_draws the same numbers, rounded
-        # differently downstream (and, since the default hash is unrolled too, no faster).
-        if self.fused_draws:
-            noise = normal_columns(key, poses.shape[0], 3, poses.dtype)
-        else:
-            flat = _flat_normal(key, poses.shape[0], 3, poses.dtype)
-            noise = (flat[:, 0], flat[:, 1], flat[:, 2])
-        rot1_hat = rot1 + s_rot1 * noise[0]
-        trans_hat = trans + s_trans * noise[1]
-        rot2_hat = rot2 + s_rot2 * noise[2]
+        # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the flat
+        # element index either way), faster on the CPU, where a trailing axis of 3 keeps
+        # XLA from vectorising the hash; the results are those of jax.random.normal to
+        # the last bit (see jaxloc.random).
+        noise = _flat_normal(key, poses.shape[0], 3, poses.dtype)
+        rot1_hat = rot1 + s_rot1 * noise[:, 0]
+        trans_hat = trans + s_trans * noise[:, 1]
+        rot2_hat = rot2 + s_rot2 * noise[:, 2]
         heading = poses[:, 2] + rot1_hat
         return jnp.stack(
             [
