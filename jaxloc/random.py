@@ -4,21 +4,23 @@ On the CPU, XLA lowers the Threefry-2x32 hash behind every ``jax.random`` draw a
 rolled loop of five steps (four rounds each), so each step reads and writes the whole
 ``[n]`` state from memory; drawing the particle filter's motion noise (``3 N B``
 normals per step) then costs more than the rest of the filter step. :func:`normal`
-computes the same hash with the twenty rounds written out, as the single pass of a
-loop that XLA cannot remove (its bound is not a compile-time constant), so that, like
-JAX's own loop, it hands two materialised words to the ``uniform -> erfinv``
-transform. Everything after the hash is then compiled exactly as after
-``jax.random.normal``: :func:`normal` is a drop-in replacement that changes
-neither the numbers nor the float rounding of the computation that consumes them
-(``tests/test_random.py`` compares a whole filter run bit for bit). Fusing the
-unrolled hash into its consumers instead (tried) gives the same numbers but lets XLA
-round the consumers differently, and was no faster in the particle filter.
+computes the same hash with the twenty rounds written out, followed by the same
+``uniform -> erfinv`` transform, as the single pass of a loop that XLA cannot remove
+(its bound is not a compile-time constant), so the normals are computed once and
+stored. After ``jax.random.normal`` the ``erfinv`` polynomial is instead fused into
+every consumer of the draws and evaluated again by each; in a reverse-mode gradient,
+which has several consumers (the forward step and the residuals it stores), that
+recomputation took a fifth of the particle filter's gradient step (see
+``experiments/bench_dpf.py``).
 
 The output is ``jax.random.normal(key, shape, dtype)`` exactly (same counters, same
 bits, same float conversion) for Threefry keys under ``jax_threefry_partitionable``
 (the default since JAX 0.5), float32 or float64; for any other key implementation,
 setting or dtype it calls ``jax.random.normal`` itself. The tests compare the two bit
-for bit.
+for bit, alone and through a whole particle filter run. What follows the draw can
+still round differently in its last bit: XLA contracts ``a * b + c`` into a fused
+multiply-add inside one fused loop only, so where a product meets its sum depends on
+what is fused with what.
 """
 
 from __future__ import annotations
@@ -84,28 +86,9 @@ def _fast_path(key, dtype, size: int) -> bool:
     )
 
 
-def _threefry_materialised(key1, key2, counts: Array) -> tuple[Array, Array]:
-    """:func:`threefry2x32` of ``(0, counts)`` as the one pass of a ``while`` loop.
-
-    The bound ``1 + [popcount(key1) > 32]`` is always 1, but XLA cannot fold it, so the
-    loop stays and its outputs are stored, as those of JAX's own Threefry loop are.
-    """
-    bound = 1 + (lax.population_count(key1) > 32).astype(jnp.int32)
-
-    def body(carry):
-        step, high, low = carry
-        return (step + 1, *threefry2x32(key1, key2, high, low))
-
-    _, out1, out2 = lax.while_loop(
-        lambda carry: carry[0] < bound, body, (jnp.int32(0), jnp.zeros_like(counts), counts)
-    )
-    return out1, out2
-
-
-def _normal_from_counts(key, counts: Array, dtype) -> Array:
-    """The normals JAX draws at the flat element indices ``counts`` (uint32)."""
-    data = key if key.dtype == jnp.uint32 else jax.random.key_data(key)
-    out1, out2 = _threefry_materialised(data[0], data[1], counts)
+def _uniform_to_normal(out1: Array, out2: Array, dtype) -> Array:
+    """``jax.random.normal``'s transform of the two hash words: the top mantissa bits
+    give ``u`` uniform on ``(-1, 1)`` and ``z = sqrt(2) erfinv(u)``."""
     if dtype == jnp.float32:
         bits = out1 ^ out2
         mantissa = lax.shift_right_logical(bits, np.uint32(32 - 23))
@@ -121,6 +104,30 @@ def _normal_from_counts(key, counts: Array, dtype) -> Array:
     return np.array(np.sqrt(2), dtype) * lax.erf_inv(uniform)
 
 
+def _normal_from_counts(key, counts: Array, dtype) -> Array:
+    """The normals JAX draws at the flat element indices ``counts`` (uint32).
+
+    Hash and transform run as the one pass of a ``while`` loop whose bound
+    ``1 + [popcount(key1) > 32]`` is always 1 but which XLA cannot fold, so the loop
+    stays and the normals are stored once. (Left outside, the ``erfinv`` polynomial is
+    fused into, and evaluated again by, every consumer of the draws; under reverse mode
+    there are several.)
+    """
+    data = key if key.dtype == jnp.uint32 else jax.random.key_data(key)
+    key1, key2 = data[0], data[1]
+    bound = 1 + (lax.population_count(key1) > 32).astype(jnp.int32)
+
+    def body(carry):
+        step, _ = carry
+        words = threefry2x32(key1, key2, jnp.zeros_like(counts), counts)
+        return step + 1, _uniform_to_normal(*words, dtype)
+
+    _, normals = lax.while_loop(
+        lambda carry: carry[0] < bound, body, (jnp.int32(0), jnp.zeros(counts.shape, dtype))
+    )
+    return normals
+
+
 def normal(
     key: PRNGKeyArray, shape: tuple[int, ...] = (), dtype=jnp.float32
 ) -> Float[Array, "..."]:
@@ -128,8 +135,8 @@ def normal(
 
     ``z = sqrt(2) erfinv(u)``, ``u`` uniform on ``(-1, 1)`` from 32 (float32) or 64
     (float64) random bits per element. ``key`` is a single key (use ``jax.vmap`` for
-    several). A drop-in replacement: the computation around it compiles (and rounds)
-    as around ``jax.random.normal`` (see the module docstring). Falls back to
+    several). The same numbers as ``jax.random.normal``; what consumes them may round
+    differently in the last bit (see the module docstring). Falls back to
     ``jax.random.normal`` where the bits would differ.
     """
     dtype = jnp.dtype(dtype)

@@ -94,10 +94,10 @@ def _likelihood_field_run(motion):
 
 
 def test_filter_with_jaxloc_draws_equals_jax_random_to_the_bit(monkeypatch):
-    """The drop-in claim: a jitted likelihood-field filter run whose odometry noise comes
-    from jaxloc.random.normal (the default) gives the log-evidence and estimates of the
-    same run drawing with jax.random.normal, bit for bit (XLA compiles the consumers
-    alike)."""
+    """A jitted likelihood-field filter run whose odometry noise comes from
+    jaxloc.random.normal (the default) gives the log-evidence and estimates of the same
+    run drawing with jax.random.normal, bit for bit. (Not guaranteed for every consumer:
+    XLA's fused multiply-adds depend on what is fused with what, see jaxloc.random.)"""
     from jaxloc.motion import OdometryMotionModel
     from jaxloc.motion import odometry as odometry_lib
 

@@ -140,7 +140,7 @@ class LinearGaussianMotionModel:
     ) -> Float[Array, "N D"]:
         """Reparameterised draw ``x'_i = A x_i + b(u) + s * eps_i``, ``eps_i ~ N(0, I_D)``."""
         # The numbers of jax.random.normal(key, (N, D)), bit for bit, drawn by
-        # jaxloc.random.normal (the hash unrolled and fused: about 2x faster on the CPU).
+        # jaxloc.random.normal (the hash unrolled: about 2x faster on the CPU).
         eps = jl_random.normal(key, particles.shape, dtype=particles.dtype)
         return self.mean(particles, control) + self.noise_std[None, :] * eps
 

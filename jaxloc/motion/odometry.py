@@ -62,8 +62,7 @@ def _noise_magnitude(rot: Float[Array, "..."]) -> Float[Array, "..."]:
 
 def _flat_normal(key: PRNGKeyArray, rows: int, columns: int, dtype) -> Float[Array, "R C"]:
     """``jax.random.normal(key, (rows, columns))``, bit for bit, drawn as ``[rows * columns]``
-    by :func:`jaxloc.random.normal` (the hash unrolled; the consumers compile and round
-    as with ``jax.random.normal``)."""
+    by :func:`jaxloc.random.normal` (the hash unrolled and the normals stored once)."""
     return normal(key, (rows * columns,), dtype=dtype).reshape(rows, columns)
 
 
@@ -137,7 +136,7 @@ class OdometryMotionModel:
         s_rot1, s_trans, s_rot2 = self.noise_std(rot1, trans, rot2)
         # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the flat
         # element index either way), faster on the CPU, where a trailing axis of 3 keeps
-        # XLA from vectorising the hash; the results are those of jax.random.normal to
+        # XLA from vectorising the hash; the draws are those of jax.random.normal to
         # the last bit (see jaxloc.random).
         noise = _flat_normal(key, poses.shape[0], 3, poses.dtype)
         rot1_hat = rot1 + s_rot1 * noise[:, 0]

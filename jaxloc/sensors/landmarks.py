@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax import lax
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
 from jaxloc.motion.linear import check_matrix
@@ -125,13 +126,29 @@ def _is_zero(tangent) -> bool:
     return type(tangent) is jax.custom_derivatives.SymbolicZero
 
 
+def _sum_columns(*arrays: Array) -> tuple[Array, ...]:
+    """``sum over axis 1`` of several ``[N, L]`` arrays as one variadic reduction.
+
+    XLA then evaluates the elementwise expressions of all the arrays in one pass
+    (shared intermediates such as the distances once); separate ``jnp.sum`` calls give
+    one fused loop each, every one recomputing what it shares with the others.
+    """
+    zeros = tuple(jnp.zeros((), a.dtype) for a in arrays)
+
+    def add(left, right):
+        return tuple(x + y for x, y in zip(left, right, strict=True))
+
+    return lax.reduce(arrays, zeros, add, (1,))
+
+
 def _range_log_likelihood_jvp(primals, tangents):
     ranges, observed, positions, landmarks, log_std = primals
     t_ranges, _, t_positions, t_landmarks, t_log_std = tangents
     # Value and tangent from [N, L] arrays, whatever the number of landmarks: summed
-    # over j from primal values before the tangents meet them, they leave reverse mode
-    # a few [N] residuals per step. (The landmark-by-landmark value of the primal made
-    # the filter's gradient step 1.5x slower here; the two values agree to rounding.)
+    # over j from primal values (one variadic reduction) before the tangents meet them,
+    # they leave reverse mode a few [N] residuals per step. (The landmark-by-landmark
+    # value of the primal made the filter's gradient step 1.5x slower here; the two
+    # values agree to rounding.)
     inv_std = jnp.exp(-log_std)
     dx = positions[:, 0:1] - landmarks[None, :, 0]
     dy = positions[:, 1:2] - landmarks[None, :, 1]
@@ -142,22 +159,28 @@ def _range_log_likelihood_jvp(primals, tangents):
     mask = observed[None, :]
     # c_ij = m_j r_ij / s, the sensitivity of log p_i to d_ij (negated) and to z_j.
     c = jnp.where(mask, residual * inv_std, 0.0)
-    log_density = -0.5 * residual * residual - log_std - _HALF_LOG_2PI
-    value = jnp.sum(jnp.where(mask, log_density, 0.0), axis=-1)
-    out = jnp.zeros_like(value)
-    if not (_is_zero(t_positions) and _is_zero(t_landmarks)):
+    columns = [jnp.where(mask, -0.5 * residual * residual - log_std - _HALF_LOG_2PI, 0.0)]
+    need_u = not (_is_zero(t_positions) and _is_zero(t_landmarks))
+    if need_u:
         inv_distance = jnp.where(positive, 1.0 / jnp.where(positive, distance, 1.0), 0.0)
         ux, uy = c * dx * inv_distance, c * dy * inv_distance  # [N, L]
         if not _is_zero(t_positions):
-            grad_x, grad_y = jnp.sum(ux, axis=1), jnp.sum(uy, axis=1)
+            columns += [ux, uy]
+    if not _is_zero(t_log_std):
+        columns.append(jnp.where(mask, residual * residual - 1.0, 0.0))
+    sums = list(_sum_columns(*columns))
+    value = sums.pop(0)
+    out = jnp.zeros_like(value)
+    if need_u:
+        if not _is_zero(t_positions):
+            grad_x, grad_y = sums.pop(0), sums.pop(0)
             out = out + grad_x * t_positions[:, 0] + grad_y * t_positions[:, 1]
         if not _is_zero(t_landmarks):
             out = out - ux @ t_landmarks[:, 0] - uy @ t_landmarks[:, 1]
     if not _is_zero(t_ranges):
         out = out - c @ t_ranges
     if not _is_zero(t_log_std):
-        sensitivity = jnp.sum(jnp.where(mask, residual * residual - 1.0, 0.0), axis=1)
-        out = out + sensitivity * t_log_std
+        out = out + sums.pop(0) * t_log_std
     return value, out
 
 
