@@ -10,8 +10,8 @@ computes the same hash with the twenty rounds written out, followed by the same
 stored. After ``jax.random.normal`` the ``erfinv`` polynomial is instead fused into
 every consumer of the draws and evaluated again by each; in a reverse-mode gradient,
 which has several consumers (the forward step and the residuals it stores), that
-recomputation took a fifth of the particle filter's gradient step (see
-``experiments/bench_dpf.py``).
+recomputation was a large part of the particle filter's gradient step (the gradient
+rows of ``experiments/bench_dpf.py``; README, "Speed").
 
 The output is ``jax.random.normal(key, shape, dtype)`` exactly (same counters, same
 bits, same float conversion) for Threefry keys under ``jax_threefry_partitionable``
