@@ -439,8 +439,9 @@ def test_landmark_log_likelihood_derivatives_match_finite_differences():
 
 
 def test_landmark_log_likelihood_unrolled_and_array_forms_agree(monkeypatch):
-    """Small maps sum landmark by landmark, large ones as one [N, L] array: the two
-    forms give the same value and derivatives (float64), and a 40-landmark map (the
+    """Small maps sum landmark by landmark, large ones as one [N, L] array. In float64
+    both primal forms give the same value, and automatic differentiation of each (the
+    written-out rule bypassed) gives the derivatives of the rule; a 40-landmark map (the
     array form) matches scipy."""
     from jaxloc.sensors import landmarks as landmarks_lib
 
@@ -452,22 +453,22 @@ def test_landmark_log_likelihood_unrolled_and_array_forms_agree(monkeypatch):
         args = (ranges, positions, jnp.asarray(LANDMARKS, jnp.float64), jnp.asarray(-0.2))
         weights = jnp.asarray(rng.normal(size=7))
 
-        def value_and_grads():
+        def value_and_grads(function):
             def loss(z, p, marks, s):
-                value = landmarks_lib.range_log_likelihood(z, observed, p, marks, s)
-                return jnp.sum(weights * value), value
+                return jnp.sum(weights * function(z, observed, p, marks, s))
 
-            grads, value = jax.grad(loss, argnums=(0, 1, 2, 3), has_aux=True)(*args)
-            primal = landmarks_lib.range_log_likelihood(args[0], observed, *args[1:])
-            np.testing.assert_allclose(primal, value, rtol=1e-13)  # the jvp's value
-            return grads, primal
+            return function(args[0], observed, *args[1:]), jax.grad(loss, argnums=(0, 1, 2, 3))(
+                *args
+            )
 
-        unrolled_grads, unrolled_value = value_and_grads()
+        rule_value, rule_grads = value_and_grads(landmarks_lib.range_log_likelihood)
+        forms = [value_and_grads(landmarks_lib._range_log_likelihood_value)]  # unrolled
         monkeypatch.setattr(landmarks_lib, "_UNROLL_LANDMARKS", 0)
-        array_grads, array_value = value_and_grads()
-        np.testing.assert_allclose(array_value, unrolled_value, rtol=1e-13)
-        for a, u in zip(array_grads, unrolled_grads, strict=True):
-            np.testing.assert_allclose(a, u, rtol=1e-12, atol=1e-13)
+        forms.append(value_and_grads(landmarks_lib._range_log_likelihood_value))  # [N, L]
+        for value, grads in forms:
+            np.testing.assert_allclose(value, rule_value, rtol=1e-13)
+            for autodiff, rule in zip(grads, rule_grads, strict=True):
+                np.testing.assert_allclose(autodiff, rule, rtol=1e-11, atol=1e-12)
     monkeypatch.undo()
     many = rng.uniform(-10.0, 10.0, (40, 2)).astype(np.float32)
     assert many.shape[0] > landmarks_lib._UNROLL_LANDMARKS

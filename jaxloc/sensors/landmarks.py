@@ -59,9 +59,15 @@ def landmark_distances(
     """
     dx = particles[:, 0:1] - landmarks[None, :, 0]
     dy = particles[:, 1:2] - landmarks[None, :, 1]
+    return _safe_hypot(dx, dy)[1]
+
+
+def _safe_hypot(dx, dy):
+    """``(positive, hypot(dx, dy))``; where ``dx = dy = 0`` (``positive`` false) the
+    distance is 0 with a zero, not NaN, gradient."""
     squared = dx * dx + dy * dy
     positive = squared > 0.0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+    return positive, jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
 
 
 @jax.custom_jvp
@@ -99,12 +105,15 @@ def range_log_likelihood(
 _UNROLL_LANDMARKS = 32
 
 
+def _distance_residual(dx, dy, z, inv_std):
+    """``(positive, d, r)``: ``d`` from :func:`_safe_hypot` and ``r = (z - d) / s``."""
+    positive, distance = _safe_hypot(dx, dy)
+    return positive, distance, (z - distance) * inv_std
+
+
 def _log_density(dx, dy, z, m, log_std):
     """``m log N(z; hypot(dx, dy), s^2)`` elementwise (0 where ``m`` is false)."""
-    squared = dx * dx + dy * dy
-    positive = squared > 0.0
-    distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
-    residual = (z - distance) * jnp.exp(-log_std)
+    _, _, residual = _distance_residual(dx, dy, z, jnp.exp(-log_std))
     return jnp.where(m, -0.5 * residual * residual - log_std - _HALF_LOG_2PI, 0.0)
 
 
@@ -152,10 +161,7 @@ def _range_log_likelihood_jvp(primals, tangents):
     inv_std = jnp.exp(-log_std)
     dx = positions[:, 0:1] - landmarks[None, :, 0]
     dy = positions[:, 1:2] - landmarks[None, :, 1]
-    squared = dx * dx + dy * dy
-    positive = squared > 0.0
-    distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
-    residual = (ranges[None, :] - distance) * inv_std
+    positive, distance, residual = _distance_residual(dx, dy, ranges[None, :], inv_std)
     mask = observed[None, :]
     # c_ij = m_j r_ij / s, the sensitivity of log p_i to d_ij (negated) and to z_j.
     c = jnp.where(mask, residual * inv_std, 0.0)
