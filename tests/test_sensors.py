@@ -152,6 +152,84 @@ def test_likelihood_field_honours_origin_yaw():
     np.testing.assert_allclose(model.log_likelihood(scan, poses, yawed), via_lookup, rtol=1e-4)
 
 
+def test_likelihood_field_derivative_rule_matches_autodiff_and_differences(room):
+    """``scan_log_density`` has a written-out derivative rule (one pass, ``[N]``
+    residuals). In float64 its value, forward and reverse derivatives equal automatic
+    differentiation of the plain expression (``log_density_of_distance``, masked and
+    summed) for every subset of differentiated inputs, including the per-beam distances
+    a bilinear look-up passes on; the full model's gradients match central differences.
+    """
+    from jaxloc.sensors import likelihood_field as lf_lib
+
+    rng = np.random.default_rng(11)
+    with jax.enable_x64(True):
+        distance = jnp.asarray(rng.uniform(0.0, 1.5, (6, 9)))
+        mask = jnp.asarray(rng.uniform(size=9) > 0.3)
+        logits = jnp.asarray([0.4, -1.1])
+        log_sigma = jnp.asarray(math.log(0.25))
+        weights = jnp.asarray(rng.normal(size=6))
+        inputs = (distance, logits, log_sigma)
+
+        def plain(d, u, s):
+            terms = LikelihoodFieldModel(u, s, max_range=12.0).log_density_of_distance(d)
+            return jnp.sum(jnp.where(mask[None, :], terms, 0.0), axis=-1)
+
+        def rule(d, u, s):
+            return lf_lib.scan_log_density(d, mask, u, s, 12.0)
+
+        np.testing.assert_allclose(rule(*inputs), plain(*inputs), rtol=1e-14)
+        for argnums in [(0,), (1,), (2,), (1, 2), (0, 1, 2)]:
+            got = jax.grad(lambda *a: weights @ rule(*a), argnums)(*inputs)
+            want = jax.grad(lambda *a: weights @ plain(*a), argnums)(*inputs)
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-14)
+        tangents = tuple(jnp.asarray(rng.normal(size=np.shape(x))) for x in inputs)
+        got = jax.jvp(rule, inputs, tangents)
+        want = jax.jvp(plain, inputs, tangents)
+        np.testing.assert_allclose(got[1], want[1], rtol=1e-12)
+        batched = jax.jit(jax.vmap(rule, in_axes=(0, None, None)))(
+            jnp.stack([distance, 2 * distance]), logits, log_sigma
+        )
+        np.testing.assert_allclose(batched[1], rule(2 * distance, logits, log_sigma), rtol=1e-13)
+
+        # The model under jit: nearest (parameters only) and bilinear (poses too)
+        # against central differences.
+        angles = jnp.linspace(-1.5, 1.5, 13)
+        scan = select_beams(jnp.linspace(0.5, 3.0, 13), angles, 13, 0.0, 8.0)
+        poses = jnp.asarray([[2.0, 0.5, 0.3], [1.0, 1.0, -0.5], [3.1, 1.4, 2.0]])
+        grid = maps.OccupancyGrid.create(np.asarray(room.data), RES, origin=(-1.0, -2.0, 0.0))
+        for interpolation in ("nearest", "bilinear"):
+            model = LikelihoodFieldModel.create(
+                z_hit=0.85, z_rand=0.15, sigma=0.2, max_range=8.0, interpolation=interpolation
+            )
+            model = model.replace(
+                mixture_logits=model.mixture_logits.astype(jnp.float64),
+                log_sigma=model.log_sigma.astype(jnp.float64),
+            )
+
+            def loss(u, s, x, model=model):
+                scored = model.replace(mixture_logits=u, log_sigma=s).log_likelihood(scan, x, grid)
+                return jnp.sum(scored * jnp.asarray([1.0, -0.5, 2.0]))
+
+            point = (model.mixture_logits, model.log_sigma, poses)
+            grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))(*point)
+            checked = (0, 1, 2) if interpolation == "bilinear" else (0, 1)
+            for arg in checked:
+                flat = np.asarray(point[arg], np.float64).ravel()
+                numeric = np.empty_like(flat)
+                for i in range(flat.size):
+                    step = np.zeros_like(flat)
+                    step[i] = 1e-6
+                    args_plus = list(point)
+                    args_minus = list(point)
+                    args_plus[arg] = jnp.asarray((flat + step).reshape(np.shape(point[arg])))
+                    args_minus[arg] = jnp.asarray((flat - step).reshape(np.shape(point[arg])))
+                    numeric[i] = (loss(*args_plus) - loss(*args_minus)) / 2e-6
+                np.testing.assert_allclose(
+                    np.asarray(grads[arg]).ravel(), numeric, rtol=1e-6, atol=1e-6
+                )
+
+
 def test_true_pose_scores_best(room, beam_model):
     angles = jnp.linspace(-np.pi / 2, np.pi / 2, 61)
     truth = jnp.array([[2.0, 0.5, 0.3]])

@@ -7,6 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 from jaxtyping import Array, Float
 
 from jaxloc import geometry
@@ -75,3 +76,23 @@ def check_count(name: str, value, minimum: int = 1) -> int:
             f"{name} must be an int >= {minimum} (a static Python int under jit), got {value!r}"
         )
     return int(value)
+
+
+def is_symbolic_zero(tangent) -> bool:
+    """Whether a ``custom_jvp`` rule (``symbolic_zeros=True``) got no tangent here."""
+    return type(tangent) is jax.custom_derivatives.SymbolicZero
+
+
+def sum_columns(*arrays: Array) -> tuple[Array, ...]:
+    """``sum over axis 1`` of several ``[N, L]`` arrays as one variadic reduction.
+
+    XLA then evaluates the elementwise expressions of all the arrays in one pass
+    (shared intermediates such as the distances once); separate ``jnp.sum`` calls give
+    one fused loop each, every one recomputing what it shares with the others.
+    """
+    zeros = tuple(jnp.zeros((), a.dtype) for a in arrays)
+
+    def add(left, right):
+        return tuple(x + y for x, y in zip(left, right, strict=True))
+
+    return lax.reduce(arrays, zeros, add, (1,))

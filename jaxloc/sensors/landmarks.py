@@ -32,11 +32,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from jax import lax
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
 from jaxloc.motion.linear import check_matrix
-from jaxloc.sensors._common import check_positive
+from jaxloc.sensors._common import check_positive, is_symbolic_zero, sum_columns
 
 __all__ = ["LandmarkRangeModel", "LandmarkRanges", "landmark_distances", "range_log_likelihood"]
 
@@ -131,25 +130,6 @@ def _range_log_likelihood_value(ranges, observed, positions, landmarks, log_std)
     return total
 
 
-def _is_zero(tangent) -> bool:
-    return type(tangent) is jax.custom_derivatives.SymbolicZero
-
-
-def _sum_columns(*arrays: Array) -> tuple[Array, ...]:
-    """``sum over axis 1`` of several ``[N, L]`` arrays as one variadic reduction.
-
-    XLA then evaluates the elementwise expressions of all the arrays in one pass
-    (shared intermediates such as the distances once); separate ``jnp.sum`` calls give
-    one fused loop each, every one recomputing what it shares with the others.
-    """
-    zeros = tuple(jnp.zeros((), a.dtype) for a in arrays)
-
-    def add(left, right):
-        return tuple(x + y for x, y in zip(left, right, strict=True))
-
-    return lax.reduce(arrays, zeros, add, (1,))
-
-
 def _range_log_likelihood_jvp(primals, tangents):
     ranges, observed, positions, landmarks, log_std = primals
     t_ranges, _, t_positions, t_landmarks, t_log_std = tangents
@@ -166,26 +146,26 @@ def _range_log_likelihood_jvp(primals, tangents):
     # c_ij = m_j r_ij / s, the sensitivity of log p_i to d_ij (negated) and to z_j.
     c = jnp.where(mask, residual * inv_std, 0.0)
     columns = [jnp.where(mask, -0.5 * residual * residual - log_std - _HALF_LOG_2PI, 0.0)]
-    need_u = not (_is_zero(t_positions) and _is_zero(t_landmarks))
+    need_u = not (is_symbolic_zero(t_positions) and is_symbolic_zero(t_landmarks))
     if need_u:
         inv_distance = jnp.where(positive, 1.0 / jnp.where(positive, distance, 1.0), 0.0)
         ux, uy = c * dx * inv_distance, c * dy * inv_distance  # [N, L]
-        if not _is_zero(t_positions):
+        if not is_symbolic_zero(t_positions):
             columns += [ux, uy]
-    if not _is_zero(t_log_std):
+    if not is_symbolic_zero(t_log_std):
         columns.append(jnp.where(mask, residual * residual - 1.0, 0.0))
-    sums = list(_sum_columns(*columns))
+    sums = list(sum_columns(*columns))
     value = sums.pop(0)
     out = jnp.zeros_like(value)
     if need_u:
-        if not _is_zero(t_positions):
+        if not is_symbolic_zero(t_positions):
             grad_x, grad_y = sums.pop(0), sums.pop(0)
             out = out + grad_x * t_positions[:, 0] + grad_y * t_positions[:, 1]
-        if not _is_zero(t_landmarks):
+        if not is_symbolic_zero(t_landmarks):
             out = out - ux @ t_landmarks[:, 0] - uy @ t_landmarks[:, 1]
-    if not _is_zero(t_ranges):
+    if not is_symbolic_zero(t_ranges):
         out = out - c @ t_ranges
-    if not _is_zero(t_log_std):
+    if not is_symbolic_zero(t_log_std):
         out = out + sums.pop(0) * t_log_std
     return value, out
 

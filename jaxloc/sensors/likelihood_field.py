@@ -22,22 +22,36 @@ a few multiply-adds, a floor and one gather from the flattened field).
 the per-cell log-density ``log p(d(cell))`` so a beam costs one gather and no
 transcendental function. The table is a function of the parameters at the time
 it is built: call ``precompute`` inside a loss that learns ``sigma``.
+
+Gradients: without the table, a scan's log-density goes through
+:func:`scan_log_density`, whose derivative rule sums the parameter sensitivities in
+the same pass as the value, so reverse mode keeps a few per-particle numbers per
+scan instead of the ``[N, M]`` graph of ``logaddexp`` (the MCL filter's gradient step
+then costs about as much as its forward step; see the README's Speed section).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from jaxloc import geometry, maps
-from jaxloc.sensors._common import check_laser_pose, check_positive, laser_poses, mixture_logits
+from jaxloc.sensors._common import (
+    check_laser_pose,
+    check_positive,
+    is_symbolic_zero,
+    laser_poses,
+    mixture_logits,
+    sum_columns,
+)
 from jaxloc.sensors.laser import LaserScan
 
-__all__ = ["LikelihoodFieldModel", "beam_endpoints"]
+__all__ = ["LikelihoodFieldModel", "beam_endpoints", "scan_log_density"]
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -53,6 +67,74 @@ def beam_endpoints(
     x = sensor_poses[:, 0:1] + c * local_x[None, :] - s * local_y[None, :]
     y = sensor_poses[:, 1:2] + s * local_x[None, :] + c * local_y[None, :]
     return jnp.stack([x, y], axis=-1)
+
+
+def _log_density(distance, mixture_logits, log_sigma, max_range: float):
+    """``log(w_hit N(d; 0, s^2) + w_rand / z_max)`` elementwise, ``s = exp(log_sigma)``."""
+    log_w = jax.nn.log_softmax(mixture_logits)
+    log_hit = log_w[0] - 0.5 * jnp.square(distance / jnp.exp(log_sigma)) - log_sigma - _HALF_LOG_2PI
+    return jnp.logaddexp(log_hit, log_w[1] - math.log(max_range))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def scan_log_density(
+    distance: Float[Array, "N M"],
+    mask: Bool[Array, "M"],
+    mixture_logits: Float[Array, "2"],
+    log_sigma: Float[Array, ""],
+    max_range: float,
+) -> Float[Array, "N"]:
+    """``sum_b m_b log(w_hit N(d_ib; 0, s^2) + w_rand / z_max)`` for every row ``i``.
+
+    The derivative rule is written out (a ``custom_jvp``: forward and reverse mode).
+    With ``p_ib = w_hit N(d_ib; 0, s^2) / p(z_b | x_i)`` the hit component's share of
+    beam ``b`` and ``u = log w = log_softmax(mixture_logits)``,
+
+        d/du_hit = sum_b m_b p_ib,          d/du_rand = sum_b m_b (1 - p_ib),
+        d/dlog s = sum_b m_b p_ib ((d_ib / s)^2 - 1),
+        d/dd_ib  = -m_b p_ib d_ib / s^2.
+
+    The three sums are taken in the same pass as the value (one variadic reduction), so
+    reverse mode keeps two ``[N]`` residuals per scan instead of transposing the
+    ``[N, M]`` graph of ``logaddexp``; the ``[N, M]`` term for ``d`` is formed only where
+    ``distance`` has a tangent (bilinear look-up; a nearest-cell look-up has none).
+    Under differentiation the value is this same sum, computed in that pass.
+    """
+    terms = _log_density(distance, mixture_logits, log_sigma, max_range)
+    return jnp.sum(jnp.where(mask[None, :], terms, 0.0), axis=-1)
+
+
+def _scan_log_density_jvp(max_range, primals, tangents):
+    distance, mask, logits, log_sigma = primals
+    t_distance, _, t_logits, t_log_sigma = tangents
+    log_w = jax.nn.log_softmax(logits)
+    scaled = distance / jnp.exp(log_sigma)
+    log_hit = log_w[0] - 0.5 * jnp.square(scaled) - log_sigma - _HALF_LOG_2PI
+    terms = jnp.logaddexp(log_hit, log_w[1] - math.log(max_range))
+    share = jnp.exp(log_hit - terms)  # p_ib
+    beam_mask = mask[None, :]
+    columns = [jnp.where(beam_mask, terms, 0.0)]
+    if not is_symbolic_zero(t_logits):
+        columns.append(jnp.where(beam_mask, share, 0.0))
+    if not is_symbolic_zero(t_log_sigma):
+        columns.append(jnp.where(beam_mask, share * (jnp.square(scaled) - 1.0), 0.0))
+    sums = list(sum_columns(*columns))
+    value = sums.pop(0)
+    out = jnp.zeros_like(value)
+    if not is_symbolic_zero(t_logits):
+        hit_share = sums.pop(0)
+        count = jnp.sum(mask).astype(value.dtype)
+        t_log_w = t_logits - jnp.sum(jnp.exp(log_w) * t_logits)
+        out = out + hit_share * (t_log_w[0] - t_log_w[1]) + count * t_log_w[1]
+    if not is_symbolic_zero(t_log_sigma):
+        out = out + sums.pop(0) * t_log_sigma
+    if not is_symbolic_zero(t_distance):
+        slope = jnp.where(beam_mask, -share * scaled / jnp.exp(log_sigma), 0.0)
+        out = out + jnp.sum(slope * t_distance, axis=-1)
+    return value, out
+
+
+scan_log_density.defjvp(_scan_log_density_jvp, symbolic_zeros=True)
 
 
 @struct.dataclass
@@ -120,12 +202,7 @@ class LikelihoodFieldModel:
 
     def log_density_of_distance(self, distance: Float[Array, "..."]) -> Float[Array, "..."]:
         """``log(w_hit N(d; 0, s^2) + w_rand / z_max)`` per end point."""
-        log_w = jax.nn.log_softmax(self.mixture_logits)
-        log_hit = (
-            log_w[0] - 0.5 * jnp.square(distance / self.sigma) - self.log_sigma - _HALF_LOG_2PI
-        )
-        log_rand = log_w[1] - math.log(self.max_range)
-        return jnp.logaddexp(log_hit, log_rand)
+        return _log_density(distance, self.mixture_logits, self.log_sigma, self.max_range)
 
     def precompute(self, grid: maps.OccupancyGrid) -> LikelihoodFieldModel:
         """This model with the per-cell log-density table of ``grid`` cached (``[H*W]``).
@@ -146,16 +223,21 @@ class LikelihoodFieldModel:
         if self.interpolation == "bilinear":
             endpoints = beam_endpoints(sensor_poses, ranges, observation.beam_angles)
             distance = maps.lookup_distance(world, endpoints, interpolation="bilinear")
-            log_density = self.log_density_of_distance(distance)
         else:
-            log_density = self._nearest_log_density(
+            distance, log_density = self._nearest_lookup(
                 sensor_poses, ranges, observation.beam_angles, world
             )
-        log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
-        return self.temperature * jnp.sum(log_density, axis=-1)
+            if log_density is not None:
+                log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
+                return self.temperature * jnp.sum(log_density, axis=-1)
+        total = scan_log_density(
+            distance, observation.mask, self.mixture_logits, self.log_sigma, self.max_range
+        )
+        return self.temperature * total
 
-    def _nearest_log_density(self, sensor_poses, ranges, beam_angles, world):
-        """Per-beam log-density with the end point's cell read from the flattened grid."""
+    def _nearest_lookup(self, sensor_poses, ranges, beam_angles, world):
+        """``(distance, None)`` with each end point's cell read from the flattened grid,
+        or ``(None, log_density)`` from the cached table, ``[N, M]``."""
         height, width = world.data.shape
         scale = 1.0 / world.resolution
         in_grid = geometry.relative_pose(world.origin[None, :], sensor_poses)  # [N, 3]
@@ -169,6 +251,5 @@ class LikelihoodFieldModel:
         flat = jnp.where(inside, row * width + col, 0).astype(jnp.int32)
         if self.table is not None:
             outside = self.log_density_of_distance(jnp.float32(world.max_distance))
-            return jnp.where(inside, self.table[flat], outside)
-        distance = jnp.where(inside, world.distance.reshape(-1)[flat], world.max_distance)
-        return self.log_density_of_distance(distance)
+            return None, jnp.where(inside, self.table[flat], outside)
+        return jnp.where(inside, world.distance.reshape(-1)[flat], world.max_distance), None
