@@ -213,6 +213,7 @@ def test_likelihood_field_derivative_rule_matches_autodiff_and_differences(room)
 
             point = (model.mixture_logits, model.log_sigma, poses)
             grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))(*point)
+            value = jax.jit(loss)
             checked = (0, 1, 2) if interpolation == "bilinear" else (0, 1)
             for arg in checked:
                 flat = np.asarray(point[arg], np.float64).ravel()
@@ -224,7 +225,7 @@ def test_likelihood_field_derivative_rule_matches_autodiff_and_differences(room)
                     args_minus = list(point)
                     args_plus[arg] = jnp.asarray((flat + step).reshape(np.shape(point[arg])))
                     args_minus[arg] = jnp.asarray((flat - step).reshape(np.shape(point[arg])))
-                    numeric[i] = (loss(*args_plus) - loss(*args_minus)) / 2e-6
+                    numeric[i] = (value(*args_plus) - value(*args_minus)) / 2e-6
                 np.testing.assert_allclose(
                     np.asarray(grads[arg]).ravel(), numeric, rtol=1e-6, atol=1e-6
                 )
