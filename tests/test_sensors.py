@@ -156,8 +156,10 @@ def test_likelihood_field_derivative_rule_matches_autodiff_and_differences(room)
     """``scan_log_density`` has a written-out derivative rule (one pass, ``[N]``
     residuals). In float64 its value, forward and reverse derivatives equal automatic
     differentiation of the plain expression (``log_density_of_distance``, masked and
-    summed) for every subset of differentiated inputs, including the per-beam distances
-    a bilinear look-up passes on; the full model's gradients match central differences.
+    summed), with each input differentiated alone, the parameters together and all
+    three (the rule skips the terms of inputs without a tangent), including the per-beam
+    distances a bilinear look-up passes on; the full model's gradients match central
+    differences.
     """
     from jaxloc.sensors import likelihood_field as lf_lib
 
@@ -294,6 +296,15 @@ def test_models_jit_vmap_grad_and_no_retrace(room, beam_model):
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(g))
 
 
+def _scan(distance=None, mask=None, logits=None, max_range=10.0):
+    from jaxloc.sensors.likelihood_field import scan_log_density
+
+    distance = jnp.zeros((3, 4)) if distance is None else distance
+    mask = jnp.ones(4, bool) if mask is None else mask
+    logits = jnp.zeros(2) if logits is None else logits
+    return scan_log_density(distance, mask, logits, jnp.zeros(()), max_range)
+
+
 @pytest.mark.parametrize(
     "build, match",
     [
@@ -303,6 +314,10 @@ def test_models_jit_vmap_grad_and_no_retrace(room, beam_model):
         (lambda: LikelihoodFieldModel.create(sigma=0.0), "sigma"),
         (lambda: LikelihoodFieldModel.create(z_hit=0.9, z_rand=0.2), "sum to 1"),
         (lambda: LikelihoodFieldModel.create(interpolation="cubic"), "interpolation"),
+        (lambda: _scan(jnp.zeros((3, 4)), jnp.ones(5, bool)), r"distance must be \[N, M\]"),
+        (lambda: _scan(jnp.zeros(4), jnp.ones(4, bool)), r"distance must be \[N, M\]"),
+        (lambda: _scan(logits=jnp.zeros(3)), r"mixture_logits must be \[2\]"),
+        (lambda: _scan(max_range=0.0), "max_range must be a positive number"),
     ],
 )
 def test_bad_parameters_raise(build, match):

@@ -69,14 +69,20 @@ def beam_endpoints(
     return jnp.stack([x, y], axis=-1)
 
 
+def _log_density_terms(distance, mixture_logits, log_sigma, max_range: float):
+    """``(log w, d / s, log of the hit term, log p(d))`` elementwise, ``s = exp(log_sigma)``:
+    the value (last) and what its derivative rule reuses."""
+    log_w = jax.nn.log_softmax(mixture_logits)
+    scaled = distance / jnp.exp(log_sigma)
+    log_hit = log_w[0] - 0.5 * jnp.square(scaled) - log_sigma - _HALF_LOG_2PI
+    return log_w, scaled, log_hit, jnp.logaddexp(log_hit, log_w[1] - math.log(max_range))
+
+
 def _log_density(distance, mixture_logits, log_sigma, max_range: float):
     """``log(w_hit N(d; 0, s^2) + w_rand / z_max)`` elementwise, ``s = exp(log_sigma)``."""
-    log_w = jax.nn.log_softmax(mixture_logits)
-    log_hit = log_w[0] - 0.5 * jnp.square(distance / jnp.exp(log_sigma)) - log_sigma - _HALF_LOG_2PI
-    return jnp.logaddexp(log_hit, log_w[1] - math.log(max_range))
+    return _log_density_terms(distance, mixture_logits, log_sigma, max_range)[3]
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
 def scan_log_density(
     distance: Float[Array, "N M"],
     mask: Bool[Array, "M"],
@@ -86,6 +92,10 @@ def scan_log_density(
 ) -> Float[Array, "N"]:
     """``sum_b m_b log(w_hit N(d_ib; 0, s^2) + w_rand / z_max)`` for every row ``i``.
 
+    ``distance[i, b]`` is beam ``b``'s end-point distance for pose ``i``, ``mask[b]``
+    whether beam ``b`` is scored, ``mixture_logits`` the (hit, rand) logits, ``s =
+    exp(log_sigma)`` and ``max_range`` a static ``z_max > 0``.
+
     The derivative rule is written out (a ``custom_jvp``: forward and reverse mode).
     With ``p_ib = w_hit N(d_ib; 0, s^2) / p(z_b | x_i)`` the hit component's share of
     beam ``b`` and ``u = log w = log_softmax(mixture_logits)``,
@@ -94,12 +104,29 @@ def scan_log_density(
         d/dlog s = sum_b m_b p_ib ((d_ib / s)^2 - 1),
         d/dd_ib  = -m_b p_ib d_ib / s^2.
 
-    The three sums are taken in the same pass as the value (one variadic reduction), so
+    The sums are taken in the same pass as the value (one variadic reduction), so
     reverse mode keeps two ``[N]`` residuals per scan instead of transposing the
     ``[N, M]`` graph of ``logaddexp``; the ``[N, M]`` term for ``d`` is formed only where
     ``distance`` has a tangent (bilinear look-up; a nearest-cell look-up has none).
-    Under differentiation the value is this same sum, computed in that pass.
+    Under differentiation the value comes from that pass: the same terms, summed by
+    another reduction, so equal to float rounding.
     """
+    if distance.ndim != 2 or mask.shape != distance.shape[1:]:
+        raise ValueError(
+            "scan_log_density: distance must be [N, M] and mask [M], got distance "
+            f"{distance.shape} and mask {mask.shape}"
+        )
+    if mixture_logits.shape != (2,) or jnp.shape(log_sigma) != ():
+        raise ValueError(
+            "scan_log_density: mixture_logits must be [2] and log_sigma a scalar, got "
+            f"{mixture_logits.shape} and {jnp.shape(log_sigma)}"
+        )
+    max_range = check_positive("scan_log_density max_range", max_range)
+    return _scan_log_density(distance, mask, mixture_logits, log_sigma, max_range)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _scan_log_density(distance, mask, mixture_logits, log_sigma, max_range: float):
     terms = _log_density(distance, mixture_logits, log_sigma, max_range)
     return jnp.sum(jnp.where(mask[None, :], terms, 0.0), axis=-1)
 
@@ -107,10 +134,7 @@ def scan_log_density(
 def _scan_log_density_jvp(max_range, primals, tangents):
     distance, mask, logits, log_sigma = primals
     t_distance, _, t_logits, t_log_sigma = tangents
-    log_w = jax.nn.log_softmax(logits)
-    scaled = distance / jnp.exp(log_sigma)
-    log_hit = log_w[0] - 0.5 * jnp.square(scaled) - log_sigma - _HALF_LOG_2PI
-    terms = jnp.logaddexp(log_hit, log_w[1] - math.log(max_range))
+    log_w, scaled, log_hit, terms = _log_density_terms(distance, logits, log_sigma, max_range)
     share = jnp.exp(log_hit - terms)  # p_ib
     beam_mask = mask[None, :]
     columns = [jnp.where(beam_mask, terms, 0.0)]
@@ -134,7 +158,7 @@ def _scan_log_density_jvp(max_range, primals, tangents):
     return value, out
 
 
-scan_log_density.defjvp(_scan_log_density_jvp, symbolic_zeros=True)
+_scan_log_density.defjvp(_scan_log_density_jvp, symbolic_zeros=True)
 
 
 @struct.dataclass
@@ -224,20 +248,21 @@ class LikelihoodFieldModel:
             endpoints = beam_endpoints(sensor_poses, ranges, observation.beam_angles)
             distance = maps.lookup_distance(world, endpoints, interpolation="bilinear")
         else:
-            distance, log_density = self._nearest_lookup(
-                sensor_poses, ranges, observation.beam_angles, world
-            )
-            if log_density is not None:
+            inside, flat = self._nearest_cells(sensor_poses, ranges, observation.beam_angles, world)
+            if self.table is not None:
+                outside = self.log_density_of_distance(jnp.float32(world.max_distance))
+                log_density = jnp.where(inside, self.table[flat], outside)
                 log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
                 return self.temperature * jnp.sum(log_density, axis=-1)
-        total = scan_log_density(
+            distance = jnp.where(inside, world.distance.reshape(-1)[flat], world.max_distance)
+        total = _scan_log_density(
             distance, observation.mask, self.mixture_logits, self.log_sigma, self.max_range
         )
         return self.temperature * total
 
-    def _nearest_lookup(self, sensor_poses, ranges, beam_angles, world):
-        """``(distance, None)`` with each end point's cell read from the flattened grid,
-        or ``(None, log_density)`` from the cached table, ``[N, M]``."""
+    def _nearest_cells(self, sensor_poses, ranges, beam_angles, world):
+        """``(inside, flat)``, ``[N, M]``: whether each end point lies in the grid and the
+        flattened index of its cell (0 outside)."""
         height, width = world.data.shape
         scale = 1.0 / world.resolution
         in_grid = geometry.relative_pose(world.origin[None, :], sensor_poses)  # [N, 3]
@@ -249,7 +274,4 @@ class LikelihoodFieldModel:
         row = jnp.floor(in_grid[:, 1:2] * scale + s * local_x + c * local_y)
         inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
         flat = jnp.where(inside, row * width + col, 0).astype(jnp.int32)
-        if self.table is not None:
-            outside = self.log_density_of_distance(jnp.float32(world.max_distance))
-            return None, jnp.where(inside, self.table[flat], outside)
-        return jnp.where(inside, world.distance.reshape(-1)[flat], world.max_distance), None
+        return inside, flat
