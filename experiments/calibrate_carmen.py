@@ -38,6 +38,9 @@ The parameter sets (``SETS``), besides the hand-tuned one:
   negative log-evidence (stop-gradient resampling), the ``default`` field frozen (read
   bilinearly during the fit, so that the evidence is differentiable in the particle
   poses); it tracks with the default field and the learned alphas;
+* ``dro_evidence_motion``: as ``evidence_motion``, with the worst training log's
+  negative log-evidence per step as the loss (the maximum over the logs, a worst-group
+  objective as in group distributionally robust optimisation) instead of their mean;
 * ``default``: the config sensor as it is.
 
 The tempering factor ``experiment.temperature`` is static and the same for every set
@@ -105,10 +108,11 @@ SETS = (
     "robust_e2e_likelihood_field",
     "mixed_e2e_likelihood_field",
     "evidence_motion",
+    "dro_evidence_motion",
 )
 """The parameter sets, in report order."""
 
-LEARNED_MOTION_SETS = ("evidence_motion",)
+LEARNED_MOTION_SETS = ("evidence_motion", "dro_evidence_motion")
 """Sets that track with learned odometry alphas (the others use ``motion.alphas``)."""
 
 LEARNED_TEMPERATURE_SETS = (
@@ -454,6 +458,7 @@ def filter_fit(
     learn_temperature: bool = False,
     odometry_noise: float | tuple[float, ...] = 0.0,
     learn_motion: bool = False,
+    worst_log: bool = False,
 ):
     """The likelihood field learned through the particle filter on the training logs.
 
@@ -478,6 +483,8 @@ def filter_fit(
 
     ``learn_motion=True`` trains the odometry alphas instead (``raw_alphas``, from
     ``motion.alphas``), the likelihood field ``lf_start`` frozen; returns the motion model.
+    ``worst_log=True`` takes the maximum of the per-log losses instead of their mean
+    (a worst-group objective: the parameters must suit the hardest training log).
     """
     from jaxloc.filters.differentiable import Soft, StopGradient
     from jaxloc.motion import OdometryMotionModel
@@ -527,7 +534,7 @@ def filter_fit(
 
     def loss(params, data, key):
         motion_now, sensor = (params, frozen_sensor) if learn_motion else (motion, params)
-        total = jnp.float32(0.0)
+        total, per_log = jnp.float32(0.0), []
         for index, ((controls, scans, poses, grid), length) in enumerate(
             zip(data, lengths, strict=True)
         ):
@@ -541,6 +548,7 @@ def filter_fit(
             noise = jax.random.normal(log_key, (num_particles, 3)) * std[None, :]
             particles = pose0[None, :] + noise
             window_scans = jax.tree_util.tree_map(window_of, scans)
+            log_total = jnp.float32(0.0)
             for level_index, corruption in enumerate(corruptions):
                 window_controls = window_of(controls)
                 if corruption is not None:
@@ -551,11 +559,13 @@ def filter_fit(
                     )(noise_keys, window_controls)
                 run = (motion_now, sensor, log_key, particles, window_controls, window_scans)
                 if loss_kind == "evidence":
-                    total = total + calibration.negative_log_evidence(*run, grid, resampler)
+                    value = calibration.negative_log_evidence(*run, grid, resampler)
                 else:
-                    total = total + calibration.tracking_loss(
-                        *run, window_of(poses), grid, resampler
-                    )
+                    value = calibration.tracking_loss(*run, window_of(poses), grid, resampler)
+                total, log_total = total + value, log_total + value
+            per_log.append(log_total / len(corruptions))
+        if worst_log:
+            return jnp.max(jnp.stack(per_log))
         return total / (len(lengths) * len(corruptions))
 
     start = calibration.uncached(lf_start)
@@ -595,6 +605,7 @@ def filter_fit(
         "window": window,
         "learn_temperature": bool(learn_temperature),
         "learn_motion": bool(learn_motion),
+        "worst_log": bool(worst_log),
         "odometry_noise": [float(v) for v in levels] if len(levels) > 1 else float(levels[0]),
     }
     return params, record
@@ -753,6 +764,8 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
         ),
         # The odometry alphas learned by the filter's evidence, the default field frozen.
         "evidence_motion": ("evidence", {"learn_motion": True}),
+        # Sixth attempt: the same, for the worst development log instead of the mean.
+        "dro_evidence_motion": ("evidence", {"learn_motion": True, "worst_log": True}),
     }
     motions = {}
     for name, (loss_kind, options) in through_filter.items():

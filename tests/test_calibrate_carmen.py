@@ -34,9 +34,9 @@ TINY = [
     "chunk_size=20",
     # Every code path of the sets left out runs in these: the tracking loss, learned
     # temperature and corrupted windows in mixed_e2e_likelihood_field, the evidence loss
-    # in evidence_motion (fewer compiles).
+    # in evidence_motion and its worst-log variant (fewer compiles).
     "experiment.sets=[default,em_beam,gd_beam,gd_likelihood_field,"
-    "mixed_e2e_likelihood_field,evidence_motion]",
+    "mixed_e2e_likelihood_field,evidence_motion,dro_evidence_motion]",
 ]
 TINY_SETS = (
     "default",
@@ -45,6 +45,7 @@ TINY_SETS = (
     "gd_likelihood_field",
     "mixed_e2e_likelihood_field",
     "evidence_motion",
+    "dro_evidence_motion",
 )
 
 
@@ -171,5 +172,10 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
     assert max(abs(a - 0.05) for a in learned["alphas"]) > 1e-4
     assert metrics["tracking_settings"]["evidence_motion"]["alphas"] == learned["alphas"]
     assert metrics["evidence_motion"]["learn_motion"] is True
+    # With one training log the worst log is that log: the same loss, windows and key,
+    # so the same alphas to the last bit (and a worst-log record).
+    assert metrics["fitted"]["dro_evidence_motion"]["alphas"] == learned["alphas"]
+    assert metrics["dro_evidence_motion"]["worst_log"] is True
+    assert metrics["evidence_motion"]["worst_log"] is False
     assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
     assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])

@@ -1,11 +1,13 @@
 # @package _global_
 # Learning laser-model parameters from the CARMEN development logs (intel, aces, csail)
-# at their corrected poses, then pose tracking on the held-out logs with nine parameter
+# at their corrected poses, then pose tracking on the held-out logs with eleven parameter
 # sets: `default` (the hand-tuned likelihood field of configs/config.yaml), `em_beam`
 # (beam model by EM, Prob. Rob. table 6.2), `gd_beam` (beam model by Adam on the exact
 # beam NLL, same start and data), `gd_likelihood_field` (likelihood field by Adam on
-# the measurement NLL, from the config defaults) and five likelihood fields learned
-# through the particle filter (see filter_fit below and experiments/calibrate_carmen.py).
+# the measurement NLL, from the config defaults), five likelihood fields learned
+# through the particle filter and two sets of odometry alphas learned by the filter's
+# evidence (mean and worst development log; see filter_fit below and
+# experiments/calibrate_carmen.py).
 # Filter settings as experiment=carmen.
 experiment:
   name: calibrate_carmen
