@@ -17,7 +17,8 @@ CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
 TINY = [
     "experiment=calibrate_carmen",
     "progress=false",
-    "experiment.train_datasets=[intel]",
+    # Two training logs, so that the worst-log loss differs from the mean.
+    "experiment.train_datasets=[intel,csail]",
     "experiment.eval_datasets=[freiburg-101]",
     "experiment.dev_eval_datasets=[]",
     "experiment.max_train_scans=30",
@@ -172,10 +173,12 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
     assert max(abs(a - 0.05) for a in learned["alphas"]) > 1e-4
     assert metrics["tracking_settings"]["evidence_motion"]["alphas"] == learned["alphas"]
     assert metrics["evidence_motion"]["learn_motion"] is True
-    # With one training log the worst log is that log: the same loss, windows and key,
-    # so the same alphas to the last bit (and a worst-log record).
-    assert metrics["fitted"]["dro_evidence_motion"]["alphas"] == learned["alphas"]
-    assert metrics["dro_evidence_motion"]["worst_log"] is True
+    # The worst-log loss at the start (same parameters, windows and key as
+    # evidence_motion) is the larger of two per-log values, so above their mean.
+    dro = metrics["dro_evidence_motion"]
+    assert dro["worst_log"] is True
+    assert dro["start_loss"] > metrics["evidence_motion"]["start_loss"] + 1e-3
+    assert metrics["fitted"]["dro_evidence_motion"]["alphas"] != learned["alphas"]
     assert metrics["evidence_motion"]["worst_log"] is False
     assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
     assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])
