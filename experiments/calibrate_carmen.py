@@ -534,6 +534,9 @@ def filter_fit(
 
     def loss(params, data, key):
         motion_now, sensor = (params, frozen_sensor) if learn_motion else (motion, params)
+        # The mean keeps its running sum over every (log, level) in order: summing the
+        # per-log values instead would round differently and change the recorded
+        # trainings of the mean sets (mixed_ has two levels per log).
         total, per_log = jnp.float32(0.0), []
         for index, ((controls, scans, poses, grid), length) in enumerate(
             zip(data, lengths, strict=True)

@@ -318,6 +318,7 @@ def _scan(distance=None, mask=None, logits=None, max_range=10.0):
         (lambda: _scan(jnp.zeros(4), jnp.ones(4, bool)), r"distance must be \[N, M\]"),
         (lambda: _scan(logits=jnp.zeros(3)), r"mixture_logits must be \[2\]"),
         (lambda: _scan(max_range=0.0), "max_range must be a positive number"),
+        (lambda: _scan(mask=jnp.ones(4)), "mask must be booleans"),
     ],
 )
 def test_bad_parameters_raise(build, match):

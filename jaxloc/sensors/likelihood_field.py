@@ -111,15 +111,19 @@ def scan_log_density(
     Under differentiation the value comes from that pass: the same terms, summed by
     another reduction, so equal to float rounding.
     """
+    distance, mask = jnp.asarray(distance), jnp.asarray(mask)
+    mixture_logits, log_sigma = jnp.asarray(mixture_logits), jnp.asarray(log_sigma)
+    if mask.dtype != jnp.bool_:
+        raise ValueError(f"scan_log_density: mask must be booleans, got dtype {mask.dtype}")
     if distance.ndim != 2 or mask.shape != distance.shape[1:]:
         raise ValueError(
             "scan_log_density: distance must be [N, M] and mask [M], got distance "
             f"{distance.shape} and mask {mask.shape}"
         )
-    if mixture_logits.shape != (2,) or jnp.shape(log_sigma) != ():
+    if mixture_logits.shape != (2,) or log_sigma.shape != ():
         raise ValueError(
             "scan_log_density: mixture_logits must be [2] and log_sigma a scalar, got "
-            f"{mixture_logits.shape} and {jnp.shape(log_sigma)}"
+            f"{mixture_logits.shape} and {log_sigma.shape}"
         )
     max_range = check_positive("scan_log_density max_range", max_range)
     return _scan_log_density(distance, mask, mixture_logits, log_sigma, max_range)
