@@ -1,4 +1,4 @@
-"""Smoke test of experiments/bench_aoa.py at its quick size: the result structure, and its
+"""Smoke test of experiments/bench/aoa.py at its quick size: the result structure, and its
 NumPy baselines computing the same normalised spectra as the JAX functions it times (no
 timing assertions)."""
 
@@ -10,7 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from experiments import bench_aoa as bench
+from experiments.bench import aoa as bench
+from experiments.bench import baselines
 
 
 @pytest.fixture(scope="module")
@@ -71,21 +72,28 @@ def test_numpy_baselines_match_jax_at_tiny_size():
     channels, orientations, _ = bench.sar_inputs(sizes, seed=5)
     azimuths = bench.azimuth_grid(sizes)
     expected = np.asarray(bench.jax_sar_fn()(channels, orientations, azimuths))
+    radius, wavelength = bench.SAR_RADIUS, bench.WAVELENGTH
     np.testing.assert_allclose(
-        bench.numpy_sar(channels, orientations, azimuths), expected, atol=1e-5
+        baselines.np_sar(channels, orientations, radius, wavelength, azimuths), expected, atol=1e-5
     )
     np.testing.assert_allclose(
-        bench.numpy_sar_complex_exp(channels, orientations, azimuths), expected, atol=1e-5
+        baselines.np_sar_complex_exp(channels, orientations, radius, wavelength, azimuths),
+        expected,
+        atol=1e-5,
     )
     snapshots, positions, _ = bench.array_inputs(sizes, seed=6)
     bartlett = np.asarray(bench.jax_bartlett_fn()(snapshots, positions, azimuths))
     np.testing.assert_allclose(
-        bench.numpy_bartlett(snapshots, positions, azimuths), bartlett, atol=1e-5
+        baselines.np_bartlett_beams(snapshots, positions, wavelength, azimuths),
+        bartlett,
+        atol=1e-5,
     )
     np.testing.assert_allclose(
-        bench.numpy_bartlett_covariance(snapshots, positions, azimuths), bartlett, atol=1e-5
+        baselines.np_bartlett_covariance(snapshots, positions, wavelength, azimuths),
+        bartlett,
+        atol=1e-5,
     )
     music = np.asarray(bench.jax_music_fn(1)(snapshots, positions, azimuths))
     np.testing.assert_allclose(
-        bench.numpy_music(snapshots, positions, azimuths, 1), music, atol=1e-4
+        baselines.np_music(snapshots, positions, wavelength, azimuths, 1), music, atol=1e-4
     )

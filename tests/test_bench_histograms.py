@@ -1,4 +1,4 @@
-"""Smoke test of experiments/bench_histograms.py: the quick run's result structure, and
+"""Smoke test of experiments/bench/histograms.py: the quick run's result structure, and
 its OpenCV / NumPy baselines computing the same features and matches as the JAX
 functions it times (no timing assertions)."""
 
@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import bench_histograms as bench
+from experiments.bench import baselines
+from experiments.bench import histograms as bench
 from jaxloc.sensors.histograms import chromaticity
 from jaxloc.vision.camera import OmniCamera
 
@@ -67,7 +68,7 @@ def test_quick_run_features_agree(quick_results):
 
 def test_chromaticity_levels_follow_the_documented_rule():
     image = np.array([[[142, 94, 140], [0, 0, 0], [255, 0, 0], [10, 20, 30]]], np.uint8)
-    levels = bench.chromaticity_levels(image, 256)
+    levels = baselines.chromaticity_levels(image, 256)
     # 94 / 376 = 1/4 exactly: bin 64 by the rule; black pixels: bin of 1/3 (85).
     assert levels[0, 0, 1] == 64
     np.testing.assert_array_equal(levels[0, 1], [85, 85, 85])
@@ -76,7 +77,7 @@ def test_chromaticity_levels_follow_the_documented_rule():
     np.testing.assert_array_equal(levels[0, 3], np.floor(rgb / rgb.sum() * 256))
     # The JAX chromaticity agrees with one of the two division forms, pixel by pixel.
     jax_levels = np.minimum(np.floor(np.asarray(chromaticity(image)) * 256), 255)
-    reciprocal = bench.chromaticity_levels(image, 256, reciprocal=True)
+    reciprocal = baselines.chromaticity_levels(image, 256, reciprocal=True)
     assert np.all((jax_levels == levels) | (jax_levels == reciprocal))
 
 
@@ -95,7 +96,7 @@ def test_gradient_baseline_matches_jax_on_a_small_camera():
     np.testing.assert_array_equal(images, bench.synthetic_omni_images(camera, 3, seed=5))
     assert images.dtype == np.uint8 and images.shape == (3, 64, 80, 3)
     got = np.asarray(jax.jit(bench.jax_gradient_fn(16, 6))(jnp.asarray(images), camera))
-    expected = bench.CvGradientHistograms(camera, 16, 6)(images)
+    expected = baselines.CvGradientHistograms(camera, 16, 6)(images)
     assert got.shape == expected.shape == (3, 6, 16)
     totals = expected.sum(axis=(1, 2), keepdims=True)
     assert np.all(totals > 0)
@@ -120,10 +121,10 @@ def test_matching_baselines_agree_with_brute_force(k):
     jax_best, jax_distances = jax.jit(bench.jax_match_fn(k))(
         jnp.asarray(queries), jnp.asarray(refs)
     )
-    loop_best, loop_distances = bench.cv_match_loop(
-        bench._split_segments(queries), bench._split_segments(refs), k
+    loop_best, loop_distances = baselines.cv_match_loop(
+        baselines.split_segments(queries), baselines.split_segments(refs), k
     )
-    numpy_best, numpy_distances = bench.numpy_match(queries, refs, k, max_elements=500)
+    numpy_best, numpy_distances = baselines.np_chi_square_match(queries, refs, k, max_elements=500)
     for distances in (jax_distances, loop_distances, numpy_distances):
         np.testing.assert_allclose(np.asarray(distances), brute, rtol=1e-5)
     for best in (jax_best, loop_best, numpy_best):

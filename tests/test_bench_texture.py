@@ -1,17 +1,20 @@
-"""Smoke test of experiments/bench_texture.py at its quick size: the JAX matcher and the
+"""Smoke test of experiments/bench/texture.py at its quick size: the JAX matcher and the
 SciPy / NumPy baseline compute the same energies (no timing assertions)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from experiments import bench_texture
+from experiments.bench import baselines
+from experiments.bench import texture as bench_texture
 
 
 def test_quick_benchmark_agrees_with_scipy():
     sizes = bench_texture.TextureSizes(batch=4, rows=16, columns=40, max_shift=8, repetitions=1)
     images1, images2, ranges, shifts = bench_texture.wall_pairs(sizes, seed=3)
-    expected = bench_texture.numpy_match(images1, images2, ranges, sizes)
+    expected = baselines.np_dct_shift_energies(
+        images1, images2, ranges, sizes.coefficients, sizes.max_shift
+    )
     actual = np.asarray(bench_texture.jax_match_fn(sizes)(images1, images2, ranges))
     mapped = np.asarray(bench_texture.jax_map_fn(sizes, batch_size=2)(images1, images2, ranges))
     finite = np.isfinite(expected)

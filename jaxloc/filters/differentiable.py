@@ -46,14 +46,14 @@ relaxed schemes, so a relaxed SE(2) particle stays a valid pose.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
-
 import jax
 import jax.numpy as jnp
 from jax import lax
-from jaxtyping import Array, Float, Int32, PRNGKeyArray
+from jaxtyping import Array, Float, Int32
 
 from jaxloc.filters import resampling as resampling_lib
+from jaxloc.filters.optimal_transport import OptimalTransport
+from jaxloc.filters.resampler_protocol import ParticleResampler, Resampled, check_angle_dims
 
 __all__ = [
     "GumbelSoftmax",
@@ -67,47 +67,12 @@ __all__ = [
 ]
 
 
-class Resampled(NamedTuple):
-    """A resampled particle set: particles ``[M, D]``, normalised log-weights ``[M]``,
-    ancestor indices ``int32 [M]``."""
-
-    particles: Float[Array, "M D"]
-    log_weights: Float[Array, "M"]
-    ancestors: Int32[Array, "M"]
-
-
-@runtime_checkable
-class ParticleResampler(Protocol):
-    """Anything with ``resample(key, particles, log_weights, num_samples) -> Resampled``.
-
-    ``uniform_weights`` is ``True`` when the output log-weights are exactly
-    ``-log M`` in value (the filter then keeps them exact under KLD sampling).
-    """
-
-    uniform_weights: bool
-
-    def resample(
-        self,
-        key: PRNGKeyArray,
-        particles: Float[Array, "N D"],
-        log_weights: Float[Array, "N"],
-        num_samples: int,
-    ) -> Resampled: ...
-
-
 def _index_function(scheme):
     if isinstance(scheme, str):
         return resampling_lib.get_resampler(scheme)
     if callable(scheme):
         return scheme
     raise ValueError(f"scheme must be a resampler name or an index function, got {scheme!r}")
-
-
-def _check_angle_dims(angle_dims) -> tuple[int, ...]:
-    dims = tuple(int(d) for d in angle_dims)
-    if any(d < 0 for d in dims):
-        raise ValueError(f"angle_dims must be non-negative indices, got {angle_dims}")
-    return dims
 
 
 def convex_combination(
@@ -246,7 +211,7 @@ class GumbelSoftmax:
         if not temperature > 0.0:
             raise ValueError(f"Gumbel-softmax temperature must be > 0, got {temperature}")
         self.temperature = temperature
-        self.angle_dims = _check_angle_dims(angle_dims)
+        self.angle_dims = check_angle_dims(angle_dims)
 
     def resample(self, key, particles, log_weights, num_samples):
         n, dim = particles.shape
@@ -290,8 +255,6 @@ def as_resampler(resampler, **options) -> ParticleResampler:
             "gumbel": GumbelSoftmax,
         }
         if name in ("optimal_transport", "ot"):
-            from jaxloc.filters.optimal_transport import OptimalTransport
-
             return _construct(OptimalTransport, name, options)
         if name in factories:
             return _construct(factories[name], name, options)

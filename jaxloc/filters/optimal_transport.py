@@ -92,7 +92,7 @@ import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Float, Int32, PRNGKeyArray
 
-from jaxloc.filters.differentiable import Resampled, _check_angle_dims
+from jaxloc.filters.resampler_protocol import Resampled, check_angle_dims
 
 __all__ = ["OptimalTransport", "TransportPlan"]
 
@@ -233,7 +233,7 @@ class OptimalTransport:
         self.absorb_every = (
             None if absorb_every is None else _positive_integer("absorb_every", absorb_every, 1)
         )
-        self.angle_dims = _check_angle_dims(angle_dims)
+        self.angle_dims = check_angle_dims(angle_dims)
         self.standardise = bool(standardise)
 
     def __repr__(self):

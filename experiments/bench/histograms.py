@@ -1,8 +1,9 @@
-"""Benchmark of histogram feature extraction and database matching: JAX against OpenCV.
+"""Benchmark area ``histograms``: histogram feature extraction and database matching,
+JAX against OpenCV (the baselines of :mod:`experiments.bench.baselines`).
 
-:func:`run_histogram_benchmarks` returns a JSON-serialisable dict and prints a markdown
-table (:func:`format_histogram_table`); it can also run alone:
-``python -m experiments.bench_histograms [--quick] [--output PATH] [--opencv-threads N]``.
+:func:`run_histogram_benchmarks` returns a JSON-serialisable dict and
+:func:`format_histogram_table` its markdown table. Run alone with
+``python -m experiments.bench --only histograms [--quick] [--opencv-threads N]``.
 
 Inputs (seeded, built before any timing): ``B`` synthetic ``480 x 640 x 3`` ``uint8`` RGB
 omni images of an :class:`~jaxloc.vision.OmniCamera` with centre ``(321.5, 238.0)``,
@@ -16,7 +17,7 @@ before timing); OpenCV reads the same NumPy arrays.
 
 What is measured (times are medians over repetitions after compilation and warm-up,
 ``time.perf_counter`` around ``jax.block_until_ready``, JAX and OpenCV timed alternately
-by :func:`experiments.bench.paired_times`; ``ratio = OpenCV time / JAX time``, so
+by :func:`experiments.bench.harness.paired_times`; ``ratio = OpenCV time / JAX time``, so
 ``> 1`` means JAX is faster):
 
 1. ``color_extraction``: per image, three 256-bin R, G, B histograms of the masked pixels.
@@ -35,7 +36,7 @@ by :func:`experiments.bench.paired_times`; ``ratio = OpenCV time / JAX time``, s
      different bin (``moved_vote_fraction``) and checks that the baseline computed as
      ``rgb * (1 / total)`` (outside the timing) is exactly equal.
 
-   Images per second; target (the issue's): JAX ``>=`` OpenCV at ``B = 64``.
+   Images per second; target: JAX ``>=`` OpenCV at ``B = 64``.
 2. ``gradient_extraction``: unwarp to a ``120 x 720`` panorama (explicit size: the
    camera's default, ``170 x 1445``, is not divisible into 6 strips), then the 16-bin,
    6-strip magnitude-weighted gradient-orientation histogram (border ``wrap_columns``,
@@ -78,9 +79,7 @@ reported (``opencv.threads``) with the CPU count. XLA uses its default CPU threa
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import math
 import os
 import time
@@ -91,13 +90,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.bench.baselines import (
+    CvGradientHistograms,
+    cv_chromaticity_histograms,
+    cv_color_histograms,
+    cv_match_loop,
+    np_chi_square_match,
+    split_segments,
+)
+from experiments.bench.harness import (
+    compile_jit,
+    markdown_table,
+    median_time,
+    paired_times,
+    register,
+)
+from experiments.bench.harness import say as stderr_say
 from jaxloc.sensors.histograms import (
     color_histogram,
     gradient_orientation_histogram,
     segment_distances,
     smallest_k_sum,
 )
-from jaxloc.vision.camera import OmniCamera, image_mask, unwarp, unwarp_maps
+from jaxloc.vision.camera import OmniCamera, image_mask, unwarp
 
 __all__ = [
     "FULL",
@@ -271,150 +286,6 @@ def jax_match_fn(k: int | None):
     return match
 
 
-# ============================================================================ OpenCV side
-
-
-def cv_color_histograms(images: np.ndarray, mask_u8: np.ndarray, bins: int) -> np.ndarray:
-    """``cv2.calcHist`` per image and band, ``float32 [B, 3, bins]``."""
-    out = np.empty((images.shape[0], 3, bins), F32)
-    for b, image in enumerate(images):
-        for c in range(3):
-            out[b, c] = cv2.calcHist([image], [c], mask_u8, [bins], [0, 256]).reshape(-1)
-    return out
-
-
-def chromaticity_levels(image: np.ndarray, bins: int, reciprocal: bool = False) -> np.ndarray:
-    """Chromaticity bins of a ``uint8`` RGB image as ``uint8 [H, W, 3]`` (``bins <= 256``).
-
-    float32 ``rgb / (R + G + B)`` binned by ``min(floor(v bins), bins - 1)``; black pixels
-    get the bin of ``float32(1/3)``, as :func:`~jaxloc.sensors.histograms.chromaticity`
-    documents. ``reciprocal=True`` computes ``rgb * (1 / (R + G + B))`` instead, which is
-    what XLA's algebraic simplifier turns ``rgb / broadcast(total)`` into (used only to
-    explain the check, never timed)."""
-    rgb = image.astype(F32)
-    total = rgb.sum(axis=-1, keepdims=True)
-    black = total[..., 0] == 0
-    if reciprocal:
-        rgb *= F32(1.0) / np.maximum(total, F32(1.0))
-    else:
-        rgb /= np.maximum(total, F32(1.0))
-    rgb *= F32(bins)
-    np.floor(rgb, out=rgb)
-    np.minimum(rgb, F32(bins - 1), out=rgb)
-    levels = rgb.astype(np.uint8)
-    levels[black] = min(math.floor(F32(1.0 / 3.0) * F32(bins)), bins - 1)
-    return levels
-
-
-def cv_chromaticity_histograms(
-    images: np.ndarray, mask_u8: np.ndarray, bins: int, reciprocal: bool = False
-) -> np.ndarray:
-    """NumPy chromaticity binning, then ``cv2.calcHist`` per band, ``float32 [B, 3, bins]``."""
-    out = np.empty((images.shape[0], 3, bins), F32)
-    for b, image in enumerate(images):
-        levels = chromaticity_levels(image, bins, reciprocal)
-        for c in range(3):
-            out[b, c] = cv2.calcHist([levels], [c], mask_u8, [bins], [0, bins]).reshape(-1)
-    return out
-
-
-class CvGradientHistograms:
-    """The OpenCV gradient-orientation pipeline of the module docstring, for one camera."""
-
-    def __init__(self, camera: OmniCamera, bins: int, segments: int):
-        self.map_x, self.map_y = unwarp_maps(camera)
-        self.bins, self.segments = bins, segments
-        height, width = camera.panorama_shape
-        strip = np.arange(width) // (width // segments)
-        self.strip_offset = np.broadcast_to((strip * bins)[None, :], (height, width)).copy()
-        self.scale = F32(bins / _TWO_PI)
-        self.pi = F32(math.pi)
-
-    def panorama_gray(self, image: np.ndarray) -> np.ndarray:
-        panorama = cv2.remap(
-            image.astype(F32),
-            self.map_x,
-            self.map_y,
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
-        )
-        gray = cv2.cvtColor(panorama, cv2.COLOR_RGB2GRAY)
-        gray *= F32(1.0 / 255.0)
-        return gray
-
-    def histogram(self, image: np.ndarray) -> np.ndarray:
-        gray = self.panorama_gray(image)
-        wrapped = cv2.copyMakeBorder(gray, 0, 0, 1, 1, cv2.BORDER_WRAP)
-        gx = cv2.Sobel(wrapped, cv2.CV_32F, 1, 0, ksize=3)[:, 1:-1]
-        gy = cv2.Sobel(wrapped, cv2.CV_32F, 0, 1, ksize=3)[:, 1:-1]
-        theta = np.arctan2(gy, gx)
-        magnitude = cv2.magnitude(np.ascontiguousarray(gx), np.ascontiguousarray(gy))
-        theta[theta >= self.pi] = -self.pi
-        orientation = np.floor((theta + self.pi) * self.scale)
-        np.clip(orientation, 0, self.bins - 1, out=orientation)
-        index = self.strip_offset + orientation.astype(np.intp)
-        counts = np.bincount(
-            index.reshape(-1), weights=magnitude.reshape(-1), minlength=self.segments * self.bins
-        )
-        return counts.reshape(self.segments, self.bins)
-
-    def __call__(self, images: np.ndarray) -> np.ndarray:
-        return np.stack([self.histogram(image) for image in images]).astype(F32)
-
-
-def cv_match_loop(
-    query_segments: list[list[np.ndarray]],
-    reference_segments: list[list[np.ndarray]],
-    k: int | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Double loop of ``cv2.compareHist(HISTCMP_CHISQR_ALT) / 2`` per segment, then the
-    sum of the ``k`` smallest segment distances (all when None); ``(best [q], [q, R])``."""
-    chisqr_alt = cv2.HISTCMP_CHISQR_ALT
-    compare = cv2.compareHist
-    per_segment = np.array(
-        [
-            [
-                [compare(a, b, chisqr_alt) for a, b in zip(query, ref, strict=True)]
-                for ref in reference_segments
-            ]
-            for query in query_segments
-        ]
-    )
-    per_segment *= 0.5
-    distances = _smallest_k_rows(per_segment, k)
-    return np.argmin(distances, axis=1), distances
-
-
-def _smallest_k_rows(per_segment: np.ndarray, k: int | None) -> np.ndarray:
-    if k is None or k == per_segment.shape[-1]:
-        return per_segment.sum(axis=-1)
-    return np.partition(per_segment, k - 1, axis=-1)[..., :k].sum(axis=-1)
-
-
-def numpy_match(
-    queries: np.ndarray, refs: np.ndarray, k: int | None, max_elements: int = 1 << 22
-) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised NumPy chi-square table over chunks of queries; ``(best [Q], [Q, R])``."""
-    per_query = refs.size
-    chunk = max(1, max_elements // per_query)
-    distances = np.empty((queries.shape[0], refs.shape[0]), F32)
-    for start in range(0, queries.shape[0], chunk):
-        q = queries[start : start + chunk, None]
-        total = q + refs[None]
-        diff = q - refs[None]
-        diff *= diff
-        terms = np.divide(diff, total, out=np.zeros_like(diff), where=total != 0)
-        distances[start : start + chunk] = _smallest_k_rows(terms.sum(axis=-1), k)
-    return np.argmin(distances, axis=1), distances
-
-
-# ============================================================================ timing
-
-
-# Shared with experiments/bench.py (which imports benchmark modules lazily, inside main).
-from experiments.bench import compile_jit, median_time, paired_times  # noqa: E402
-
 # ============================================================================ benchmarks
 
 
@@ -568,10 +439,6 @@ def bench_gradient(images, camera: OmniCamera, sizes: HistogramSizes, say) -> di
     return result
 
 
-def _split_segments(features: np.ndarray) -> list[list[np.ndarray]]:
-    return [[np.ascontiguousarray(segment) for segment in feature] for feature in features]
-
-
 def bench_match(name: str, sizes: HistogramSizes, say) -> dict:
     if name == "gradient":
         segments, bins, k, occlude, seed = (
@@ -589,8 +456,8 @@ def bench_match(name: str, sizes: HistogramSizes, say) -> dict:
     jax_queries, jax_refs = jnp.asarray(queries), jnp.asarray(refs)
     compiled, compile_s = compile_jit(jax_match_fn(k), jax_queries, jax_refs)
     loop_queries = min(sizes.loop_queries, sizes.queries)
-    query_segments = _split_segments(queries[:loop_queries])
-    reference_segments = _split_segments(refs)
+    query_segments = split_segments(queries[:loop_queries])
+    reference_segments = split_segments(refs)
     jax_s, jax_times, loop_s, loop_times = paired_times(
         lambda: compiled(jax_queries, jax_refs),
         lambda: cv_match_loop(query_segments, reference_segments, k),
@@ -598,11 +465,11 @@ def bench_match(name: str, sizes: HistogramSizes, say) -> dict:
         sizes.warmup,
     )
     numpy_s, numpy_times = median_time(
-        lambda: numpy_match(queries, refs, k), sizes.repetitions, sizes.warmup
+        lambda: np_chi_square_match(queries, refs, k), sizes.repetitions, sizes.warmup
     )
     jax_best, jax_distances = (np.asarray(x) for x in compiled(jax_queries, jax_refs))
     loop_best, loop_distances = cv_match_loop(query_segments, reference_segments, k)
-    numpy_best, _ = numpy_match(queries, refs, k)
+    numpy_best, _ = np_chi_square_match(queries, refs, k)
     pairs = sizes.queries * sizes.references
     loop_pairs = loop_queries * sizes.references
     scale = np.maximum(np.abs(loop_distances), 1e-30)
@@ -643,11 +510,11 @@ def bench_match(name: str, sizes: HistogramSizes, say) -> dict:
     return result
 
 
-def run_histogram_benchmarks(quick: bool, say: Callable[[str], None] = print) -> dict:
+def run_histogram_benchmarks(quick: bool, say: Callable[[str], None] = stderr_say) -> dict:
     """Run the histogram benchmarks; returns a JSON-serialisable results dict.
 
-    ``quick``: small sizes (:data:`QUICK`, about 10 s). Prints the markdown table
-    (:func:`format_histogram_table`) to stdout and progress to ``say``.
+    ``quick``: small sizes (:data:`QUICK`, about 10 s). Progress goes to ``say``;
+    :func:`format_histogram_table` gives the markdown table.
     """
     sizes = QUICK if quick else FULL
     start = time.perf_counter()
@@ -687,7 +554,6 @@ def run_histogram_benchmarks(quick: bool, say: Callable[[str], None] = print) ->
         "load_average_1_5_15min_at_end": list(os.getloadavg()),
         "dtype": "uint8 images; float32 features",
     }
-    print(format_histogram_table(results))
     return results
 
 
@@ -697,36 +563,60 @@ def _met(value) -> str:
 
 def format_histogram_table(results: dict) -> str:
     """Markdown table of :func:`run_histogram_benchmarks`' results, with a "met" column."""
-    lines = [
-        "| benchmark | size | JAX | OpenCV | OpenCV time / JAX time | target | met |",
-        "|---|---|---:|---:|---:|---|---|",
-    ]
     target = f">= {TARGETS['extraction'][1]:g}x at B={TARGET_BATCH}"
+    rows = []
     for name, r in results["color_extraction"].items():
-        lines.append(
-            f"| color_extraction {name} | B={r['batch']} | {r['jax_images_per_s']:.1f} img/s "
-            f"| {r['opencv_images_per_s']:.1f} img/s | "
-            f"{r['ratio_opencv_time_over_jax_time']:.2f}x | {target} | {_met(r['met'])} |"
+        rows.append(
+            [
+                f"color_extraction {name}",
+                f"B={r['batch']}",
+                f"{r['jax_images_per_s']:.1f} img/s",
+                f"{r['opencv_images_per_s']:.1f} img/s",
+                f"{r['ratio_opencv_time_over_jax_time']:.2f}x",
+                target,
+                _met(r["met"]),
+            ]
         )
     r = results["gradient_extraction"]
     height, width = r["panorama"]
-    lines.append(
-        f"| gradient_extraction | B={r['batch']}, panorama {height}x{width} | "
-        f"{r['jax_images_per_s']:.1f} img/s | {r['opencv_images_per_s']:.1f} img/s | "
-        f"{r['ratio_opencv_time_over_jax_time']:.2f}x | {target} | {_met(r['met'])} |"
+    rows.append(
+        [
+            "gradient_extraction",
+            f"B={r['batch']}, panorama {height}x{width}",
+            f"{r['jax_images_per_s']:.1f} img/s",
+            f"{r['opencv_images_per_s']:.1f} img/s",
+            f"{r['ratio_opencv_time_over_jax_time']:.2f}x",
+            target,
+            _met(r["met"]),
+        ]
     )
     for name, r in results["matching"].items():
         size = f"Q={r['queries']} x R={r['references']}, {r['segments']}x{r['bins']}"
-        lines.append(
-            f"| matching {name} (compareHist loop, {r['loop_queries']} queries) | {size} | "
-            f"{r['jax_pairs_per_s']:.3g} pairs/s | {r['opencv_loop_pairs_per_s']:.3g} pairs/s "
-            f"| {r['ratio_opencv_loop_time_over_jax_time']:.2f}x | none | n/a |"
+        jax_pairs = f"{r['jax_pairs_per_s']:.3g} pairs/s"
+        rows.append(
+            [
+                f"matching {name} (compareHist loop, {r['loop_queries']} queries)",
+                size,
+                jax_pairs,
+                f"{r['opencv_loop_pairs_per_s']:.3g} pairs/s",
+                f"{r['ratio_opencv_loop_time_over_jax_time']:.2f}x",
+                "none",
+                "n/a",
+            ]
         )
-        lines.append(
-            f"| matching {name} (vectorised NumPy) | {size} | {r['jax_pairs_per_s']:.3g} "
-            f"pairs/s | {r['numpy_pairs_per_s']:.3g} pairs/s | "
-            f"{r['ratio_numpy_time_over_jax_time']:.2f}x | none | n/a |"
+        rows.append(
+            [
+                f"matching {name} (vectorised NumPy)",
+                size,
+                jax_pairs,
+                f"{r['numpy_pairs_per_s']:.3g} pairs/s",
+                f"{r['ratio_numpy_time_over_jax_time']:.2f}x",
+                "none",
+                "n/a",
+            ]
         )
+    header = ["benchmark", "size", "JAX", "OpenCV", "OpenCV time / JAX time", "target", "met"]
+    lines = [markdown_table(header, rows, "llrrrll")]
     color = results["color_extraction"]
     gradient = results["gradient_extraction"]
     diagnostics = gradient["jax_diagnostics_images_per_s"]
@@ -762,27 +652,31 @@ def format_histogram_table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes (smoke test, ~10 s)")
-    parser.add_argument("--output", default=None, help="optional JSON report path")
-    parser.add_argument(
+# ============================================================================ area
+
+
+def add_options(group) -> None:
+    """The ``histograms`` area's command-line option."""
+    group.add_argument(
         "--opencv-threads",
         type=int,
+        metavar="N",
         default=None,
         help="cv2.setNumThreads before running (default: OpenCV's own default)",
     )
-    args = parser.parse_args(argv)
-    jax.config.update("jax_numpy_rank_promotion", "raise")
-    if args.opencv_threads is not None:
-        cv2.setNumThreads(args.opencv_threads)
-    results = run_histogram_benchmarks(args.quick)
-    if args.output:
-        with open(args.output, "w") as stream:
-            json.dump(results, stream, indent=2)
-            stream.write("\n")
-    return results
 
 
-if __name__ == "__main__":
-    main()
+def run(quick: bool, options, say) -> dict:
+    """The ``histograms`` area: its entry of the JSON report (``histograms``)."""
+    threads = getattr(options, "opencv_threads", None)
+    if threads is not None:
+        cv2.setNumThreads(threads)
+    return {"histograms": run_histogram_benchmarks(quick, say=say)}
+
+
+def tables(entries: dict) -> str:
+    """The markdown table of :func:`run`'s entries."""
+    return format_histogram_table(entries["histograms"])
+
+
+register("histograms", "Histograms of omni images (`histograms`)", run, tables, add_options)

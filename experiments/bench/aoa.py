@@ -1,8 +1,8 @@
-"""Benchmark of the angle-of-arrival spectra of :mod:`jaxloc.sensors.aoa` against NumPy.
+"""Benchmark area ``aoa``: the angle-of-arrival spectra of :mod:`jaxloc.sensors.aoa`
+against the NumPy baselines of :mod:`experiments.bench.baselines`.
 
-:func:`run_aoa_benchmarks` returns a JSON-serialisable dict and prints a markdown table
-(:func:`format_aoa_table`); it also runs alone:
-``python -m experiments.bench_aoa [--quick] [--output PATH]``.
+:func:`run_aoa_benchmarks` returns a JSON-serialisable dict and :func:`format_aoa_table`
+its markdown table. Run alone with ``python -m experiments.bench --only aoa [--quick]``.
 
 Inputs (seeded NumPy arrays, float32 / complex64, built before any timing and passed to
 JAX as device arrays): ``B`` access points (APs), an evenly spaced full-circle azimuth
@@ -23,7 +23,7 @@ grid of ``A`` points (``[-pi, pi)``, no duplicated endpoint) and the 2.4 GHz wav
 
 What is measured (times are medians over repetitions after compilation and warm-up,
 ``time.perf_counter`` around ``jax.block_until_ready``; each JAX variant is timed
-alternately with its NumPy baseline by :func:`experiments.bench.paired_times`, so both
+alternately with its NumPy baseline by :func:`experiments.bench.harness.paired_times`, so both
 see the same background load, and each ratio comes from its own pairing;
 ``ratio = NumPy time / JAX time``, so ``> 1`` means JAX is faster; no target is set):
 
@@ -59,8 +59,7 @@ see the same background load, and each ratio comes from its own pairing;
    covariances, steering vectors from float32 ``cos`` / ``sin``, one broadcast product).
    Throughput: packet x azimuth pairs ``B * T * A`` per second. Second baseline
    (``numpy_beams``, timed against ``vmap``): the beams ``Y @ conj(S).T`` ``[T, A]`` per AP
-   and ``sum(Re^2 + Im^2) / T``, the direct ``O(T A M)`` sum, which is what the library
-   computed before it switched to the covariance form.
+   and ``sum(Re^2 + Im^2) / T``, the direct ``O(T A M)`` sum.
    Checked to ``< 1e-4`` (both baselines and the ``loop`` variant against ``vmap``).
 3. ``music``: :func:`~jaxloc.sensors.aoa.music_spectrum` with one source (sample
    covariance, ``eigh``, the ``M - 1`` noise eigenvectors, ``1 / max(||E_n^H a||^2 / M,
@@ -76,9 +75,7 @@ threads; its element-wise code runs in one thread.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import math
 import os
 import time
@@ -88,7 +85,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench import compile_jit, paired_times
+from experiments.bench.baselines import (
+    np_bartlett_beams,
+    np_bartlett_covariance,
+    np_music,
+    np_sar,
+    np_sar_complex_exp,
+)
+from experiments.bench.harness import compile_jit, markdown_table, paired_times, register
+from experiments.bench.harness import say as stderr_say
 from jaxloc.sensors.aoa import array_spectrum, music_spectrum, sar_spectrum
 
 __all__ = [
@@ -229,107 +234,6 @@ def jax_music_fn(num_sources: int):
     return jax.jit(jax.vmap(one, in_axes=(0, None, None)))
 
 
-# --------------------------------------------------------------------------- NumPy sides
-
-
-def _np_normalise_max(power: np.ndarray) -> np.ndarray:
-    """Each row over its maximum; an all-zero row stays zero (the library's rule)."""
-    peak = np.max(power, axis=-1, keepdims=True)
-    safe = np.where(peak > 0, peak, np.ones_like(peak))
-    return np.where(peak > 0, power / safe, np.zeros_like(power))
-
-
-def numpy_sar(channels: np.ndarray, orientations: np.ndarray, azimuths: np.ndarray) -> np.ndarray:
-    """Normalised SAR profiles ``[B, A]``: per AP real ``cos`` / ``sin`` of the phase and
-    two BLAS products with ``[Re h, Im h]``."""
-    b, n = channels.shape
-    kr = np.float32(2.0 * math.pi * SAR_RADIUS / WAVELENGTH)
-    phase = np.empty((azimuths.shape[0], n), np.float32)
-    cos_phase, sin_phase = np.empty_like(phase), np.empty_like(phase)
-    power = np.empty((b, azimuths.shape[0]), np.float32)
-    scale = np.float32(1.0 / n)
-    for i in range(b):
-        np.subtract(azimuths[:, None], orientations[i][None, :], out=phase)
-        np.cos(phase, out=phase)
-        phase *= kr
-        np.cos(phase, out=cos_phase)
-        np.sin(phase, out=sin_phase)
-        parts = np.stack([channels[i].real, channels[i].imag], axis=1)  # [N, 2]
-        c = cos_phase @ parts  # [A, 2]: (C Re h, C Im h)
-        s = sin_phase @ parts  # [A, 2]: (S Re h, S Im h)
-        real = (c[:, 0] + s[:, 1]) * scale
-        imag = (c[:, 1] - s[:, 0]) * scale
-        power[i] = real * real + imag * imag
-    return _np_normalise_max(power)
-
-
-def numpy_sar_complex_exp(
-    channels: np.ndarray, orientations: np.ndarray, azimuths: np.ndarray
-) -> np.ndarray:
-    """The same with ``exp(-1j * phase)`` (complex64 ``[A, N]``) and ``E @ h`` per AP."""
-    b, n = channels.shape
-    kr = np.float32(2.0 * math.pi * SAR_RADIUS / WAVELENGTH)
-    minus_j = np.complex64(-1j)
-    power = np.empty((b, azimuths.shape[0]), np.float32)
-    for i in range(b):
-        phase = kr * np.cos(azimuths[:, None] - orientations[i][None, :])
-        total = np.exp(minus_j * phase) @ channels[i] / np.float32(n)
-        power[i] = total.real * total.real + total.imag * total.imag
-    return _np_normalise_max(power)
-
-
-def numpy_steering(positions: np.ndarray, azimuths: np.ndarray) -> np.ndarray:
-    """``[A, M]`` complex64 ``exp(+j k <x_m, u(alpha)>)`` from float32 ``cos`` / ``sin``."""
-    k = np.float32(2.0 * math.pi / WAVELENGTH)
-    phase = k * (
-        np.cos(azimuths)[:, None] * positions[None, :, 0]
-        + np.sin(azimuths)[:, None] * positions[None, :, 1]
-    )
-    steering = np.empty(phase.shape, np.complex64)
-    steering.real = np.cos(phase)
-    steering.imag = np.sin(phase)
-    return steering
-
-
-def numpy_bartlett(snapshots: np.ndarray, positions: np.ndarray, azimuths: np.ndarray):
-    """Normalised Bartlett spectra ``[B, A]``: per AP the beams ``Y conj(S)^T`` ``[T, A]``
-    and their mean power."""
-    conj_t = np.ascontiguousarray(np.conj(numpy_steering(positions, azimuths)).T)  # [M, A]
-    b, t, _ = snapshots.shape
-    power = np.empty((b, azimuths.shape[0]), np.float32)
-    for i in range(b):
-        beams = (snapshots[i] @ conj_t).view(np.float32)  # [T, 2A]: interleaved re, im
-        squares = np.einsum("ta,ta->a", beams, beams)  # [2A]
-        power[i] = (squares[0::2] + squares[1::2]) / np.float32(t)
-    return _np_normalise_max(power)
-
-
-def _np_covariances(snapshots: np.ndarray) -> np.ndarray:
-    """``R = Y^T conj(Y) / T`` per AP, ``[B, M, M]`` complex64."""
-    return np.matmul(snapshots.transpose(0, 2, 1), np.conj(snapshots)) / np.float32(
-        snapshots.shape[1]
-    )
-
-
-def numpy_bartlett_covariance(snapshots: np.ndarray, positions: np.ndarray, azimuths):
-    """The same spectra as ``Re(a^H R a)`` from the ``[M, M]`` covariance per AP."""
-    steering = numpy_steering(positions, azimuths)  # [A, M]
-    covariance = _np_covariances(snapshots)  # [B, M, M]
-    power = np.sum((np.conj(steering)[None] @ covariance) * steering[None], axis=-1).real
-    return _np_normalise_max(power.astype(np.float32))
-
-
-def numpy_music(snapshots: np.ndarray, positions: np.ndarray, azimuths, num_sources: int):
-    """Normalised MUSIC spectra ``[B, A]``: batched ``np.linalg.eigh`` of the covariances."""
-    m = positions.shape[0]
-    steering = numpy_steering(positions, azimuths)  # [A, M]
-    _, vectors = np.linalg.eigh(_np_covariances(snapshots))  # ascending eigenvalues
-    noise = np.conj(vectors[:, :, : m - num_sources])  # [B, M, M - K]
-    projection = steering[None] @ noise  # [B, A, M - K]
-    residual = np.sum(projection.real**2 + projection.imag**2, axis=-1) / np.float32(m)
-    return _np_normalise_max(np.float32(1.0) / np.maximum(residual, np.float32(1e-20)))
-
-
 # --------------------------------------------------------------------------- runs
 
 
@@ -371,7 +275,7 @@ def bench_sar(sizes: AoaSizes, say) -> dict:
         f"map_chunk{sizes.chunk}": jax_sar_map_fn(sizes.chunk),
         "loop": jax_sar_map_fn(None),
     }
-    baseline = lambda: numpy_sar(channels, orientations, azimuths)
+    baseline = lambda: np_sar(channels, orientations, SAR_RADIUS, WAVELENGTH, azimuths)
     timings, spectra, compiled = {}, {}, {}
     for name, fn in variants.items():
         compiled[name], compile_s = compile_jit(fn, *args)
@@ -380,7 +284,7 @@ def bench_sar(sizes: AoaSizes, say) -> dict:
         spectra[name] = np.asarray(call())
     exp_timing = _timed(
         lambda: compiled["vmap"](*args),
-        lambda: numpy_sar_complex_exp(channels, orientations, azimuths),
+        lambda: np_sar_complex_exp(channels, orientations, SAR_RADIUS, WAVELENGTH, azimuths),
         work,
         sizes,
     )
@@ -388,7 +292,7 @@ def bench_sar(sizes: AoaSizes, say) -> dict:
     differences = {
         "numpy": _max_difference(reference, baseline()),
         "numpy_complex_exp": _max_difference(
-            reference, numpy_sar_complex_exp(channels, orientations, azimuths)
+            reference, np_sar_complex_exp(channels, orientations, SAR_RADIUS, WAVELENGTH, azimuths)
         ),
         **{f"jax_{name}": _max_difference(reference, s) for name, s in spectra.items()},
     }
@@ -431,7 +335,7 @@ def bench_bartlett(sizes: AoaSizes, say) -> dict:
     azimuths = azimuth_grid(sizes)
     args = (jnp.asarray(snapshots), jnp.asarray(positions), jnp.asarray(azimuths))
     work = float(sizes.access_points * sizes.packets * sizes.azimuths)
-    baseline = lambda: numpy_bartlett_covariance(snapshots, positions, azimuths)
+    baseline = lambda: np_bartlett_covariance(snapshots, positions, WAVELENGTH, azimuths)
     timings, spectra, compiled = {}, {}, {}
     for name, fn in {"vmap": jax_bartlett_fn(), "loop": jax_bartlett_loop_fn()}.items():
         compiled[name], compile_s = compile_jit(fn, *args)
@@ -440,14 +344,16 @@ def bench_bartlett(sizes: AoaSizes, say) -> dict:
         spectra[name] = np.asarray(call())
     beams_timing = _timed(
         lambda: compiled["vmap"](*args),
-        lambda: numpy_bartlett(snapshots, positions, azimuths),
+        lambda: np_bartlett_beams(snapshots, positions, WAVELENGTH, azimuths),
         work,
         sizes,
     )
     reference = spectra["vmap"]
     differences = {
         "numpy": _max_difference(reference, baseline()),
-        "numpy_beams": _max_difference(reference, numpy_bartlett(snapshots, positions, azimuths)),
+        "numpy_beams": _max_difference(
+            reference, np_bartlett_beams(snapshots, positions, WAVELENGTH, azimuths)
+        ),
         "jax_loop": _max_difference(reference, spectra["loop"]),
     }
     result = _variants_result(
@@ -473,13 +379,13 @@ def bench_music(sizes: AoaSizes, say) -> dict:
     compiled, compile_s = compile_jit(jax_music_fn(k), *args)
     timing = _timed(
         lambda: compiled(*args),
-        lambda: numpy_music(snapshots, positions, azimuths, k),
+        lambda: np_music(snapshots, positions, WAVELENGTH, azimuths, k),
         float(sizes.access_points),
         sizes,
         compile_s,
     )
     got = np.asarray(compiled(*args))
-    difference = _max_difference(got, numpy_music(snapshots, positions, azimuths, k))
+    difference = _max_difference(got, np_music(snapshots, positions, WAVELENGTH, azimuths, k))
     result = {
         "work_per_call": float(sizes.access_points),
         "unit": "spectra / s",
@@ -499,11 +405,11 @@ def bench_music(sizes: AoaSizes, say) -> dict:
     return result
 
 
-def run_aoa_benchmarks(quick: bool, say: Callable[[str], None] = print) -> dict:
+def run_aoa_benchmarks(quick: bool, say: Callable[[str], None] = stderr_say) -> dict:
     """Run the SAR, Bartlett and MUSIC benchmarks; returns a JSON-serialisable dict.
 
-    ``quick``: small sizes (:data:`QUICK`, a few seconds). Prints the markdown table
-    (:func:`format_aoa_table`) to stdout and progress to ``say``.
+    ``quick``: small sizes (:data:`QUICK`, a few seconds). Progress goes to ``say``;
+    :func:`format_aoa_table` gives the markdown table.
     """
     sizes = QUICK if quick else FULL
     start = time.perf_counter()
@@ -533,7 +439,6 @@ def run_aoa_benchmarks(quick: bool, say: Callable[[str], None] = print) -> dict:
         "load_average_1_5_15min_at_end": list(os.getloadavg()),
         "dtype": "float32 / complex64",
     }
-    print(format_aoa_table(results))
     return results
 
 
@@ -543,15 +448,18 @@ def format_aoa_table(results: dict) -> str:
     b, a = s["access_points"], s["azimuths"]
     sar_size = f"B={b}, N={s['snapshots']}, A={a}"
     array_size = f"B={b}, T={s['packets']}, M={s['antennas']}, A={a}"
-    lines = [
-        "| benchmark | size | unit | JAX | NumPy | NumPy time / JAX time |",
-        "|---|---|---|---:|---:|---:|",
-    ]
+    rows = []
 
     def row(name, size, unit, entry):
-        lines.append(
-            f"| {name} | {size} | {unit} | {entry['jax_throughput']:.3g} | "
-            f"{entry['numpy_throughput']:.3g} | {entry['ratio_numpy_over_jax']:.2f}x |"
+        rows.append(
+            [
+                name,
+                size,
+                unit,
+                f"{entry['jax_throughput']:.3g}",
+                f"{entry['numpy_throughput']:.3g}",
+                f"{entry['ratio_numpy_over_jax']:.2f}x",
+            ]
         )
 
     sar = results["sar"]
@@ -574,6 +482,8 @@ def format_aoa_table(results: dict) -> str:
         bartlett["numpy_beams"],
     )
     row("MUSIC (K=1), jax vmap vs numpy eigh", array_size, "spectra / s", results["music"])
+    header = ["benchmark", "size", "unit", "JAX", "NumPy", "NumPy time / JAX time"]
+    lines = [markdown_table(header, rows, "lllrrr")]
 
     def worst(entry, key="max_abs_difference"):
         return max(entry[key].values())
@@ -600,19 +510,18 @@ def format_aoa_table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes (smoke test, seconds)")
-    parser.add_argument("--output", default=None, help="optional JSON report path")
-    args = parser.parse_args(argv)
-    jax.config.update("jax_numpy_rank_promotion", "raise")
-    results = run_aoa_benchmarks(args.quick)
-    if args.output:
-        with open(args.output, "w") as stream:
-            json.dump(results, stream, indent=2)
-            stream.write("\n")
-    return results
+# --------------------------------------------------------------------------- area
 
 
-if __name__ == "__main__":
-    main()
+def run(quick: bool, options, say) -> dict:
+    """The ``aoa`` area: its entry of the JSON report (``aoa``)."""
+    del options
+    return {"aoa": run_aoa_benchmarks(quick, say=say)}
+
+
+def tables(entries: dict) -> str:
+    """The markdown table of :func:`run`'s entries."""
+    return format_aoa_table(entries["aoa"])
+
+
+register("aoa", "Angle-of-arrival spectra (`aoa`)", run, tables)

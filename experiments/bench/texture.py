@@ -1,7 +1,6 @@
-"""Benchmark of the DCT wall-texture matcher (issue "Laser + omnicamera").
+"""Benchmark area ``texture``: the DCT wall-texture matcher against SciPy / NumPy.
 
-:func:`run_texture_benchmarks` is called by :mod:`experiments.bench`; it also runs
-alone: ``python -m experiments.bench_texture [--quick] [--output PATH]``.
+Run alone with ``python -m experiments.bench --only texture [--quick]``.
 
 What is measured: a batch of ``B`` pairs of grey wall images ``[N, M]`` (seeded
 smooth random textures; the second image is the first shifted by a random number of
@@ -14,30 +13,30 @@ sum a_i`` for every shift ``|x| <= S`` and the arg-min
 * JAX: one ``jit(vmap(...))`` over the ``B`` pairs, and the same per pair under
   ``jit(lax.map(..., batch_size=16))`` (on the CPU a gather with a large batch axis is
   slow; chunks of 16 keep it small).
-* Baseline: the same computation with ``scipy.fft.dct(type=2, norm="ortho", axis=0)``
-  on the whole batch at once (vectorised over pairs and columns) and a NumPy loop over
-  the ``2 S + 1`` shifts, each shift vectorised over the batch (the natural NumPy
+* Baseline (:func:`~experiments.bench.baselines.np_dct_shift_energies`): the same
+  computation with ``scipy.fft.dct(type=2, norm="ortho")`` over the ``N`` rows of every
+  column of the whole batch at once (vectorised over pairs and columns) and a NumPy loop
+  over the ``2 S + 1`` shifts, each shift vectorised over the batch (the natural NumPy
   formulation: the overlap changes with the shift).
 
 Both return the energies ``[B, 2 S + 1]``; they are checked to agree (relative
 tolerance) and to pick the same shift. Reported: pairs per second and the ratio
 ``baseline time / JAX time`` (``> 1``: JAX faster), medians over repetitions after
-compilation and warm-up. No target is set by the issue.
+compilation and warm-up. No target.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
-import time
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.fft
 
+from experiments.bench.baselines import np_dct_shift_energies
+from experiments.bench.harness import compile_jit, markdown_table, paired_times, register
+from experiments.bench.harness import say as stderr_say
 from jaxloc.sensors import dct_features, shift_energies
 
 __all__ = ["FULL", "QUICK", "TextureSizes", "format_texture_table", "run_texture_benchmarks"]
@@ -97,29 +96,11 @@ def jax_map_fn(sizes: TextureSizes, batch_size: int = 16):
     return jax.jit(lambda *args: jax.lax.map(one, args, batch_size=batch_size))
 
 
-def numpy_match(images1, images2, ranges, sizes: TextureSizes) -> np.ndarray:
-    """The same energies with SciPy's DCT and a NumPy loop over shifts, ``[B, 2S + 1]``."""
-    k, s = sizes.coefficients, sizes.max_shift
-    f1 = scipy.fft.dct(images1, type=2, norm="ortho", axis=1)[:, :k]  # [B, K, M]
-    f2 = scipy.fft.dct(images2, type=2, norm="ortho", axis=1)[:, :k]
-    m = f1.shape[2]
-    weights = 1.0 + ranges * ranges  # [B, M]
-    min_overlap = -(-m // 2)
-    energies = np.full((f1.shape[0], 2 * s + 1), np.inf, np.float32)
-    for index, shift in enumerate(range(-s, s + 1)):
-        low, high = max(0, -shift), min(m, m - shift)
-        if high - low < min_overlap:
-            continue
-        diff = f1[:, :, low:high] - f2[:, :, low + shift : high + shift]
-        w = weights[:, low:high]
-        energies[:, index] = np.sum(w * np.sum(diff * diff, axis=1), axis=1) / np.sum(w, axis=1)
-    return energies
+def run_texture_benchmarks(quick: bool, say: Callable[[str], None] = stderr_say) -> dict:
+    """Time the JAX matcher against the SciPy / NumPy one; returns a JSON-ready dict.
 
-
-def run_texture_benchmarks(quick: bool, say: Callable[[str], None] = print) -> dict:
-    """Time the JAX matcher against the SciPy / NumPy one; returns a JSON-ready dict."""
-    from experiments.bench import compile_jit, paired_times
-
+    ``quick``: small sizes (:data:`QUICK`). Progress goes to ``say``;
+    :func:`format_texture_table` gives the markdown table."""
     sizes = QUICK if quick else FULL
     images1, images2, ranges, shifts = wall_pairs(sizes)
     args = tuple(jnp.asarray(x) for x in (images1, images2, ranges))
@@ -127,7 +108,9 @@ def run_texture_benchmarks(quick: bool, say: Callable[[str], None] = print) -> d
     out = {}
 
     def baseline():
-        out["numpy"] = numpy_match(images1, images2, ranges, sizes)
+        out["numpy"] = np_dct_shift_energies(
+            images1, images2, ranges, sizes.coefficients, sizes.max_shift
+        )
 
     jax_s, jax_times, np_s, np_times = paired_times(
         lambda: compiled(*args), baseline, sizes.repetitions, sizes.warmup
@@ -169,23 +152,34 @@ def run_texture_benchmarks(quick: bool, say: Callable[[str], None] = print) -> d
         f"scipy/numpy {result['numpy_pairs_per_s']:.0f} pairs/s, ratio "
         f"{result['ratio_numpy_over_jax']:.2f}x, energies agree: {agree}"
     )
-    print(format_texture_table(result))
     return result
 
 
 def format_texture_table(result: dict) -> str:
+    """Markdown table of :func:`run_texture_benchmarks`' result."""
     s = result["sizes"]
+    rows = [
+        [
+            "DCT features + shift search",
+            f"B={s['batch']}, {s['rows']}x{s['columns']}, K={s['coefficients']}, "
+            f"shifts +-{s['max_shift']}",
+            f"{result['jax_pairs_per_s']:.0f}",
+            f"{result['numpy_pairs_per_s']:.0f}",
+            f"{result['ratio_numpy_over_jax']:.2f}x",
+        ],
+        [
+            "same, `lax.map` in chunks of 16 pairs",
+            f"B={s['batch']}",
+            f"{result['jax_map_pairs_per_s']:.0f}",
+            f"{result['numpy_pairs_per_s']:.0f}",
+            f"{result['ratio_numpy_over_jax_map']:.2f}x",
+        ],
+    ]
+    header = ["benchmark", "size", "JAX pairs/s", "SciPy/NumPy pairs/s", "NumPy time / JAX time"]
     return "\n".join(
         [
-            "| benchmark | size | JAX pairs/s | SciPy/NumPy pairs/s | NumPy time / JAX time |",
-            "|---|---|---:|---:|---:|",
-            f"| DCT features + shift search | B={s['batch']}, {s['rows']}x{s['columns']}, "
-            f"K={s['coefficients']}, shifts +-{s['max_shift']} | "
-            f"{result['jax_pairs_per_s']:.0f} | {result['numpy_pairs_per_s']:.0f} | "
-            f"{result['ratio_numpy_over_jax']:.2f}x |",
-            f"| same, `lax.map` in chunks of 16 pairs | B={s['batch']} | "
-            f"{result['jax_map_pairs_per_s']:.0f} | {result['numpy_pairs_per_s']:.0f} | "
-            f"{result['ratio_numpy_over_jax_map']:.2f}x |",
+            markdown_table(header, rows, "llrrr"),
+            "",
             f"Checks: energies agree {result['energies_agree']}, same best shift "
             f"{result['same_best_shift_fraction']:.3f}, true shift recovered "
             f"{result['true_shift_recovered_fraction']:.3f}.",
@@ -193,18 +187,18 @@ def format_texture_table(result: dict) -> str:
     )
 
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--output", default=None)
-    args = parser.parse_args(argv)
-    result = run_texture_benchmarks(args.quick)
-    if args.output:
-        with open(args.output, "w") as f:
-            json.dump(result, f, indent=2)
-    return result
+# ============================================================================ area
 
 
-if __name__ == "__main__":
-    start = time.perf_counter()
-    main()
+def run(quick: bool, options, say) -> dict:
+    """The ``texture`` area: its entry of the JSON report (``texture``)."""
+    del options
+    return {"texture": run_texture_benchmarks(quick, say=say)}
+
+
+def tables(entries: dict) -> str:
+    """The markdown table of :func:`run`'s entries."""
+    return format_texture_table(entries["texture"])
+
+
+register("texture", "DCT wall texture (`texture`)", run, tables)

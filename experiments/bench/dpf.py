@@ -1,7 +1,8 @@
-"""Benchmark of the bootstrap and differentiable particle filter on synthetic models.
+"""Benchmark area ``dpf``: the bootstrap and differentiable particle filter on synthetic
+models, against the vectorised NumPy filters of :mod:`experiments.bench.baselines`.
 
-:func:`run_dpf_benchmarks` is called by :mod:`experiments.bench`; it can also run alone:
-``python -m experiments.bench_dpf [--quick] [--output PATH]``.
+Run alone with ``python -m experiments.bench --only dpf [--quick]
+[--gradient-particles N]``.
 
 What is measured (times are medians over repetitions after compilation and warm-up,
 ``time.perf_counter`` around ``jax.block_until_ready``; a *step* is all ``B`` sequences
@@ -12,7 +13,7 @@ advancing by one time step, so ``ms/step = run time / T``):
    :func:`jaxloc.filters.run`, ``jax.vmap`` over ``B`` sequences and ``jax.jit`` over
    the whole run, against a vectorised NumPy implementation of the same filter (all
    ``B`` particle sets in one ``[B, N, D]`` array; systematic resampling of all sets by
-   one ``np.searchsorted`` on row-offset cumulative weights). Two models:
+   one ``np.searchsorted`` on row-offset cumulative weights). Three models:
 
    * ``linear``: a 2-D constant-velocity model (``D = 4``: position, velocity),
      :class:`~jaxloc.motion.linear.LinearGaussianMotionModel` and a position sensor
@@ -30,6 +31,9 @@ advancing by one time step, so ``ms/step = run time / T``):
 3. ``ot_resampling``: one entropic optimal-transport resampling
    (``as_resampler("ot")``, if :mod:`jaxloc.filters.optimal_transport` is present) of
    ``B`` particle sets of ``N`` SE(2) particles (``vmap``). Target ``< 100 ms``.
+4. ``elementwise`` (diagnostic): the per-element cost of the operations an SE(2) step
+   leans on (``sin``, ``atan2``, angle wrapping, ``exp``, normal draws), JAX against
+   NumPy.
 
 Everything is float32; inputs are seeded. NumPy runs single-threaded element-wise
 code (``np.einsum`` without BLAS, so no OpenBLAS threads spin next to XLA's).
@@ -39,10 +43,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import math
 import os
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -51,6 +52,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.bench.baselines import (
+    NumpyLandmark,
+    NumpyLandmarkCV,
+    NumpyLinear,
+    np_filter_run,
+)
+from experiments.bench.harness import (
+    block,
+    compile_jit,
+    markdown_table,
+    median_time,
+    paired_times,
+    register,
+)
+from experiments.bench.harness import say as stderr_say
 from jaxloc import filters
 from jaxloc import random as jl_random
 from jaxloc.filters import differentiable
@@ -62,7 +78,6 @@ from jaxloc.sensors.linear import LinearGaussianSensor
 __all__ = ["DPFSizes", "FULL", "QUICK", "format_dpf_table", "run_dpf_benchmarks"]
 
 F32 = np.float32
-_LOG_2PI = math.log(2.0 * math.pi)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,178 +309,6 @@ def jax_gradient_fn(problem: Problem):
     return forward, jax.grad(loss)
 
 
-# ============================================================================ NumPy side
-
-
-def np_logsumexp_rows(values: np.ndarray) -> np.ndarray:
-    top = np.max(values, axis=1, keepdims=True)
-    top = np.where(np.isfinite(top), top, F32(0.0))
-    return (top[:, 0] + np.log(np.sum(np.exp(values - top), axis=1))).astype(F32)
-
-
-def np_systematic_batch(weights: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
-    """Systematic resampling of ``B`` sets at once: ``weights [B, N]`` (rows sum to 1),
-    ``uniforms [B]``; ancestors ``[B, N]``.
-
-    Row ``b``'s normalised cumulative weights are shifted by ``b`` so that the rows
-    concatenate into one sorted array; one ``np.searchsorted`` finds all ancestors."""
-    batch, num = weights.shape
-    cumulative = np.cumsum(weights, axis=1, dtype=np.float64)
-    cumulative /= cumulative[:, -1:]
-    rows = np.arange(batch, dtype=np.float64)[:, None]
-    points = (np.arange(num, dtype=np.float64)[None, :] + uniforms[:, None]) / num
-    flat = np.searchsorted((cumulative + rows).reshape(-1), (points + rows).reshape(-1), "right")
-    ancestors = flat.reshape(batch, num) - np.arange(batch)[:, None] * num
-    return np.clip(ancestors, 0, num - 1)
-
-
-def np_wrap(angle):
-    return np.arctan2(np.sin(angle), np.cos(angle))
-
-
-def np_range_log_likelihood(observation, particles, world, range_std) -> np.ndarray:
-    """``sum_l log N(z_l; ||p_bn - l||, s^2)``, ``[B, N]`` (all ranges observed)."""
-    dx = particles[..., 0:1] - world[None, None, :, 0]
-    dy = particles[..., 1:2] - world[None, None, :, 1]
-    distance = np.sqrt(dx * dx + dy * dy)
-    residual = (observation[:, None, :] - distance) / range_std
-    const = F32(world.shape[0] * (-math.log(range_std) - 0.5 * _LOG_2PI))
-    return F32(-0.5) * np.einsum("bnl,bnl->bn", residual, residual) + const
-
-
-class NumpyLinear:
-    """The NumPy twin of the JAX filter on the linear problem."""
-
-    def __init__(self, problem: Problem):
-        self.a = np.asarray(problem.motion.transition, F32)
-        self.q_std = np.asarray(problem.motion.noise_std, F32)
-        self.h = np.asarray(problem.sensor.observation_matrix, F32)
-        self.r_std = np.asarray(problem.sensor.noise_std, F32)
-        self.const = F32(-np.sum(np.log(self.r_std)) - 0.5 * self.h.shape[0] * _LOG_2PI)
-
-    def sample(self, rng, particles, control):
-        noise = rng.standard_normal(particles.shape, dtype=F32)
-        moved = np.einsum("bnd,ed->bne", particles, self.a)
-        return moved + control[:, None, :] + self.q_std * noise
-
-    def log_likelihood(self, observation, particles, world):
-        del world
-        predicted = np.einsum("bnd,kd->bnk", particles, self.h)
-        residual = (observation[:, None, :] - predicted) / self.r_std
-        return F32(-0.5) * np.einsum("bnk,bnk->bn", residual, residual) + self.const
-
-    def estimate(self, particles, weights):
-        mean = np.einsum("bn,bnd->bd", weights, particles)
-        residual = particles - mean[:, None, :]
-        return mean, np.einsum("bn,bnd,bne->bde", weights, residual, residual)
-
-
-class NumpyLandmark:
-    """The NumPy twin of the JAX filter on the landmark problem (odometry motion model,
-    Prob. Rob. table 5.6, with the library's floors and backward-motion rule)."""
-
-    def __init__(self, problem: Problem):
-        motion = problem.motion
-        self.alphas = np.asarray(motion.alphas, F32)
-        self.min_rot_std, self.min_trans_std = motion.min_rot_std, motion.min_trans_std
-        self.min_translation = motion.min_translation
-        self.range_std = F32(np.asarray(problem.sensor.range_std))
-
-    def decompose(self, control):
-        dx, dy, dtheta = control[:, 0], control[:, 1], control[:, 2]
-        trans_sq = dx * dx + dy * dy
-        moving = trans_sq > F32(self.min_translation**2)
-        trans = np.where(moving, np.sqrt(trans_sq), np.sqrt(trans_sq + F32(1e-30)))
-        rot1 = np.where(moving, np.arctan2(dy, dx), F32(0.0))
-        rot2 = np_wrap(dtheta - rot1)
-
-        def magnitude(rot):
-            return np.minimum(np.abs(rot), np.abs(np_wrap(rot - F32(np.pi))))
-
-        a1, a2, a3, a4 = self.alphas
-        r1, r2, t2 = magnitude(rot1), magnitude(rot2), trans * trans
-        s_rot1 = np.sqrt(a1 * r1 * r1 + a2 * t2 + F32(self.min_rot_std**2))
-        s_trans = np.sqrt(a3 * t2 + a4 * (r1 * r1 + r2 * r2) + F32(self.min_trans_std**2))
-        s_rot2 = np.sqrt(a1 * r2 * r2 + a2 * t2 + F32(self.min_rot_std**2))
-        return [np.asarray(v, F32)[:, None] for v in (rot1, trans, rot2, s_rot1, s_trans, s_rot2)]
-
-    def sample(self, rng, particles, control):
-        rot1, trans, rot2, s_rot1, s_trans, s_rot2 = self.decompose(control)
-        noise = rng.standard_normal(particles.shape, dtype=F32)
-        rot1_hat = rot1 + s_rot1 * noise[..., 0]
-        trans_hat = trans + s_trans * noise[..., 1]
-        rot2_hat = rot2 + s_rot2 * noise[..., 2]
-        heading = particles[..., 2] + rot1_hat
-        return np.stack(
-            [
-                particles[..., 0] + trans_hat * np.cos(heading),
-                particles[..., 1] + trans_hat * np.sin(heading),
-                np_wrap(heading + rot2_hat),
-            ],
-            axis=-1,
-        )
-
-    def log_likelihood(self, observation, particles, world):
-        return np_range_log_likelihood(observation, particles, world, self.range_std)
-
-    def estimate(self, particles, weights):
-        xy = np.einsum("bn,bni->bi", weights, particles[..., :2])
-        theta = np.arctan2(
-            np.einsum("bn,bn->b", weights, np.sin(particles[..., 2])),
-            np.einsum("bn,bn->b", weights, np.cos(particles[..., 2])),
-        )
-        mean = np.concatenate([xy, theta[:, None]], axis=1).astype(F32)
-        residual = particles - mean[:, None, :]
-        residual[..., 2] = np_wrap(residual[..., 2])
-        return mean, np.einsum("bn,bni,bnj->bij", weights, residual, residual)
-
-
-class NumpyLandmarkCV(NumpyLinear):
-    """The NumPy twin on the constant-velocity landmark problem."""
-
-    def __init__(self, problem: Problem):
-        self.a = np.asarray(problem.motion.transition, F32)
-        self.q_std = np.asarray(problem.motion.noise_std, F32)
-        self.range_std = F32(np.asarray(problem.sensor.range_std))
-
-    def log_likelihood(self, observation, particles, world):
-        return np_range_log_likelihood(observation, particles, world, self.range_std)
-
-
-def np_filter_run(model, particles, controls, observations, world, rng):
-    """Bootstrap filter over ``T`` steps for ``B`` sets ``[B, N, D]``: predict, weight,
-    normalise, ESS, estimate, systematic resampling every step.
-
-    Returns ``(log_evidence [B], means [B, T, D])``."""
-    batch, num, dim = particles.shape
-    steps = controls.shape[1]
-    log_weights = np.full((batch, num), -np.log(num), F32)
-    log_evidence = np.zeros((batch,), F32)
-    means = np.empty((batch, steps, dim), F32)
-    batch_index = np.arange(batch)[:, None]
-    for t in range(steps):
-        particles = model.sample(rng, particles, controls[:, t])
-        log_likelihood = model.log_likelihood(observations[:, t], particles, world)
-        log_likelihood = np.where(np.isnan(log_likelihood), F32(-np.inf), log_likelihood)
-        combined = log_weights + log_likelihood
-        increment = np_logsumexp_rows(combined)
-        weights = np.exp(combined - increment[:, None])
-        ess = 1.0 / np.sum(weights * weights, axis=1)
-        del ess  # computed as the library does; the benchmark does not use it
-        means[:, t], _ = model.estimate(particles, weights)
-        log_evidence += increment
-        ancestors = np_systematic_batch(weights, rng.random(batch))
-        particles = particles[batch_index, ancestors]
-        log_weights = np.full((batch, num), -np.log(num), F32)
-    return log_evidence, means
-
-
-# ============================================================================ timing
-
-
-# Shared with experiments/bench.py (which imports this module lazily, inside main).
-from experiments.bench import _block, compile_jit, median_time, paired_times  # noqa: E402
-
 # ============================================================================ benchmarks
 
 
@@ -489,7 +332,7 @@ def _numpy_model(problem: Problem):
         "landmark": NumpyLandmark,
         "landmark_cv": NumpyLandmarkCV,
     }
-    return factories[problem.name](problem)
+    return factories[problem.name](problem.motion, problem.sensor)
 
 
 def bench_filter(problem: Problem, num: int, sizes: DPFSizes, say) -> dict:
@@ -540,7 +383,7 @@ def bench_gradient(problem: Problem, num: int, sizes: DPFSizes, say) -> dict:
     compiled_gradient, gradient_compile = compile_jit(gradient, *args)
     gradient_s, gradient_times, forward_s, forward_times = paired_times(
         lambda: compiled_gradient(*args),
-        lambda: _block(compiled_forward(*args)),
+        lambda: block(compiled_forward(*args)),
         sizes.repetitions,
         sizes.warmup,
     )
@@ -692,11 +535,12 @@ def run_dpf_benchmarks(
 ) -> dict:
     """Run the particle-filter benchmarks; returns a JSON-serialisable results dict.
 
-    ``quick``: tiny sizes (< 60 s). Prints a table to stdout and progress to ``say``
-    (default: stderr).
+    ``quick``: tiny sizes (:data:`QUICK`, < 60 s); ``gradient_particles`` overrides the
+    particles of the gradient benchmark. Progress goes to ``say`` (default: stderr);
+    :func:`format_dpf_table` gives the markdown tables.
     """
     if say is None:
-        say = lambda text: print(text, file=sys.stderr, flush=True)
+        say = stderr_say
     sizes = QUICK if quick else FULL
     if gradient_particles is not None:
         if int(gradient_particles) < 1:
@@ -749,85 +593,117 @@ def run_dpf_benchmarks(
         "load_average_1_5_15min": list(os.getloadavg()),
         "dtype": "float32",
     }
-    print(format_dpf_table(results))
     return results
 
 
 def format_dpf_table(results: dict) -> str:
-    lines = []
-    header = (
-        f"{'particle filter':<22}{'N':>8}{'B':>4}{'T':>5}{'jax ms/step':>13}"
-        f"{'numpy ms/step':>15}{'ratio':>9}{'compile':>10}"
-    )
-    lines += [header, "-" * len(header)]
-    for name, by_size in results["filter"].items():
-        for r in by_size.values():
-            lines.append(
-                f"{name:<22}{r['particles']:>8}{r['batch']:>4}{r['steps']:>5}"
-                f"{r['jax_ms_per_step']:>13.3f}{r['numpy_ms_per_step']:>15.3f}"
-                f"{r['ratio_numpy_over_jax']:>8.2f}x{r['compile_s']:>9.1f}s"
-            )
-    lines.append(f"target: numpy/jax >= {TARGETS['filter'][1]:g}x at the largest N")
-    lines.append("")
-    header = (
-        f"{'gradient (StopGradient)':<24}{'N':>6}{'forward ms/step':>17}"
-        f"{'grad ms/step':>14}{'grad/fwd':>10}{'compile':>10}"
-        f"{'vjp fwd half':>14}{'vjp bwd half':>14}{'residual MB':>13}"
-    )
-    lines += [header, "-" * len(header)]
-    for name, r in results["gradient"].items():
-        lines.append(
-            f"{name:<24}{r['particles']:>6}{r['forward_ms_per_step']:>17.3f}"
-            f"{r['gradient_ms_per_step']:>14.3f}{r['ratio_gradient_over_forward']:>9.2f}x"
-            f"{r['gradient_compile_s']:>9.1f}s"
-            f"{r['vjp_forward_half_ms_per_step']:>14.3f}"
-            f"{r['vjp_backward_half_ms_per_step']:>14.3f}"
-            f"{r['vjp_residual_mb_per_step']:>13.2f}"
-        )
-    lines.append(f"target: gradient/forward <= {TARGETS['gradient'][1]:g}x")
-    lines.append("")
+    """Markdown tables of :func:`run_dpf_benchmarks`' results."""
+    rows = [
+        [
+            name,
+            str(r["particles"]),
+            str(r["batch"]),
+            str(r["steps"]),
+            f"{r['jax_ms_per_step']:.3f}",
+            f"{r['numpy_ms_per_step']:.3f}",
+            f"{r['ratio_numpy_over_jax']:.2f}x",
+            f"{r['compile_s']:.1f} s",
+        ]
+        for name, by_size in results["filter"].items()
+        for r in by_size.values()
+    ]
+    header = ["particle filter", "N", "B", "T", "JAX ms/step", "NumPy ms/step", "NumPy / JAX"]
+    lines = [
+        markdown_table([*header, "compile"], rows, "lrrrrrrr"),
+        "",
+        f"Target: NumPy / JAX >= {TARGETS['filter'][1]:g}x at the largest N.",
+        "",
+    ]
+    rows = [
+        [
+            name,
+            str(r["particles"]),
+            f"{r['forward_ms_per_step']:.3f}",
+            f"{r['gradient_ms_per_step']:.3f}",
+            f"{r['ratio_gradient_over_forward']:.2f}x",
+            f"{r['gradient_compile_s']:.1f} s",
+            f"{r['vjp_forward_half_ms_per_step']:.3f}",
+            f"{r['vjp_backward_half_ms_per_step']:.3f}",
+            f"{r['vjp_residual_mb_per_step']:.2f}",
+        ]
+        for name, r in results["gradient"].items()
+    ]
+    header = [
+        "gradient (StopGradient)",
+        "N",
+        "forward ms/step",
+        "gradient ms/step",
+        "gradient / forward",
+        "compile",
+        "vjp forward half ms/step",
+        "vjp backward half ms/step",
+        "residual MB/step",
+    ]
+    lines += [
+        markdown_table(header, rows, "lrrrrrrrr"),
+        "",
+        f"Target: gradient / forward <= {TARGETS['gradient'][1]:g}x.",
+        "",
+    ]
     ot = results["ot_resampling"]
     if "ms_per_resampling" in ot:
+        met = {True: "met", False: "not met", None: "n/a at this size"}[ot["met"]]
         lines.append(
             f"OT resampling ({ot['resampler']}), N={ot['particles']}, B={ot['batch']}: "
-            f"{ot['ms_per_resampling']:.2f} ms (target < 100 ms: "
-            f"{ {True: 'met', False: 'not met', None: 'n/a at this size'}[ot['met']] })"
+            f"{ot['ms_per_resampling']:.2f} ms (target < 100 ms: {met})."
         )
     else:
-        lines.append(f"OT resampling: {ot.get('skipped') or ot.get('failed')}")
+        lines.append(f"OT resampling: {ot.get('skipped') or ot.get('failed')}.")
     if "elementwise" in results:
-        lines.append("")
-        lines.append(
-            f"{'element-wise op (diagnostic)':<32}{'jax ns/elem':>12}{'numpy ns/elem':>15}"
-        )
-        for name, r in results["elementwise"].items():
-            lines.append(
-                f"{name:<32}{r['jax_ns_per_element']:>12.2f}{r['numpy_ns_per_element']:>15.2f}"
-            )
+        rows = [
+            [name, f"{r['jax_ns_per_element']:.2f}", f"{r['numpy_ns_per_element']:.2f}"]
+            for name, r in results["elementwise"].items()
+        ]
+        lines += [
+            "",
+            markdown_table(
+                ["element-wise op (diagnostic)", "JAX ns/element", "NumPy ns/element"], rows, "lrr"
+            ),
+        ]
     return "\n".join(lines)
 
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="small sizes (smoke test, < 60 s)")
-    parser.add_argument("--output", default=None, help="optional JSON report path")
-    parser.add_argument(
+# ============================================================================ area
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def add_options(group) -> None:
+    """The ``dpf`` area's command-line option."""
+    group.add_argument(
         "--gradient-particles",
-        type=int,
+        type=_positive_int,
+        metavar="N",
         default=None,
         help="particles of the gradient benchmark (default 1,000; 200 with --quick)",
     )
-    args = parser.parse_args(argv)
-    if args.gradient_particles is not None and args.gradient_particles < 1:
-        parser.error(f"--gradient-particles must be >= 1, got {args.gradient_particles}")
-    jax.config.update("jax_numpy_rank_promotion", "raise")
-    results = run_dpf_benchmarks(args.quick, gradient_particles=args.gradient_particles)
-    if args.output:
-        with open(args.output, "w") as stream:
-            json.dump(results, stream, indent=2)
-            stream.write("\n")
-    return results
 
 
-if __name__ == "__main__":
-    main()
+def run(quick: bool, options, say) -> dict:
+    """The ``dpf`` area: its entry of the JSON report (``differentiable_filtering``)."""
+    gradient_particles = getattr(options, "gradient_particles", None)
+    results = run_dpf_benchmarks(quick, say=say, gradient_particles=gradient_particles)
+    return {"differentiable_filtering": results}
+
+
+def tables(entries: dict) -> str:
+    """The markdown tables of :func:`run`'s entries."""
+    return format_dpf_table(entries["differentiable_filtering"])
+
+
+register("dpf", "Differentiable particle filtering (`dpf`)", run, tables, add_options)
