@@ -3,13 +3,17 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# The exact versions the numbers were produced with; pyproject.toml gives only bounds.
+CONSTRAINTS := .ci/constraints.txt
 
 .PHONY: install run test bench lint clean
 
-$(STAMP): pyproject.toml
+# One environment for everything: the library editable, with the experiments, benchmark
+# and test dependencies (the `dev` extra), each at its version in $(CONSTRAINTS).
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -c $(CONSTRAINTS) -e '.[dev]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -33,4 +37,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check jaxloc experiments tests
 
 clean:
-	rm -rf $(VENV) outputs multirun bench.json
+	rm -rf $(VENV) outputs multirun bench.json build dist
