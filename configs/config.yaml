@@ -1,6 +1,9 @@
 # jaxloc experiments: `python -m experiments.run [experiment=NAME] [key=value ...]`.
 # Top-level overrides (a contract): seed, num_particles, max_beams, dataset.
+# Types and ranges: the schemas of experiments/config.py (schema/config) and of each
+# experiment (schema/experiment/NAME, listed in configs/experiment/NAME.yaml).
 defaults:
+  - schema/config
   - _self_
   - experiment: default
 

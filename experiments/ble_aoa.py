@@ -9,8 +9,8 @@ Per file and beacon: the sign-extension bug is resolved and the tone rotation re
 (:func:`jaxloc.io.ble_uca.beacon_snapshots`; the tone's 31.25 kHz alias is chosen per
 beacon over all files of the split by the manifold fit, unsupervised), one 8-antenna
 snapshot per packet (the samples of one antenna averaged over its revisits) and one per
-switch rotation (for MUSIC). Spectra: :func:`jaxloc.sensors.aoa.array_spectrum`
-(Bartlett) and :func:`jaxloc.sensors.aoa.music_spectrum`, math convention in the device
+switch rotation (for MUSIC). Spectra: :func:`jaxloc.features.aoa.array_spectrum`
+(Bartlett) and :func:`jaxloc.features.aoa.music_spectrum`, math convention in the device
 frame (``uca_positions``), converted to the dataset's compass convention.
 
 Split (top-level ``split=dev|eval``): dev files ``mapSmall_x0*, x2*, x4*`` (all settings
@@ -29,66 +29,90 @@ errors, heading, pose estimate, error).
 
 from __future__ import annotations
 
+import enum
 import math
 import os
 import time
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import MISSING, DictConfig
 
-from experiments.run import ConfigError, Outputs, bounded_number, data_root
+from experiments.common import Outputs, data_root
+from experiments.config import Config, ConfigError, ExperimentConfig, register_experiment, rule
+from jaxloc.features.aoa import array_spectrum, music_spectrum
 from jaxloc.io import ble_uca
+from jaxloc.metrics import circular_mean_difference, circular_median
 from jaxloc.plotting import plot_bearing_fixes
-from jaxloc.sensors.aoa import array_spectrum, music_spectrum
 
-__all__ = ["ble_aoa_experiment", "check_config", "analyse_file", "settings_from_config"]
+__all__ = [
+    "BleAoaConfig",
+    "BleAoaExperiment",
+    "analyse_file",
+    "ble_aoa_experiment",
+    "choose_aliases",
+    "settings_from_config",
+]
 
-SPLITS = ("dev", "eval")
-POOLING = ("spectrum", "median")
 BEACONS = (1, 2, 4, 5)
 
 
 # ------------------------------------------------------------------ config
 
 
-def check_config(cfg: DictConfig) -> str:
-    """The split (``dev`` or ``eval``), after validating ``experiment.*``."""
-    split = cfg.get("split", "dev")
-    if split not in SPLITS:
-        raise ConfigError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
-    settings_from_config(cfg.experiment)
-    return split
+class Split(enum.Enum):
+    dev = "dev"
+    eval = "eval"
+
+
+class Pooling(enum.Enum):
+    spectrum = "spectrum"
+    median = "median"
+
+
+@dataclass
+class BleAoaExperiment(ExperimentConfig):
+    """``experiment=ble_aoa``: ``dataset`` is the folder under ``data_root``; ``files``
+    (``null``: all) names cells of the split (``[x0y1, x2y2]``)."""
+
+    dataset: str = MISSING
+    files: list[str] | None = MISSING
+    wavelength_m: float = rule(gt=0)
+    radius_m: float = rule(gt=0)
+    phi0_deg: float = rule(ge=-180, le=180)
+    clockwise: bool = MISSING
+    drop_edge_slots: int = rule(ge=0, le=8)
+    samples: list[int] = rule(ge=0, le=2, min_length=1)
+    aliases: list[int] = rule(min_length=1)
+    per_packet_frequency: bool = MISSING
+    azimuth_step_deg: float = rule(gt=0, le=10)
+    pooling: Pooling = MISSING
+
+
+@dataclass
+class BleAoaConfig(Config):
+    """The top level of ``experiment=ble_aoa``: ``split`` (``dev`` or ``eval``) as well."""
+
+    split: Split = MISSING
+    experiment: BleAoaExperiment = MISSING
 
 
 def settings_from_config(exp) -> dict:
-    """The processing settings of ``experiment.*`` as plain Python values (checked)."""
+    """The processing settings of ``experiment.*`` as plain Python values (the schema
+    checked them when the config was composed)."""
     samples = tuple(int(s) for s in exp.samples)
-    if not samples or any(s not in (0, 1, 2) for s in samples):
-        raise ConfigError(f"experiment.samples must be a subset of [0, 1, 2], got {samples}")
-    drop = exp.drop_edge_slots
-    if isinstance(drop, bool) or not isinstance(drop, int) or not 0 <= drop <= 8:
-        raise ConfigError(f"experiment.drop_edge_slots must be an integer in [0, 8], got {drop!r}")
-    if exp.pooling not in POOLING:
-        raise ConfigError(
-            f"experiment.pooling must be one of {', '.join(POOLING)}, got {exp.pooling!r}"
-        )
-    aliases = tuple(int(k) for k in exp.aliases)
-    if not aliases:
-        raise ConfigError("experiment.aliases must list at least one alias")
     return {
-        "wavelength": bounded_number(exp.wavelength_m, "experiment.wavelength_m", 0.0, None, True),
-        "radius": bounded_number(exp.radius_m, "experiment.radius_m", 0.0, None, True),
-        "phi0": math.radians(bounded_number(exp.phi0_deg, "experiment.phi0_deg", -180, 180)),
+        "wavelength": float(exp.wavelength_m),
+        "radius": float(exp.radius_m),
+        "phi0": math.radians(exp.phi0_deg),
         "clockwise": bool(exp.clockwise),
-        "mask": ble_uca.sample_mask(drop, samples),
-        "aliases": aliases,
+        "mask": ble_uca.sample_mask(int(exp.drop_edge_slots), samples),
+        "aliases": tuple(int(k) for k in exp.aliases),
         "per_packet_frequency": bool(exp.per_packet_frequency),
-        "azimuth_step": math.radians(
-            bounded_number(exp.azimuth_step_deg, "experiment.azimuth_step_deg", 0.0, 10.0, True)
-        ),
-        "pooling": str(exp.pooling),
+        "azimuth_step": math.radians(exp.azimuth_step_deg),
+        "pooling": Pooling(exp.pooling).value,
     }
 
 
@@ -110,11 +134,15 @@ def _peak_compass(spectra, azimuths) -> np.ndarray:
     return ble_uca.math_to_compass(azimuths[np.argmax(np.asarray(spectra), axis=-1)])
 
 
-def _circular_median(angles) -> float:
-    """The sample minimising the sum of absolute wrapped differences (a circular median)."""
-    angles = np.asarray(angles)
-    cost = np.sum(np.abs(ble_uca.wrap(angles[:, None] - angles[None, :])), axis=1)
-    return float(angles[int(np.argmin(cost))])
+def _snapshot_options(settings: dict, azimuths) -> dict:
+    """The keyword arguments of :func:`jaxloc.io.ble_uca.beacon_snapshots` in ``settings``."""
+    return {
+        "wavelength": settings["wavelength"],
+        "mask": settings["mask"],
+        "aliases": settings["aliases"],
+        "per_packet_frequency": settings["per_packet_frequency"],
+        "azimuths": azimuths,
+    }
 
 
 def analyse_file(packets, settings: dict, aliases: dict | None = None) -> dict:
@@ -138,47 +166,30 @@ def analyse_file(packets, settings: dict, aliases: dict | None = None) -> dict:
         select = packets.beacon_ids == beacon
         if not np.any(select):
             continue
+        alias = None if aliases is None else aliases[beacon]
         shots[beacon] = ble_uca.beacon_snapshots(
-            packets,
-            beacon,
-            positions,
-            settings["wavelength"],
-            mask=settings["mask"],
-            aliases=settings["aliases"],
-            alias=None if aliases is None else aliases[beacon],
-            per_packet_frequency=settings["per_packet_frequency"],
-            azimuths=azimuths,
+            packets, beacon, positions, alias=alias, **_snapshot_options(settings, azimuths)
         )
         snapshots[select] = shots[beacon]["snapshots"]
         rotations[select] = shots[beacon]["rotation_snapshots"]
-    bartlett = _peak_compass(
-        _bartlett_batch(jnp.asarray(snapshots)[:, None, :], positions32, wavelength, grid32),
-        azimuths,
-    )
-    music = _peak_compass(
-        _music_batch(jnp.asarray(rotations), positions32, wavelength, grid32), azimuths
-    )
+
+    def peaks(spectrum, shots):  # compass azimuths of the spectra's maxima
+        return _peak_compass(
+            spectrum(jnp.asarray(shots), positions32, wavelength, grid32), azimuths
+        )
+
+    bartlett = peaks(_bartlett_batch, snapshots[:, None, :])
+    music = peaks(_music_batch, rotations)
     result = {}
     for beacon, shot in shots.items():
         select = packets.beacon_ids == beacon
         if settings["pooling"] == "spectrum":
-            padded = np.where(select[:, None], snapshots, 0.0)
-            pooled = float(
-                _peak_compass(
-                    _bartlett_pooled(jnp.asarray(padded), positions32, wavelength, grid32),
-                    azimuths,
-                )
-            )
+            pooled = float(peaks(_bartlett_pooled, np.where(select[:, None], snapshots, 0.0)))
             padded = np.where(select[:, None, None], rotations, 0.0).reshape(-1, 8)
-            pooled_music = float(
-                _peak_compass(
-                    _music_pooled(jnp.asarray(padded), positions32, wavelength, grid32),
-                    azimuths,
-                )
-            )
+            pooled_music = float(peaks(_music_pooled, padded))
         else:
-            pooled = _circular_median(bartlett[select])
-            pooled_music = _circular_median(music[select])
+            pooled = circular_median(bartlett[select])
+            pooled_music = circular_median(music[select])
         result[beacon] = {
             "bartlett": bartlett[select],
             "music": music[select],
@@ -203,16 +214,8 @@ def choose_aliases(all_packets, settings: dict) -> dict:
         for beacon in BEACONS:
             if not np.any(packets.beacon_ids == beacon):
                 continue
-            shots = ble_uca.beacon_snapshots(
-                packets,
-                beacon,
-                positions,
-                settings["wavelength"],
-                mask=settings["mask"],
-                aliases=settings["aliases"],
-                per_packet_frequency=settings["per_packet_frequency"],
-                azimuths=azimuths,
-            )
+            options = _snapshot_options(settings, azimuths)
+            shots = ble_uca.beacon_snapshots(packets, beacon, positions, **options)
             for k, score in shots["scores"].items():
                 totals[beacon][k] += score
     return {b: max(scores, key=scores.get) for b, scores in totals.items()}
@@ -220,8 +223,7 @@ def choose_aliases(all_packets, settings: dict) -> dict:
 
 def _heading_from(pooled: dict, truth: dict, beacons) -> float:
     """Heading offset (compass, radians): circular mean of ``truth - pooled`` over ``beacons``."""
-    offsets = [truth[b] - pooled[b] for b in beacons]
-    return float(np.angle(np.mean(np.exp(1j * np.asarray(offsets)))))
+    return circular_mean_difference([truth[b] for b in beacons], [pooled[b] for b in beacons])
 
 
 def _heading_from_packets(found: dict, beacons) -> float:
@@ -229,14 +231,14 @@ def _heading_from_packets(found: dict, beacons) -> float:
     packet of ``beacons`` (each packet weighs the same; on the dev files this gave
     5.5 deg heading-free median against 6.1 for the mean of the pooled offsets)."""
     offsets = np.concatenate([found[b]["truth"] - found[b]["bartlett"] for b in beacons])
-    return float(np.angle(np.mean(np.exp(1j * offsets))))
+    return circular_mean_difference(offsets, 0.0)
 
 
 # ------------------------------------------------------------------ experiment
 
 
 def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
-    split = check_config(cfg)
+    split = Split(cfg.split).value
     settings = settings_from_config(cfg.experiment)
     root = os.path.join(data_root(cfg), str(cfg.experiment.dataset))
     try:
@@ -272,24 +274,19 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
         detail = {"file": packets.name, "beacons": {}}
         for b in beacons:
             item = found[b]
-            errors["bartlett"].append(np.abs(ble_uca.wrap(item["bartlett"] - item["truth"])))
-            errors["music"].append(np.abs(ble_uca.wrap(item["music"] - item["truth"])))
+            error = lambda angle, item=item: ble_uca.wrap(angle - item["truth"])  # noqa: E731
             others = [o for o in beacons if o != b]
             heading = _heading_from_packets(found, others) if others else 0.0
-            errors["heading_free"].append(
-                np.abs(ble_uca.wrap(item["bartlett"] + heading - item["truth"]))
-            )
+            errors["bartlett"].append(np.abs(error(item["bartlett"])))
+            errors["music"].append(np.abs(error(item["music"])))
+            errors["heading_free"].append(np.abs(error(item["bartlett"] + heading)))
             tone[b].append(item["frequency_hz"])
             detail["beacons"][str(b)] = {
-                "pooled_error_deg": math.degrees(ble_uca.wrap(item["pooled"] - item["truth"])),
-                "pooled_music_error_deg": math.degrees(
-                    ble_uca.wrap(item["pooled_music"] - item["truth"])
-                ),
-                "heading_free_pooled_error_deg": math.degrees(
-                    ble_uca.wrap(item["pooled"] + heading - item["truth"])
-                ),
+                "pooled_error_deg": math.degrees(error(item["pooled"])),
+                "pooled_music_error_deg": math.degrees(error(item["pooled_music"])),
+                "heading_free_pooled_error_deg": math.degrees(error(item["pooled"] + heading)),
                 "median_packet_error_deg": math.degrees(
-                    float(np.median(np.abs(ble_uca.wrap(item["bartlett"] - item["truth"]))))
+                    float(np.median(np.abs(error(item["bartlett"]))))
                 ),
                 "tone_khz": item["frequency_hz"] / 1e3,
                 "manifold_fit": item["fit"],
@@ -301,8 +298,7 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
         detail["heading_offset_deg"] = math.degrees(heading_all)
         try:
             pose = ble_uca.solve_pose(
-                [pooled[b] for b in beacons],
-                ble_uca.beacon_positions(beacons),
+                [pooled[b] for b in beacons], ble_uca.beacon_positions(beacons)
             )
         except ValueError:
             detail["pose"] = None  # fewer than 3 beacons: no fix
@@ -366,3 +362,6 @@ def ble_aoa_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "load_time_s": load_time,
         "process_time_s": process_time,
     }
+
+
+register_experiment("ble_aoa", BleAoaExperiment, ble_aoa_experiment, root=BleAoaConfig)

@@ -12,11 +12,13 @@ judged. ``tests/test_differentiable.py`` uses the same functions.
 from __future__ import annotations
 
 import argparse
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.common import Constant
 from jaxloc.filters import differentiable, particle_filter, run
 
 
@@ -41,11 +43,10 @@ def moments(particles, log_weights):
     return mean, (centred * w[:, None]).T @ centred
 
 
-def evidence_gradients(resampler, num_particles, num_seeds):
-    """Per-seed d log Z_hat / d log(process std), and the exact Kalman value."""
-    from jaxloc.filters import kalman_filter_from_models
-
-    motion, sensor, observations = linear_gaussian_problem()
+@functools.partial(jax.jit, static_argnames=("resampler", "num_particles"))
+def _gradients(log_std, keys, problem, *, resampler, num_particles):
+    """Per key, d log Z_hat / d log_std of the filter with ``resampler`` (vmapped)."""
+    motion, sensor, observations = problem
     controls = jnp.zeros((observations.shape[0], 1))
 
     def log_evidence(log_std, key):
@@ -55,8 +56,22 @@ def evidence_gradients(resampler, num_particles, num_seeds):
         final, _, _ = run(pf, key, pf.init(key, particles), controls, observations)
         return final.log_evidence
 
+    return jax.vmap(jax.grad(log_evidence), in_axes=(None, 0))(log_std, keys)
+
+
+def evidence_gradients(resampler, num_particles, num_seeds):
+    """Per-seed d log Z_hat / d log(process std), and the exact Kalman value."""
+    from jaxloc.filters import kalman_filter_from_models
+
+    motion, sensor, observations = linear_gaussian_problem()
     keys = jax.random.split(jax.random.key(42), num_seeds)
-    grads = jax.jit(jax.vmap(jax.grad(log_evidence), in_axes=(None, 0)))(motion.log_noise_std, keys)
+    grads = _gradients(
+        motion.log_noise_std,
+        keys,
+        Constant((motion, sensor, observations)),  # the fixed problem: compile-time constants
+        resampler=resampler,
+        num_particles=num_particles,
+    )
     exact = jax.grad(
         lambda s: kalman_filter_from_models(
             motion.replace(log_noise_std=s), sensor, jnp.zeros(1), jnp.eye(1), observations

@@ -5,7 +5,8 @@ world of the default experiment, all in one jitted ``vmap`` whose batch axis is
 sharded over the local devices (:mod:`jaxloc.sharding`). Each run has its own
 
 * start pose and trajectory: ``experiment.steps`` poses of the world's waypoint tour
-  (driven as a loop, forwards or backwards), from a random point of the loop;
+  (driven as a loop, forwards or backwards), from a random point of the loop
+  (:func:`jaxloc.sim.loop_tour`, :func:`jaxloc.sim.simulate_loop_run`);
 * odometry noise and simulated laser scans (``experiment.true_*`` models);
 * initial particles, uniform over the free space, and filter randomness.
 
@@ -25,7 +26,8 @@ final particle sets and the outcomes are bitwise equal; the reported estimates a
 to a few ulp (a reduction's summation order follows the per-device batch shape).
 
 ``metrics.json``: ``runs``, ``success_rate``, ``success_rate_ci95`` (Wilson score
-interval), ``median_steps_to_converge`` (over successful runs, ``null`` if none),
+interval, :func:`jaxloc.metrics.wilson_interval`), ``median_steps_to_converge`` (over
+successful runs, ``null`` if none),
 ``wall_time_s`` (the filter after compilation), ``compile_time_s``,
 ``simulation_time_s``, sizes, the device count, a SHA-256 fingerprint of the final
 particle sets, and final-error percentiles. Per-run arrays in ``runs.npz`` (truth and
@@ -36,67 +38,73 @@ and ``final_error_cdf.png``; run 0's trajectories as TUM files.
 
 from __future__ import annotations
 
+import functools
 import hashlib
-import math
-import statistics
 import time
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, OmegaConf
 
-from experiments.run import (
-    ConfigError,
+from experiments.common import (
+    Constant,
     Outputs,
     build_filter,
     build_models,
-    positive_int,
     prepare_sensor,
+    simulated_world,
+    true_models,
 )
-from jaxloc import io, maps, metrics, sharding, sim  # noqa: E402
-from jaxloc.motion import OdometryMotionModel  # noqa: E402
-from jaxloc.sensors import BeamModel, select_beams  # noqa: E402
+from experiments.config import Config, ExperimentConfig, register_experiment, rule
+from jaxloc import filters, io, maps, metrics, sharding, sim
+from jaxloc.metrics import wilson_interval
+from jaxloc.sensors import BeamModel, select_beams
 
 __all__ = [
     "MonteCarloResult",
+    "MontecarloConfig",
+    "MontecarloExperiment",
     "montecarlo_experiment",
     "run_batch",
     "wilson_interval",
 ]
 
 
-# ------------------------------------------------------------------ statistics
+# ------------------------------------------------------------------ schemas
 
 
-def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval ``(low, high)`` for a binomial proportion ``successes / trials``.
+@dataclass
+class SuccessTolerance:
+    """A run succeeds when it stays within both tolerances to the end."""
 
-    ``p +- z sqrt(p (1 - p) / n + z^2 / (4 n^2))``, centred at ``(p + z^2 / 2n) / (1 + z^2 / n)``
-    and divided by ``1 + z^2 / n``, with ``z`` the ``(1 + confidence) / 2`` normal quantile
-    (no continuity correction; ``scipy.stats.binomtest(k, n).proportion_ci("wilson")``).
-    Always inside ``[0, 1]`` and containing ``successes / trials``.
-    """
-    if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
-        raise ValueError(f"trials must be a positive integer, got {trials!r}")
-    if isinstance(successes, bool) or not isinstance(successes, int | np.integer):
-        raise ValueError(f"successes must be an integer, got {successes!r}")
-    if not 0 <= successes <= trials:
-        raise ValueError(f"successes must be in [0, trials={trials}], got {successes}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    z = statistics.NormalDist().inv_cdf(0.5 + 0.5 * confidence)
-    n = float(trials)
-    p = successes / n
-    z2 = z * z
-    denominator = 1.0 + z2 / n
-    centre = (p + z2 / (2.0 * n)) / denominator
-    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / denominator
-    # The exact ends at p = 0 and p = 1 (the formula gives them up to rounding).
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == trials else min(1.0, centre + half)
-    return low, high
+    position_m: float = rule(gt=0)
+    heading_deg: float = rule(gt=0)
+
+
+@dataclass
+class MontecarloExperiment(ExperimentConfig):
+    """``experiment=montecarlo``: the world of the default experiment
+    (``jaxloc.sim.indoor_world`` checks ``world``), ``steps`` filter steps per run."""
+
+    world: dict[str, Any] = MISSING
+    speed: float = rule(gt=0)
+    dt: float = rule(gt=0)
+    steps: int = rule(ge=1)
+    num_beams: int = rule(ge=1)
+    true_motion_alphas: list[float] = MISSING  # OdometryMotionModel.create checks them
+    true_beam: dict[str, Any] = MISSING  # BeamModel.create checks it
+    success: SuccessTolerance = MISSING
+
+
+@dataclass
+class MontecarloConfig(Config):
+    """The top level of ``experiment=montecarlo``: ``runs`` independent runs."""
+
+    runs: int = rule(ge=1)
+    experiment: MontecarloExperiment = MISSING
 
 
 # ------------------------------------------------------------------ the batch
@@ -119,217 +127,121 @@ class MonteCarloResult(NamedTuple):
     sharded_devices: int  # devices holding the sharded batch
 
 
-def loop_trajectories(waypoints, laps: int, speed: float, dt: float):
-    """The waypoint tour driven ``laps`` times, forwards and backwards.
-
-    Args:
-        waypoints: ``[K, 2]`` closed tour (first point = last point).
-
-    Returns:
-        ``(trajectories [2, S, 3], steps_per_lap)``: row 0 forwards, row 1 backwards.
-    """
-    waypoints = jnp.asarray(waypoints, jnp.float32)
-    lap_length = float(jnp.sum(jnp.linalg.norm(jnp.diff(waypoints, axis=0), axis=1)))
-    steps_per_lap = max(1, int(lap_length / (speed * dt)))
-    rows = []
-    for tour in (waypoints, waypoints[::-1]):
-        looped = jnp.concatenate([tour] + [tour[1:]] * (laps - 1), axis=0)
-        rows.append(sim.waypoint_trajectory(looped, laps * steps_per_lap + 1, speed, dt))
-    return jnp.stack(rows), steps_per_lap
-
-
 def build_world(cfg: DictConfig):
     """The simulated world (key ``fold_in(key(seed), 0)``) and its tour looped enough
     times for ``experiment.steps`` from any start: ``(grid, trajectories [2, S, 3],
-    steps_per_lap)`` (see :func:`loop_trajectories`)."""
+    steps_per_lap)`` (:func:`jaxloc.sim.loop_tour`)."""
     exp = cfg.experiment
-    num_steps = positive_int(exp.get("steps"), "experiment.steps")
-    speed, dt = float(exp.speed), float(exp.dt)
-    if not (speed > 0 and dt > 0):
-        raise ConfigError(f"experiment.speed and experiment.dt must be positive, got {speed}, {dt}")
-    key_world = jax.random.fold_in(jax.random.key(cfg.seed), 0)
-    world = jax.jit(lambda k: sim.indoor_world(k, **OmegaConf.to_container(exp.world)))(key_world)
-    lap_length = float(jnp.sum(jnp.linalg.norm(jnp.diff(world.waypoints, axis=0), axis=1)))
-    laps = 1 + -(-num_steps // max(1, int(lap_length / (speed * dt))))
-    trajectories, steps_per_lap = loop_trajectories(world.waypoints, laps, speed, dt)
-    return world.grid, trajectories, steps_per_lap
+    world = simulated_world(exp, jax.random.fold_in(jax.random.key(cfg.seed), 0))
+    tour = sim.loop_tour(world.waypoints, int(exp.steps), exp.speed, exp.dt)
+    return world.grid, tour.trajectories, tour.steps_per_lap
 
 
-def _simulator(
+@functools.partial(
+    jax.jit, static_argnames=("num_steps", "max_beams", "num_particles", "limits", "keep_no_return")
+)
+def _simulate_runs(
+    run_keys,
+    tour,
     grid,
-    trajectories,
-    steps_per_lap: int,
-    num_steps: int,
-    true_motion,
-    true_beam,
     beam_angles,
-    sensor,
-    max_beams: int,
-    num_particles: int,
+    true_models,
+    *,
+    num_steps,
+    max_beams,
+    num_particles,
+    limits,
+    keep_no_return,
 ):
-    """``simulate(run_key) -> (truth, increments, scans, particles, filter_key, start, dir)``
-    for one run; vmap it over run keys."""
-    keep_no_return = isinstance(sensor, BeamModel)
+    """Per run: its loop run (truth, odometry, ranges, start, direction), its scans
+    ``[T, max_beams]``, uniform particles ``[N, 3]`` and filter key, from its key."""
 
-    def simulate(run_key):
+    true_motion, true_beam = true_models  # a Constant: compile-time constants
+
+    def one(run_key):
         k_start, k_dir, k_odom, k_scan, k_init, k_filter = jax.random.split(run_key, 6)
-        start = jax.random.randint(k_start, (), 0, steps_per_lap)
-        direction = jax.random.randint(k_dir, (), 0, 2)
-        path = trajectories[direction]
-        truth = jax.lax.dynamic_slice_in_dim(path, start, num_steps, axis=0)  # [T, 3]
-        increments = sim.noisy_odometry(k_odom, truth, true_motion)  # [T, 3]
-        ranges = sim.simulate_scans(k_scan, truth, grid, beam_angles, true_beam)  # [T, R]
+        run = sim.simulate_loop_run(
+            (k_start, k_dir, k_odom, k_scan),
+            tour,
+            num_steps,
+            grid,
+            beam_angles,
+            true_motion,
+            true_beam,
+        )
         scans = jax.vmap(
-            lambda r: select_beams(
-                r, beam_angles, max_beams, sensor.min_range, sensor.max_range, keep_no_return
-            )
-        )(ranges)  # LaserScan [T, M]
-        particles = maps.sample_free_poses(k_init, grid, num_particles)  # [N, 3]
-        return truth, increments, scans, particles, k_filter, start, direction
+            lambda r: select_beams(r, beam_angles, max_beams, *limits, keep_no_return)
+        )(run.ranges)
+        particles = maps.sample_free_poses(k_init, grid, num_particles)
+        return run, scans, particles, k_filter
 
-    return simulate
-
-
-def _chunk_runner(pf, num_steps: int, chunk_size: int):
-    """``chunk(states, keys, controls [B, T', 3], scans [B, T', M], grid, first_step)``:
-    ``chunk_size`` filter steps of every run from ``first_step`` (``T'`` is ``T`` padded
-    to whole chunks; steps ``>= T`` leave the state alone). Returns the new states and
-    ``(means [B, K, 3], injected [B, K], degenerate [B, K])``."""
-
-    def one_run(state, key, controls, scans, grid, first_step):
-        window = jax.tree_util.tree_map(
-            lambda x: jax.lax.dynamic_slice_in_dim(x, first_step, chunk_size, axis=0),
-            (controls, scans),
-        )
-        steps = first_step + jnp.arange(chunk_size, dtype=jnp.int32)
-
-        def body(carry, inputs):
-            step, control, scan = inputs
-            new, info = pf.step(jax.random.fold_in(key, step), carry, control, scan, grid)
-            valid = step < num_steps
-            new = jax.tree_util.tree_map(lambda a, b: jnp.where(valid, a, b), new, carry)
-            return new, (info.mean, info.num_injected, info.degenerate)
-
-        return jax.lax.scan(body, state, (steps, *window))
-
-    def chunk(states, keys, controls, scans, grid, first_step):
-        return jax.vmap(one_run, in_axes=(0, 0, 0, 0, None, None))(
-            states, keys, controls, scans, grid, first_step
-        )
-
-    return chunk
+    return jax.vmap(one)(run_keys)
 
 
 def run_batch(cfg: DictConfig, grid, trajectories, steps_per_lap: int) -> MonteCarloResult:
     """Simulate and filter ``cfg.runs`` runs (see the module docstring), sharded over the
-    local devices. ``trajectories [2, S, 3]`` from :func:`loop_trajectories`."""
-    from tqdm.auto import tqdm
-
+    local devices. ``trajectories [2, S, 3]`` and ``steps_per_lap`` from :func:`build_world`."""
     exp = cfg.experiment
-    runs = positive_int(cfg.get("runs"), "runs")
-    num_steps = positive_int(exp.get("steps"), "experiment.steps")
-    num_beams = positive_int(exp.get("num_beams"), "experiment.num_beams")
-    num_particles = int(cfg.num_particles)
-    chunk_size = min(int(cfg.chunk_size), num_steps)
-    if num_steps > trajectories.shape[1] - steps_per_lap:
-        raise ConfigError(f"experiment.steps={num_steps} is longer than the looped tour")
-
-    try:
-        true_motion = OdometryMotionModel.create(alphas=list(exp.true_motion_alphas))
-    except ValueError as error:
-        raise ConfigError(f"experiment.true_motion_alphas: {error}") from None
-    try:
-        true_beam = BeamModel.create(**OmegaConf.to_container(exp.true_beam))
-    except ValueError as error:
-        raise ConfigError(f"experiment.true_beam: {error}") from None
+    runs, num_steps, num_particles = int(cfg.runs), int(exp.steps), int(cfg.num_particles)
+    chunk_size = int(cfg.chunk_size)
     motion, sensor = build_models(cfg)
     global_cfg = OmegaConf.merge(cfg, {"recovery": {"enabled": True}})
     pf = build_filter(global_cfg, motion, prepare_sensor(sensor, grid), global_localization=True)
 
     # Every run's randomness from its index alone: independent of B and of the devices.
-    padded = sharding.padded_size(runs)
     key_runs = jax.random.fold_in(jax.random.key(cfg.seed), 1)
-    run_keys = jax.vmap(lambda i: jax.random.fold_in(key_runs, i))(jnp.arange(padded))
-    run_keys = sharding.shard_batch(run_keys)
-
-    simulate = _simulator(
-        grid,
-        trajectories,
-        steps_per_lap,
-        num_steps,
-        true_motion,
-        true_beam,
-        sim.laser_beam_angles(num_beams),
-        sensor,
-        int(cfg.max_beams),
-        num_particles,
+    run_keys = jax.vmap(lambda i: jax.random.fold_in(key_runs, i))(
+        jnp.arange(sharding.padded_size(runs))
     )
     start = time.perf_counter()
-    truth, increments, scans, particles, filter_keys, start_index, direction = jax.jit(
-        jax.vmap(simulate)
-    )(run_keys)
+    simulated, scans, particles, filter_keys = _simulate_runs(
+        sharding.shard_batch(run_keys),
+        sim.LoopTour(trajectories, steps_per_lap),
+        grid,
+        sim.laser_beam_angles(int(exp.num_beams)),
+        Constant(true_models(exp)),
+        num_steps=num_steps,
+        max_beams=int(cfg.max_beams),
+        num_particles=num_particles,
+        limits=(sensor.min_range, sensor.max_range),
+        keep_no_return=isinstance(sensor, BeamModel),
+    )
     states = jax.vmap(pf.init)(filter_keys, particles)
     jax.block_until_ready(states)
     simulation_time = time.perf_counter() - start
 
-    # Pad the time axis to whole chunks; the padded steps are masked in the scan.
-    num_chunks = -(-num_steps // chunk_size)
-    pad_steps = num_chunks * chunk_size - num_steps
-
-    def pad_time(x):
-        return jnp.pad(x, [(0, 0), (0, pad_steps)] + [(0, 0)] * (x.ndim - 2), mode="edge")
-
-    controls = pad_time(increments)
-    scans = jax.tree_util.tree_map(pad_time, scans)
     # The batch (keys, initial states, per-run observations) split over the devices.
     states, filter_keys, controls, scans = sharding.shard_batch(
-        (states, filter_keys, controls, scans)
+        (states, filter_keys, simulated.increments, scans)
     )
-
-    chunk = _chunk_runner(pf, num_steps, chunk_size)
-    start = time.perf_counter()
-    compiled = (
-        jax.jit(chunk).lower(states, filter_keys, controls, scans, grid, jnp.int32(0)).compile()
+    found = filters.run_independent(
+        pf,
+        filter_keys,
+        states,
+        controls,
+        scans,
+        grid,
+        chunk_size,
+        fields=("mean", "num_injected", "degenerate"),
+        progress=bool(cfg.progress),
+        description=f"montecarlo ({runs} runs x {num_particles} particles)",
     )
-    compile_time = time.perf_counter() - start
-
-    means, injected, degenerate = [], [], []
-    bar = tqdm(
-        total=num_chunks,
-        desc=f"montecarlo ({runs} runs x {num_particles} particles)",
-        unit="chunk",
-        disable=not bool(cfg.progress),
-        leave=False,
+    means, injected, degenerate = (
+        found.infos[name][:runs] for name in ("mean", "num_injected", "degenerate")
     )
-    start = time.perf_counter()
-    for c in range(num_chunks):
-        states, (mean, inj, deg) = compiled(
-            states, filter_keys, controls, scans, grid, jnp.int32(c * chunk_size)
-        )
-        means.append(np.asarray(mean))
-        injected.append(np.asarray(inj))
-        degenerate.append(np.asarray(deg))
-        bar.update(1)
-    jax.block_until_ready(states)
-    wall_time = time.perf_counter() - start
-    bar.close()
-
-    def gather(parts):
-        return np.concatenate(parts, axis=1)[:runs, :num_steps]
-
     return MonteCarloResult(
-        truth=np.asarray(truth)[:runs],
-        estimates=gather(means),
-        injected=gather(injected),
-        degenerate=gather(degenerate),
-        final_particles=np.asarray(states.particles)[:runs],
-        start_index=np.asarray(start_index)[:runs],
-        direction=np.asarray(direction)[:runs],
-        compile_time_s=compile_time,
+        truth=np.asarray(simulated.truth)[:runs],
+        estimates=means,
+        injected=injected,
+        degenerate=degenerate,
+        final_particles=np.asarray(found.states.particles)[:runs],
+        start_index=np.asarray(simulated.start)[:runs],
+        direction=np.asarray(simulated.direction)[:runs],
+        compile_time_s=found.compile_time_s,
         simulation_time_s=simulation_time,
-        wall_time_s=wall_time,
+        wall_time_s=found.wall_time_s,
         num_devices=sharding.device_count(),
-        sharded_devices=len(states.particles.sharding.device_set),
+        sharded_devices=len(found.states.particles.sharding.device_set),
     )
 
 
@@ -349,18 +261,9 @@ def montecarlo_experiment(cfg: DictConfig, out: Outputs) -> dict:
     from jaxloc import plotting
 
     exp = cfg.experiment
-    runs = positive_int(cfg.get("runs"), "runs")
-    position_m = float(exp.success.position_m)
-    heading_deg = float(exp.success.heading_deg)
-    if not (position_m > 0 and heading_deg > 0):
-        raise ConfigError(
-            f"experiment.success tolerances must be positive, got {position_m} m, {heading_deg} deg"
-        )
-    num_steps = positive_int(exp.get("steps"), "experiment.steps")
-
-    dt = float(exp.dt)
-    grid, trajectories, steps_per_lap = build_world(cfg)
-    result = run_batch(cfg, grid, trajectories, steps_per_lap)
+    runs, num_steps = int(cfg.runs), int(exp.steps)
+    position_m, heading_deg = float(exp.success.position_m), float(exp.success.heading_deg)
+    result = run_batch(cfg, *build_world(cfg))
     steps, final_position, final_heading = convergence(result, position_m, heading_deg)
     ever = jax.vmap(lambda e, r: metrics.converged_mask(e, r, position_m, heading_deg).any())(
         jnp.asarray(result.estimates), jnp.asarray(result.truth)
@@ -414,7 +317,7 @@ def montecarlo_experiment(cfg: DictConfig, out: Outputs) -> dict:
             final_heading_error_deg=final_heading,
         )
 
-    times = np.arange(num_steps) * dt
+    times = np.arange(num_steps) * float(exp.dt)
     io.write_tum(out.path("trajectory_estimate.tum"), times, result.estimates[0])
     io.write_tum(out.path("trajectory_truth.tum"), times, result.truth[0])
     plotting.plot_convergence_histogram(
@@ -430,3 +333,8 @@ def montecarlo_experiment(cfg: DictConfig, out: Outputs) -> dict:
         f"final position error over {runs} runs",
     )
     return summary
+
+
+register_experiment(
+    "montecarlo", MontecarloExperiment, montecarlo_experiment, root=MontecarloConfig
+)

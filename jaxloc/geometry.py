@@ -2,8 +2,8 @@
 
 Poses broadcast like NumPy arrays: every function works on a single pose
 ``[3]`` or any batch ``[..., 3]``. Angles are radians; ``theta`` is not
-required to be wrapped on input, outputs of group operations are wrapped to
-``[-pi, pi)``.
+required to be wrapped on input, outputs of group operations are wrapped by
+:func:`wrap_angle`.
 
 All functions have finite gradients everywhere, including at the angle wrap
 (``wrap_angle`` has derivative 1) and at degenerate weighted means (the
@@ -23,10 +23,13 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 __all__ = [
     "wrap_angle",
+    "wrap_angle_np",
+    "canonical_angle",
     "compose",
     "inverse",
     "relative_pose",
@@ -34,6 +37,7 @@ __all__ = [
     "circular_mean",
     "weighted_pose_mean",
     "weighted_pose_covariance",
+    "weighted_pose_moments",
     "angle_difference",
     "atan2",
     "sincos",
@@ -42,16 +46,36 @@ __all__ = [
 ]
 
 
+_TWO_PI = 2.0 * math.pi
+
+
 def wrap_angle(angle: Float[Array, "..."]) -> Float[Array, "..."]:
     """Wrap angles to ``[-pi, pi]``: ``a - 2 pi round(a / 2 pi)``; d/da = 1 everywhere.
 
     The same map as ``atan2(sin a, cos a)`` (to float rounding), without the
     transcendental functions, which cost about 7x more per element on XLA's CPU
-    backend and sit on the hot path of every motion and estimator step.
+    backend and sit on the hot path of every motion and estimator step. Both ends
+    occur: ``round`` ties to even, so ``pi`` stays ``pi`` and ``-pi`` stays ``-pi``
+    (use :func:`canonical_angle` where one value per direction is needed).
+    Example: ``wrap_angle(3 pi / 2) = -pi / 2``, ``wrap_angle(-pi) = -pi``.
     """
     angle = jnp.asarray(angle)
-    two_pi = 2.0 * math.pi
-    return angle - two_pi * jnp.round(angle / two_pi)
+    return angle - _TWO_PI * jnp.round(angle / _TWO_PI)
+
+
+def wrap_angle_np(angle) -> np.ndarray:
+    """:func:`wrap_angle` in NumPy, in the input's precision (float64 for host-side loaders)."""
+    angle = np.asarray(angle)
+    return angle - _TWO_PI * np.round(angle / _TWO_PI)
+
+
+def canonical_angle(angle: Float[Array, "..."]) -> Float[Array, "..."]:
+    """The one representative of ``angle`` (mod ``2 pi``) in ``(-pi, pi]``; d/da = 1.
+
+    Unlike :func:`wrap_angle`, ``-pi`` maps to ``pi``: each direction gets a single
+    value, as parameters such as a line's normal angle need.
+    """
+    return math.pi - jnp.mod(math.pi - angle, _TWO_PI)
 
 
 def angle_difference(a: Float[Array, "..."], b: Float[Array, "..."]) -> Float[Array, "..."]:
@@ -154,7 +178,7 @@ def atan2(y: Float[Array, "..."], x: Float[Array, "..."]) -> Float[Array, "..."]
     """``atan2(y, x)`` in ``[-pi, pi]``, several times faster than ``jnp.arctan2`` on the CPU.
 
     XLA's CPU ``atan2`` is a slow scalar routine (about 15 ns a float32 element on
-    this project's machines, ``python -m experiments.bench_histograms`` prints the
+    this project's machines, ``python -m experiments.bench --only histograms`` prints the
     comparison); this is range reduction to ``|u| <= tan(pi/8)`` plus a degree-9 odd
     polynomial, which vectorises. Float32 results are within a few float32 ulps of the
     exact value (the test bounds the error by 5e-7 rad); float64 inputs use
@@ -217,7 +241,7 @@ def _sincos_polynomial_jvp(primals, tangents):
 def sincos(x: Float[Array, "..."]) -> tuple[Float[Array, "..."], Float[Array, "..."]]:
     """``(sin x, cos x)``, several times faster than ``jnp.sin`` / ``jnp.cos`` on the CPU.
 
-    XLA's CPU sine and cosine are scalar routines (``python -m experiments.bench_aoa``
+    XLA's CPU sine and cosine are scalar routines (``python -m experiments.bench --only aoa``
     shows what they cost the SAR spectra); this is a Cody-Waite reduction to
     ``|r| <= pi/4`` and two short polynomials, which vectorise. Float32 errors are a few
     ulps for ``|x| < 1e4`` (the test bounds them by ``3e-7`` absolute there) and grow
@@ -241,7 +265,7 @@ def bearings_from_pose(
     """Azimuths of ``points`` in the frame of ``pose``: ``wrap(atan2(p_y - y, p_x - x) - theta)``.
 
     Radians, counter-clockwise from the pose's +x axis, ``[..., K]`` (angles of arrival
-    at a device; :mod:`jaxloc.geometric.bearings` inverts them).
+    at a device; :mod:`jaxloc.solvers.bearings` inverts them).
     """
     pose = jnp.asarray(pose)
     points = jnp.asarray(points, pose.dtype)
@@ -316,3 +340,36 @@ def weighted_pose_covariance(
         [poses[:, :2] - mean[None, :2], angle_difference(poses[:, 2], mean[2])[:, None]], axis=1
     )
     return jnp.einsum("n,ni,nj->ij", w, residual, residual)
+
+
+def weighted_pose_moments(
+    poses: Float[Array, "N 3"], weights: Float[Array, "N"] | None = None
+) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
+    """Weighted mean pose and covariance in one pass, from linear weights ``w``.
+
+    With ``w`` normalised, ``m = (sum w x, sum w y, atan2(sum w sin t, sum w cos t))``
+    and ``Sigma = sum_i w_i r_i r_i^T``, ``r_i = (x_i - m_x, y_i - m_y, wrap(t_i - m_t))``:
+    :func:`weighted_pose_mean` and :func:`weighted_pose_covariance` at once, equal to
+    them up to float rounding (the sums are associated differently).
+
+    It is the particle filter's per-step estimate, at about half the cost of the two
+    functions: the heading's ``sin``/``cos`` (the dearest elementwise work) are
+    evaluated once, the weights are normalised once, and the six distinct entries of
+    ``Sigma`` are plain weighted sums over columns (XLA fuses them into one
+    multi-output reduction instead of an ``[N, 3] x [N, 3]`` dot with a strided
+    operand). ``weights`` need not sum to one.
+    """
+    poses = jnp.asarray(poses)
+    w = _normalised(weights, poses.shape[0], poses.dtype)
+    x, y, t = poses[:, 0], poses[:, 1], poses[:, 2]
+    mean_x = jnp.sum(w * x)
+    mean_y = jnp.sum(w * y)
+    mean_t = safe_atan2(jnp.sum(w * jnp.sin(t)), jnp.sum(w * jnp.cos(t)))
+    rx, ry, rt = x - mean_x, y - mean_y, wrap_angle(t - mean_t)
+    wx, wy, wt = w * rx, w * ry, w * rt
+    sxx, sxy, sxt = jnp.sum(wx * rx), jnp.sum(wx * ry), jnp.sum(wx * rt)
+    syy, syt, stt = jnp.sum(wy * ry), jnp.sum(wy * rt), jnp.sum(wt * rt)
+    covariance = jnp.stack(
+        [jnp.stack([sxx, sxy, sxt]), jnp.stack([sxy, syy, syt]), jnp.stack([sxt, syt, stt])]
+    )
+    return jnp.stack([mean_x, mean_y, mean_t]), covariance

@@ -11,13 +11,19 @@ All functions are plain ``jnp`` (jit- and vmap-able over runs) on trajectories
   (0.5 m, 10 deg) to the end; ``-1`` if it is not within them at the end.
 * ``agreement_step``: without ground truth, the first step from which several
   independent runs agree within 0.5 m to the end.
+* ``wilson_interval``: a confidence interval for a success rate over independent runs.
+* ``axis_errors`` / ``axis_error_summary``: signed ``x`` / ``y`` / heading errors (along
+  and across a corridor) and their RMS over runs; ``accepted_error_summary``: the errors
+  of an estimator that may refuse (host side, NumPy).
 """
 
 from __future__ import annotations
 
 import math
+import statistics
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxloc import geometry
@@ -29,6 +35,24 @@ __all__ = [
     "convergence_step",
     "agreement_step",
     "first_step_staying",
+    "wilson_interval",
+    "angle_errors",
+    "fix_errors",
+    "error_percentile",
+    "finite_or_none",
+    "error_quantiles",
+    "circular_median",
+    "circular_mean_difference",
+    "region_success_summary",
+    "confusion_matrix",
+    "per_class_success",
+    "host_pose_errors",
+    "run_error_statistics",
+    "axis_errors",
+    "axis_error_summary",
+    "accepted_error_summary",
+    "seed_summary",
+    "logs_summary",
     "DIVERGED_THRESHOLD_M",
 ]
 
@@ -107,3 +131,360 @@ def agreement_step(
     xy = jnp.asarray(estimates)[..., :2]
     pairwise = jnp.linalg.norm(xy[:, None, :, :] - xy[None, :, :, :], axis=-1)  # [B, B, T]
     return first_step_staying(jnp.max(pairwise, axis=(0, 1)) <= position_tolerance)
+
+
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval ``(low, high)`` for a binomial proportion ``successes / trials``.
+
+    With ``p = successes / n`` and ``z`` the ``(1 + confidence) / 2`` normal quantile
+    (Wilson 1927; no continuity correction)::
+
+        centre = (p + z^2 / 2n) / (1 + z^2 / n)
+        half   = z sqrt(p (1 - p) / n + z^2 / 4n^2) / (1 + z^2 / n)
+
+    and the interval is ``centre -+ half``, clipped to ``[0, 1]``, with the exact ends
+    ``0`` at ``successes = 0`` and ``1`` at ``successes = trials``. It always contains
+    ``p``; it equals ``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``.
+    Plain Python (host side, not traceable).
+
+    Example:
+        >>> wilson_interval(37, 1024)          # a success rate of 3.6 %
+        (0.0263..., 0.0494...)
+
+    Raises:
+        ValueError: ``trials`` not a positive integer, ``successes`` not an integer in
+            ``[0, trials]``, or ``confidence`` outside ``(0, 1)``.
+    """
+    if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
+        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+    if isinstance(successes, bool) or not isinstance(successes, int | np.integer):
+        raise ValueError(f"successes must be an integer, got {successes!r}")
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes must be in [0, trials={trials}], got {successes}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    z = statistics.NormalDist().inv_cdf(0.5 + 0.5 * confidence)
+    n = float(trials)
+    p = successes / n
+    z2 = z * z
+    denominator = 1.0 + z2 / n
+    centre = (p + z2 / (2.0 * n)) / denominator
+    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n)) / denominator
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == trials else min(1.0, centre + half)
+    return low, high
+
+
+def angle_errors(estimate: Float[Array, "..."], truth: Float[Array, "..."]) -> Float[Array, "..."]:
+    """Absolute wrapped angle error ``|wrap(estimate - truth)|`` in ``[0, pi]``, radians
+    (azimuths, bearings, headings; broadcasts)."""
+    return jnp.abs(geometry.angle_difference(estimate, truth))
+
+
+def fix_errors(
+    pose: Float[Array, "3"],
+    valid: Bool[Array, ""],
+    position: Float[Array, "2"],
+    heading: Float[Array, ""],
+) -> tuple[Float[Array, ""], Float[Array, ""]]:
+    """Position (metres) and heading (radians) error of one pose fix ``(x, y, theta)``
+    against the true ``position`` and ``heading``; both ``inf`` when the fix is not
+    ``valid``, so that a failed fix counts as the worst error in percentiles and CDFs.
+
+    Example:
+        >>> fix = bearing_pose_fix(bearings, anchors)
+        >>> position_error, heading_error = fix_errors(fix.pose, fix.valid, xy, theta)
+    """
+    pose = jnp.asarray(pose)
+    position_error = jnp.where(valid, jnp.linalg.norm(pose[:2] - jnp.asarray(position)), jnp.inf)
+    heading_error = jnp.where(valid, angle_errors(pose[2], heading), jnp.inf)
+    return position_error, heading_error
+
+
+def error_percentile(values, q: float) -> float:
+    """The ``q``-th percentile (``0 <= q <= 100``) of ``values`` (any shape, flattened,
+    float64, NumPy's linear interpolation), NaN for no values. A percentile that reaches
+    an ``inf`` entry (a failed estimate) is not finite (``inf`` or NaN, as NumPy
+    interpolates): :func:`finite_or_none` reports it as ``None``. Host side, for
+    summaries."""
+    values = np.asarray(values, np.float64).ravel()
+    return float(np.percentile(values, q)) if values.size else float("nan")
+
+
+def finite_or_none(value: float) -> float | None:
+    """``value``, or ``None`` if it is NaN or infinite (a JSON ``null`` in metrics files)."""
+    return value if math.isfinite(value) else None
+
+
+def error_quantiles(
+    values, quantiles: tuple[float, ...] = (10, 25, 50, 75, 90, 95, 99)
+) -> dict[str, float | None]:
+    """Points of the empirical error CDF: ``{str(q): percentile q}`` per quantile
+    (:func:`error_percentile`; ``None`` where it is not finite).
+
+    Example:
+        >>> error_quantiles([0.1, 0.2, 0.4, float("inf")], (50, 90))
+        {'50': 0.30000000000000004, '90': None}
+    """
+    values = np.asarray(values, np.float64).ravel()
+    return {str(q): finite_or_none(float(np.percentile(values, q))) for q in quantiles}
+
+
+def region_success_summary(
+    predicted: Int[Array, " Q"],
+    candidates: Bool[Array, "Q R"],
+    truth: Int[Array, " Q"],
+    num_regions: int,
+    confidence: float = 0.95,
+) -> dict:
+    """Topological (region-level) localization of ``Q`` queries among ``R`` regions.
+
+    ``predicted`` is each query's answer, ``candidates`` the regions still in its
+    candidate set (e.g. :func:`jaxloc.sensors.localize_regions`: within a margin of the
+    best match), ``truth`` the true regions. Host side (NumPy). Returns
+    ``success`` (fraction right), ``successes``, ``queries``, ``success_ci95``
+    (:func:`wilson_interval`), ``candidate_set_hit_rate`` (fraction of candidate sets
+    holding the true region) and its ``_ci95``, ``candidate_set_mean_size`` and
+    ``candidate_set_size_counts`` (how many sets hold ``0 .. R`` regions).
+
+    Example:
+        >>> region_success_summary([0, 1, 1], [[1, 0], [0, 1], [1, 1]], [0, 1, 0], 2)
+        {'success': 0.666..., 'successes': 2, 'queries': 3, ..., 'candidate_set_hit_rate':
+         1.0, ..., 'candidate_set_mean_size': 1.333..., 'candidate_set_size_counts': [0, 2, 1]}
+    """
+    predicted, truth = np.asarray(predicted), np.asarray(truth)
+    candidates = np.asarray(candidates).astype(bool)
+    successes, trials = int((predicted == truth).sum()), int(truth.size)
+    hits = candidates[np.arange(trials), truth]
+    sizes = candidates.sum(axis=1)
+    return {
+        "success": successes / trials,
+        "successes": successes,
+        "queries": trials,
+        "success_ci95": list(wilson_interval(successes, trials, confidence)),
+        "candidate_set_hit_rate": float(hits.mean()),
+        "candidate_set_hit_rate_ci95": list(wilson_interval(int(hits.sum()), trials, confidence)),
+        "candidate_set_mean_size": float(sizes.mean()),
+        "candidate_set_size_counts": np.bincount(sizes, minlength=num_regions + 1).tolist(),
+    }
+
+
+def confusion_matrix(
+    truth: Int[Array, " Q"], predicted: Int[Array, " Q"], num_classes: int
+) -> Int[np.ndarray, "C C"]:
+    """Counts ``[C, C]``: row = true class, column = answer (host side, NumPy int64).
+
+    Example:
+        >>> confusion_matrix([0, 0, 1], [0, 1, 1], 2).tolist()
+        [[1, 1], [0, 1]]
+    """
+    truth, predicted = np.asarray(truth), np.asarray(predicted)
+    counts = np.zeros((num_classes, num_classes), np.int64)
+    np.add.at(counts, (truth, predicted), 1)
+    return counts
+
+
+def per_class_success(
+    truth: Int[Array, " Q"], predicted: Int[Array, " Q"], num_classes: int
+) -> list[float]:
+    """Fraction of the queries of each true class answered right, ``C`` floats (NaN for a
+    class without queries). Host side."""
+    truth, predicted = np.asarray(truth), np.asarray(predicted)
+    correct = predicted == truth
+    return [
+        float(correct[truth == c].mean()) if np.any(truth == c) else float("nan")
+        for c in range(num_classes)
+    ]
+
+
+def host_pose_errors(
+    estimate: Float[Array, "... 3"], reference: Float[Array, "... 3"]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position error (m) and absolute wrapped heading error (degrees, in ``[0, 180]``)
+    per pose, ``[...]`` each, in float64 on the host (NumPy): the inputs are widened
+    to float64 first, so a report's numbers do not depend on float32 rounding of the
+    differences. :func:`position_errors` / :func:`heading_errors` are the traceable
+    float32 forms."""
+    estimate, reference = np.asarray(estimate, np.float64), np.asarray(reference, np.float64)
+    position = np.linalg.norm(estimate[..., :2] - reference[..., :2], axis=-1)
+    difference = estimate[..., 2] - reference[..., 2]
+    heading = np.degrees(np.abs(np.remainder(difference + np.pi, 2 * np.pi) - np.pi))
+    return position, heading
+
+
+def run_error_statistics(errors: Float[Array, "B T"]) -> dict:
+    """Statistics of per-step errors ``[B, T]`` of ``B`` independent runs (host side):
+    ``mean`` (over runs and steps), ``final_mean`` (of the last step), ``p95`` (of all
+    steps), ``sem`` (standard error of the mean over runs: the sample standard deviation
+    of the run means over ``sqrt(B)``, 0 for one run) and ``per_run`` (the ``B`` run
+    means).
+
+    Example:
+        >>> run_error_statistics([[1.0, 3.0], [2.0, 2.0]])["sem"]   # run means 2, 2
+        0.0
+    """
+    errors = np.asarray(errors, np.float64)
+    per_run = errors.mean(axis=1)
+    runs = errors.shape[0]
+    return {
+        "mean": float(errors.mean()),
+        "final_mean": float(errors[:, -1].mean()),
+        "p95": float(np.percentile(errors, 95)),
+        "sem": float(per_run.std(ddof=1) / math.sqrt(runs) if runs > 1 else 0.0),
+        "per_run": [float(v) for v in per_run],
+    }
+
+
+def axis_errors(
+    estimate: Float[Array, "... 3"], reference: Float[Array, "... 3"]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Signed errors ``estimate - reference`` along ``x``, along ``y`` and of the heading
+    (wrapped as ``atan2(sin d, cos d)``, radians), ``[...]`` each, on the host (NumPy) in
+    the inputs' dtype. For a corridor along ``x``: the along-corridor error, the
+    lateral error and the heading error.
+
+    Example:
+        >>> along, lateral, heading = axis_errors(estimates, truth)   # [R, T] each
+    """
+    estimate, reference = np.asarray(estimate), np.asarray(reference)
+    along = estimate[..., 0] - reference[..., 0]
+    lateral = estimate[..., 1] - reference[..., 1]
+    difference = estimate[..., 2] - reference[..., 2]
+    return along, lateral, np.arctan2(np.sin(difference), np.cos(difference))
+
+
+def axis_error_summary(estimates: Float[Array, "R T 3"], reference: Float[Array, "T 3"]) -> dict:
+    """RMS errors of ``R`` runs against one reference (:func:`axis_errors`, host side):
+    ``along_rmse_m`` (``x``, over runs and steps), ``final_along_error_m`` (RMS over runs
+    of the last step), ``max_along_error_m`` (largest ``|x|`` error), ``lateral_rmse_m``
+    (``y``), ``heading_rmse_deg`` and ``along_rmse_m_per_run`` (``R`` values).
+
+    Example:
+        >>> axis_error_summary(np.stack([estimate_run1, estimate_run2]), truth)["along_rmse_m"]
+    """
+    along, lateral, heading = axis_errors(np.asarray(estimates), np.asarray(reference)[None])
+    return {
+        "along_rmse_m": float(np.sqrt(np.mean(along**2))),
+        "final_along_error_m": float(np.sqrt(np.mean(along[:, -1] ** 2))),
+        "max_along_error_m": float(np.max(np.abs(along))),
+        "lateral_rmse_m": float(np.sqrt(np.mean(lateral**2))),
+        "heading_rmse_deg": float(np.degrees(np.sqrt(np.mean(heading**2)))),
+        "along_rmse_m_per_run": [float(np.sqrt(np.mean(x**2))) for x in along],
+    }
+
+
+def accepted_error_summary(
+    errors: Float[Array, " N"], accepted: Bool[Array, " N"], unit: str = ""
+) -> dict:
+    """Errors of an estimator that may refuse (a matcher's validity flag), host side:
+    ``rms_accepted`` (RMS over the accepted estimates, ``None`` if none is), the
+    ``accepted_fraction``, and over every estimate, refused ones included, ``rms_raw``
+    and ``median_abs_raw``; the last two show a failure that the first one hides.
+    ``unit`` is appended to the names of the errors (``"_m"``: ``rms_accepted_m``).
+
+    Example:
+        >>> accepted_error_summary([0.1, -0.1, 2.0], [True, True, False])["rms_accepted"]
+        0.1
+    """
+    errors, accepted = np.asarray(errors), np.asarray(accepted, bool)
+    rms = float(np.sqrt(np.mean(errors[accepted] ** 2))) if accepted.any() else None
+    return {
+        f"rms_accepted{unit}": rms,
+        "accepted_fraction": float(accepted.mean()),
+        f"rms_raw{unit}": float(np.sqrt(np.mean(errors**2))),
+        f"median_abs_raw{unit}": float(np.median(np.abs(errors))),
+    }
+
+
+def seed_summary(runs, tracked_below: float = 0.05) -> dict:
+    """Several seeds of one tracking run, combined (host side).
+
+    ``runs`` holds one dict per seed: :func:`tracking_summary` as floats and any other
+    numbers (e.g. degenerate steps). The result has the median ``position_rmse_m``
+    (one lost seed does not swamp it), the mean of every other key (the mean
+    ``diverged_fraction`` does count a lost seed), each seed's ``position_rmse_m`` and
+    ``diverged_fraction`` (``*_per_seed``), and ``tracked_seeds``: how many seeds have
+    ``diverged_fraction < tracked_below``.
+
+    Example:
+        >>> runs = [{"position_rmse_m": 0.1, "diverged_fraction": 0.0},
+        ...         {"position_rmse_m": 0.2, "diverged_fraction": 0.0},
+        ...         {"position_rmse_m": 9.0, "diverged_fraction": 0.8}]
+        >>> seed_summary(runs)["position_rmse_m"], seed_summary(runs)["tracked_seeds"]
+        (0.2, 2)
+    """
+    if not runs:
+        raise ValueError("seed_summary: runs must hold at least one seed, got none")
+    values = {key: [run[key] for run in runs] for key in runs[0]}
+    result = {key: float(np.mean(v)) for key, v in values.items() if key != "position_rmse_m"}
+    result.update(
+        position_rmse_m=float(np.median(values["position_rmse_m"])),
+        position_rmse_m_per_seed=values["position_rmse_m"],
+        diverged_fraction_per_seed=values["diverged_fraction"],
+        tracked_seeds=int(sum(d < tracked_below for d in values["diverged_fraction"])),
+    )
+    return result
+
+
+def logs_summary(per_log: dict, methods, tracked_below: float = 0.05) -> dict:
+    """Several methods (parameter sets, filters) compared over several logs (host side).
+
+    ``per_log[log][method]`` is a :func:`seed_summary` with ``seeds``, the number of
+    seeds. A log counts as tracked by a method when its ``diverged_fraction`` is below
+    ``tracked_below``. Per method the result has ``logs``, ``tracked_logs``, ``runs`` and
+    ``tracked_runs`` (seeds, summed over the logs), ``mean_rmse_tracked_m`` (the mean
+    ``position_rmse_m`` over the logs it tracks), ``median_rmse_m`` (over every log),
+    ``mean_rmse_tracked_by_all_m`` (over the logs that every method tracks: a
+    like-for-like comparison) and ``mean_diverged_fraction``; a mean over no log is
+    ``None``. ``tracked_by_all`` lists those logs.
+
+    Example:
+        >>> table = logs_summary({"orebro": {"a": a_summary, "b": b_summary}}, ["a", "b"])
+        >>> table["methods"]["a"]["median_rmse_m"], table["tracked_by_all"]
+    """
+    logs = list(per_log)
+    tracked = {
+        m: np.array([per_log[n][m]["diverged_fraction"] < tracked_below for n in logs])
+        for m in methods
+    }
+    by_all = [n for i, n in enumerate(logs) if all(tracked[m][i] for m in methods)]
+    table = {}
+    for m in methods:
+        rmse, ok = np.array([per_log[n][m]["position_rmse_m"] for n in logs]), tracked[m]
+        common = np.array([per_log[n][m]["position_rmse_m"] for n in by_all])
+        table[m] = {
+            "logs": len(logs),
+            "tracked_runs": int(sum(per_log[n][m]["tracked_seeds"] for n in logs)),
+            "runs": int(sum(per_log[n][m]["seeds"] for n in logs)),
+            "tracked_logs": int(ok.sum()),
+            "mean_rmse_tracked_m": float(rmse[ok].mean()) if ok.any() else None,
+            "median_rmse_m": float(np.median(rmse)),
+            "mean_rmse_tracked_by_all_m": float(common.mean()) if common.size else None,
+            "mean_diverged_fraction": float(
+                np.mean([per_log[n][m]["diverged_fraction"] for n in logs])
+            ),
+        }
+    return {"methods": table, "tracked_by_all": by_all}
+
+
+def circular_median(angles) -> float:
+    """A circular median of ``angles`` (radians, any shape): the sample minimising the sum
+    of absolute wrapped differences to all the others (the first one on a tie). Host side
+    (NumPy, float64), ``O(n^2)`` memory: for up to a few thousand angles.
+
+    Example:
+        >>> circular_median([3.1, -3.1, 3.0])      # the median across the +-pi seam
+        3.1
+    """
+    angles = np.asarray(angles, np.float64).ravel()
+    differences = angles[:, None] - angles[None, :]
+    cost = np.sum(np.abs((differences + np.pi) % (2.0 * np.pi) - np.pi), axis=1)
+    return float(angles[int(np.argmin(cost))])
+
+
+def circular_mean_difference(a, b) -> float:
+    """The circular mean of ``a - b`` (radians, broadcast together, flattened):
+    ``arg mean exp(j (a - b))``, e.g. the heading offset between true and measured
+    bearings. Host side (NumPy, float64)."""
+    differences = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+    return float(np.angle(np.mean(np.exp(1j * np.ravel(differences)))))

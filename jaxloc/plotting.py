@@ -210,3 +210,239 @@ def plot_bearing_fixes(
     ax_cdf.legend(loc="lower right", fontsize=8)
     ax_cdf.grid(True, alpha=0.3)
     save_figure(fig, path)
+
+
+def plot_error_cdfs(path: str, panels, title: str = "", log_x: bool = True) -> None:
+    """Empirical error CDFs, one panel per error kind, several methods per panel.
+
+    ``panels`` is a list of ``(xlabel, {label: errors})``. Each curve is
+    ``F(e) = #{errors <= e} / #errors`` over the finite errors, the total counting the
+    non-finite ones too (a failed estimate stored as ``inf``), so a curve that ends
+    below 1 shows the failure rate.
+
+    Example:
+        >>> plot_error_cdfs("cdf.png", [("AoA error (deg)", {"SAR": sar, "baseline": base})])
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    for ax, (xlabel, series) in zip(axes[0], panels, strict=True):
+        for label, values in series.items():
+            values = np.sort(np.asarray(values, np.float64).ravel())
+            finite = values[np.isfinite(values)]
+            ax.plot(finite, np.arange(1, finite.size + 1) / max(values.size, 1), label=label)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("CDF")
+        if log_x:
+            ax.set_xscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    save_figure(fig, path)
+
+
+def plot_line_panels(path: str, panels) -> None:
+    """Side-by-side line plots, e.g. error statistics against a swept setting.
+
+    ``panels`` is a list of dicts: ``x`` (values, or ``None`` for ``0, 1, ...``),
+    ``series`` (``{label: y}``, or ``{label: (y, matplotlib format)}``), and optionally
+    ``xlabel``, ``ylabel``, ``log_y`` (bool) and ``hline`` (``(y, label)``: a dotted
+    reference line). ``None`` values in ``y`` are drawn as gaps.
+
+    Example:
+        >>> plot_line_panels("sweep.png", [{"x": [1, 2, 4], "series": {"median": [3, 2, 1]},
+        ...                                 "xlabel": "paths", "log_y": True}])
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 4), squeeze=False)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        for label, line in panel["series"].items():
+            y, style = line if isinstance(line, tuple) else (line, "-")
+            y = np.asarray([np.nan if v is None else v for v in y], np.float64)
+            x = np.arange(y.size) if panel.get("x") is None else np.asarray(panel["x"], float)
+            ax.plot(x, y, style, label=label)
+        if panel.get("hline") is not None:
+            value, label = panel["hline"]
+            ax.axhline(value, color="k", ls=":", label=label)
+        ax.set_xlabel(panel.get("xlabel", ""))
+        ax.set_ylabel(panel.get("ylabel", ""))
+        if panel.get("log_y"):
+            ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    save_figure(fig, path)
+
+
+def plot_scene_trajectories(
+    path: str, scene, truth, odometry=None, estimates=None, references=None, title: str = ""
+) -> None:
+    """Trajectories over a panorama scene (:class:`jaxloc.sim.PanoramaScene`) seen from
+    above: obstacles (grey), region boxes (outlines), reference places (dots), the true
+    track, odometry and estimates (``{label: poses [T, 3]}``, dashed).
+
+    Example:
+        >>> plot_scene_trajectories("run.png", scene, truth, odometry, {"MCL": estimate})
+    """
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(10, 5.5))
+    for x0, y0, x1, y1 in np.asarray(scene.obstacles):
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.6"))
+    for x0, y0, x1, y1 in np.asarray(scene.region_boxes):
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.3", lw=0.6))
+    if references is not None:
+        references = np.asarray(references)
+        ax.scatter(references[:, 0], references[:, 1], s=3, color="0.35", label="references")
+    truth = np.asarray(truth)
+    ax.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=1.5, label="truth")
+    if odometry is not None:
+        odometry = np.asarray(odometry)
+        ax.plot(odometry[:, 0], odometry[:, 1], color="tab:orange", lw=1.0, label="odometry")
+    colours = ("tab:blue", "tab:red", "tab:purple", "tab:brown")
+    for (label, estimate), colour in zip((estimates or {}).items(), colours, strict=False):
+        estimate = np.asarray(estimate)
+        ax.plot(estimate[:, 0], estimate[:, 1], color=colour, lw=0.9, ls="--", label=label)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+    save_figure(fig, path)
+
+
+def success_bars(
+    ax, labels, series: dict, reference: dict | None = None, ylabel: str = "", title: str = ""
+) -> None:
+    """Grouped bars of success rates with their confidence intervals, on ``ax``.
+
+    One group per entry of ``labels``; ``series`` is ``{name: (rates, intervals,
+    colour)}`` with ``rates`` ``[G]`` in ``[0, 1]`` and ``intervals`` ``[G, 2]`` (e.g.
+    :func:`jaxloc.metrics.wilson_interval`), one bar per series in each group, labelled
+    with its percentage. ``reference`` ``{group index: [value per series]}`` draws
+    dashed reference levels (e.g. a paper's numbers) over the bars.
+
+    Example:
+        >>> success_bars(ax, ["indoor", "outdoor"], {"raw": ([0.8, 0.4], cis, "tab:gray")},
+        ...              reference={0: [0.78]})
+    """
+    width = 0.76 / len(series)
+    centre = (len(series) - 1) / 2
+    for offset, (name, (rates, intervals, colour)) in enumerate(series.items()):
+        rates = np.asarray(rates, np.float64)
+        intervals = np.asarray(intervals, np.float64).reshape(-1, 2)
+        errors = np.stack([rates - intervals[:, 0], intervals[:, 1] - rates])
+        positions = np.arange(len(labels)) + (offset - centre) * width
+        ax.bar(positions, rates, width, yerr=errors, capsize=3, color=colour, label=name)
+        for x, rate in zip(positions, rates, strict=True):
+            ax.text(x, min(rate + 0.07, 1.04), f"{rate:.0%}", ha="center", fontsize=7)
+    for index, values in (reference or {}).items():
+        for offset, value in enumerate(values):
+            x = index + (offset - centre) * width
+            ax.plot([x - width / 2, x + width / 2], [value, value], "k--", lw=1)
+    ax.set_xticks(np.arange(len(labels)))
+    ax.set_xticklabels(labels, fontsize=8)
+    ax.set_ylim(0, 1.1)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def show_masked_image(ax, image, mask, title: str = "") -> None:
+    """An RGB image ``[H, W, 3]`` (``uint8`` or floats in ``[0, 1]``) on ``ax`` with the
+    pixels outside ``mask`` ``[H, W]`` greyed out (e.g. an omni image and the mask of
+    :func:`jaxloc.vision.image_mask`)."""
+    image = np.asarray(image)
+    image = image.astype(np.float64) / 255.0 if image.dtype == np.uint8 else image.astype(float)
+    mask = np.asarray(mask, bool)
+    image[~mask] = 0.4 * image[~mask] + 0.3
+    ax.imshow(image)
+    ax.set_title(title, fontsize=9)
+    ax.axis("off")
+
+
+def band_histograms(ax, histograms: dict, xlabel: str = "bin", title: str = "") -> None:
+    """R, G, B histograms ``[3, bins]`` on ``ax``: ``histograms`` is ``{label: (bands,
+    alpha)}`` (several images, told apart by their opacity); the x axis is cut to the
+    bins that any of them uses (with a margin of 5)."""
+    used = None
+    for label, (bands, alpha) in histograms.items():
+        bands = np.asarray(bands)
+        levels = np.arange(bands.shape[-1])
+        for band, colour in enumerate(("red", "green", "blue")):
+            shown = label if band == 0 else None
+            ax.plot(levels, bands[band], color=colour, alpha=alpha, lw=0.8, label=shown)
+        used = bands.sum(0) if used is None else used + bands.sum(0)
+    nonzero = np.flatnonzero(used)
+    ax.set_xlim(max(nonzero.min() - 5, 0), min(nonzero.max() + 5, used.size - 1))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of masked pixels")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+
+
+def error_traces(ax, x, traces: dict, xlabel: str = "", ylabel: str = "", title: str = "") -> None:
+    """Signed errors of several estimators along a run, on ``ax``: ``traces`` is
+    ``{label: [errors [T], ...]}`` (one array per run, drawn in the label's colour, the
+    colours ``C0, C1, ...`` in the dict's order) against ``x`` ``[T]``; a line at 0.
+
+    Example:
+        >>> fig, ax = plt.subplots()
+        >>> error_traces(ax, travelled, {"laser": [e1, e2], "laser + texture": [e3, e4]})
+    """
+    for colour, (label, runs) in enumerate(traces.items()):
+        for index, errors in enumerate(runs):
+            shown = label if index == 0 else None
+            ax.plot(x, errors, color=f"C{colour}", alpha=0.8, label=shown)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.legend()
+
+
+def accepted_error_sweep(
+    ax, values, summaries, xlabel: str = "", title: str = "", unit: str = "_m", fraction=False
+) -> None:
+    """An estimator that may refuse, against a swept setting, on ``ax``: the RMS error of
+    the accepted estimates and of all of them (``summaries``: one
+    :func:`jaxloc.metrics.accepted_error_summary` dict per value, ``unit`` as there; no
+    accepted estimate leaves a gap); with ``fraction``, the accepted fraction on a
+    second axis.
+
+    Example:
+        >>> fig, ax = plt.subplots()
+        >>> accepted_error_sweep(ax, contrasts, rows, "texture contrast", fraction=True)
+    """
+    accepted = [np.nan if s[f"rms_accepted{unit}"] is None else s[f"rms_accepted{unit}"]
+                for s in summaries]  # fmt: skip
+    ax.plot(values, accepted, "o-", label="accepted")
+    ax.plot(values, [s[f"rms_raw{unit}"] for s in summaries], "s--", label="all (raw)")
+    ax.set(xlabel=xlabel, ylabel="RMS error" + (f" ({unit[1:]})" if unit else ""), title=title)
+    if fraction:
+        twin = ax.twinx()
+        twin.plot(values, [s["accepted_fraction"] for s in summaries], "^:", color="C3")
+        twin.set_ylabel("accepted fraction", color="C3")
+        twin.set_ylim(0, 1.05)
+    ax.legend(loc="center right" if fraction else "best")
+
+
+def sweep_panel(rows: dict, lines: dict, xlabel: str = "", ylabel: str = "", log_y=False) -> dict:
+    """A :func:`plot_line_panels` panel of summary statistics against a swept setting.
+
+    ``rows`` maps each setting (a number as a string, e.g. ``"0.05"``) to its summary, a
+    nested dict; ``lines`` maps a label to ``(keys, format)``: the keys lead into each
+    summary to the plotted number (``None`` for a gap).
+
+    Example:
+        >>> sweep_panel({"1": {"sar": {"median": 3.0}}, "2": {"sar": {"median": 1.5}}},
+        ...             {"SAR median": (("sar", "median"), "o-")}, xlabel="paths")["x"]
+        [1.0, 2.0]
+    """
+
+    def value(summary, keys):
+        for key in keys:
+            summary = summary[key]
+        return summary
+
+    series = {
+        label: ([value(rows[k], keys) for k in rows], style)
+        for label, (keys, style) in lines.items()
+    }
+    x = [float(k) for k in rows]
+    return {"x": x, "series": series, "xlabel": xlabel, "ylabel": ylabel, "log_y": log_y}

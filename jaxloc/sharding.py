@@ -25,9 +25,10 @@ from __future__ import annotations
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxloc import batching
 
 __all__ = [
     "BATCH_AXIS",
@@ -87,31 +88,11 @@ def padded_size(num_items: int) -> int:
     return -(-int(num_items) // devices) * devices
 
 
-def _batch_size(tree: Any) -> int:
-    leaves = jax.tree_util.tree_leaves(tree)
-    if not leaves:
-        raise ValueError("tree has no array leaves to shard")
-    sizes = {int(np.shape(leaf)[0]) if np.ndim(leaf) else -1 for leaf in leaves}
-    if len(sizes) != 1 or -1 in sizes:
-        raise ValueError(f"every leaf needs the same leading batch axis, got sizes {sorted(sizes)}")
-    return sizes.pop()
-
-
 def pad_batch(tree: Any, size: int) -> Any:
     """Repeat the last item of every leaf's axis 0 up to ``size`` items (``[B, ...]`` ->
-    ``[size, ...]``); the tree unchanged if it already has ``size`` items."""
-    num = _batch_size(tree)
-    if size < num:
-        raise ValueError(f"size must be >= the batch size {num}, got {size}")
-    if size == num:
-        return tree
-
-    def pad(x):
-        x = jnp.asarray(x)
-        widths = [(0, size - num)] + [(0, 0)] * (x.ndim - 1)
-        return jnp.pad(x, widths, mode="edge")
-
-    return jax.tree_util.tree_map(pad, tree)
+    ``[size, ...]``); the tree unchanged if it already has ``size`` items
+    (:func:`jaxloc.batching.pad`)."""
+    return batching.pad(tree, size)
 
 
 def shard_batch(tree: Any, pad: bool = False) -> Any:
@@ -127,7 +108,7 @@ def shard_batch(tree: Any, pad: bool = False) -> Any:
     Returns:
         The tree as ``jax.Array`` s with ``sharding`` = :func:`batch_sharding`.
     """
-    num = _batch_size(tree)
+    num = batching.leading_size(tree)
     if pad:
         tree = pad_batch(tree, padded_size(num))
         num = padded_size(num)

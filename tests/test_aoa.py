@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy import optimize
 
+from jaxloc.features import aoa
 from jaxloc.geometry import wrap_angle
-from jaxloc.sensors import aoa
 from jaxloc.sim import rf
 
 LAMBDA = rf.WAVELENGTH_2_4GHZ

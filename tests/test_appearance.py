@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from jaxloc import sim
+from jaxloc.features import gradient_orientation_histogram
 from jaxloc.filters import particle_filter
 from jaxloc.motion import OdometryMotionModel
 from jaxloc.sensors import (
@@ -17,7 +18,6 @@ from jaxloc.sensors import (
     VisualMap,
     column_histograms,
     estimate_rotation,
-    gradient_orientation_histogram,
     rotation_scores,
     soft_estimate_rotation,
     world_segment_histograms,

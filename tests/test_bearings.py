@@ -1,4 +1,4 @@
-"""Pose from bearings (jaxloc.geometric.bearings) and the AoA likelihood (sensors.aoa_model)."""
+"""Pose from bearings (jaxloc.solvers.bearings) and the AoA likelihood (sensors.aoa_model)."""
 
 import math
 
@@ -10,14 +10,14 @@ from scipy import optimize, stats
 
 from jaxloc.filters import particle_filter
 from jaxloc.filters.particle_filter import run
-from jaxloc.geometric import (
+from jaxloc.motion import OdometryMotionModel
+from jaxloc.sensors import AoAModel, AoAPeaks
+from jaxloc.solvers import (
     bearing_pose_fix,
     bearing_pose_fix_candidates,
     bearing_residuals,
     bearings_from_pose,
 )
-from jaxloc.motion import OdometryMotionModel
-from jaxloc.sensors import AoAModel, AoAPeaks
 
 ANCHORS = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0], [5.0, -3.0]], np.float32)
 

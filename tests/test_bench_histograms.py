@@ -14,7 +14,7 @@ import pytest
 
 from experiments.bench import baselines
 from experiments.bench import histograms as bench
-from jaxloc.sensors.histograms import chromaticity
+from jaxloc.features.histograms import chromaticity
 from jaxloc.vision.camera import OmniCamera
 
 

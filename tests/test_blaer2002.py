@@ -7,13 +7,11 @@ import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from experiments import blaer2002
-from experiments import run as runner
+from experiments.blaer2002 import blaer2002_experiment
+from experiments.common import Outputs
+from experiments.config import EXPERIMENTS, ConfigError, compose_config
 from jaxloc.vision import OmniCamera, superstructure_bitmap
-
-CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
 
 # 4 rooms and 2 campus blocks, 4 references and 3 queries per region, 48-pixel omni
 # images from 12 x 64 panoramas, chunks of 8 images.
@@ -49,16 +47,10 @@ HEADLINE = {
 }
 
 
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
-
-
 def test_tiny_run_writes_metrics_and_plot(tmp_path):
-    cfg = config(*TINY)
-    runner.check_top_level(cfg)  # the experiment is registered
-    out = runner.Outputs(str(tmp_path))
-    result = runner.RUNNERS["blaer2002"](cfg, out)
+    cfg = compose_config(TINY)
+    out = Outputs(str(tmp_path))
+    result = EXPERIMENTS["blaer2002"].runner(cfg, out)
     out.write_json("metrics.json", result)
     out.commit()
     assert {"metrics.json", "blaer2002.png"} <= set(os.listdir(tmp_path))
@@ -115,35 +107,90 @@ def test_superstructure_bitmap_blocks_the_wedges():
 
 
 @pytest.mark.parametrize(
-    "override, match",
+    "override, message",
     [
-        ("experiment.outdoor.references_per_region=0", "outdoor.references_per_region"),
-        ("experiment.indoor.noise_std=-0.1", "indoor.noise_std"),
-        ("experiment.camera.outer_radius=100.0", "outer_radius .* must fit in the image"),
-        ("experiment.camera.body_radius=90.0", "body_radius"),
-        ("experiment.outdoor.people_rate=1.5", "outdoor.people_rate"),
-        ("experiment.outdoor.people_fraction=[0.3,0.1]", "people_fraction"),
-        ("experiment.margin=-0.1", "experiment.margin"),
-        ("experiment.bins=512", "bins must be at most 256"),
-        ("experiment.camera.superstructure_wedges=[[0.0]]", "superstructure_wedges\\[0\\]"),
-        ("experiment.outdoor.inner_mask_elevation_deg=80.0", "inner_mask_elevation_deg"),
-        ("experiment.ablation=maybe", "ablation must be true or false"),
-        ("experiment.strength_sweep=[0.5,-1.0]", "strength_sweep\\[1\\] must be in"),
-        ("experiment.indoor.num_regions=1", "num_regions must be at least 2"),
-        ("experiment.indoor.uniform_decor=maybe", "uniform_decor must be true or false"),
-        ("experiment.indoor.wall_hues=null", "uniform_decor needs wall_hues"),
+        (
+            "experiment.outdoor.references_per_region=0",
+            "experiment.outdoor.references_per_region must be >= 1, got 0",
+        ),
+        (
+            "experiment.indoor.noise_std=-0.1",
+            "experiment.indoor.noise_std must be in [0, 0.5], got -0.1",
+        ),
+        (
+            "experiment.camera.outer_radius=100.0",
+            "experiment.camera.outer_radius must be <= image_size / 2 = 24.0 (the mirror fits in "
+            "the image), got 100.0",
+        ),
+        (
+            "experiment.camera.body_radius=90.0",
+            "experiment.camera.body_radius must be < outer_radius (23.0), got 90.0",
+        ),
+        (
+            "experiment.outdoor.people_rate=1.5",
+            "experiment.outdoor.people_rate must be in [0, 1], got 1.5",
+        ),
+        (
+            "experiment.outdoor.people_fraction=[0.3,0.1]",
+            "experiment.outdoor.people_fraction must be [min, max] with min <= max, got [0.3, 0.1]",
+        ),
+        ("experiment.margin=-0.1", "experiment.margin must be in [0, 10], got -0.1"),
+        ("experiment.bins=512", "experiment.bins must be in [1, 256], got 512"),
+        (
+            "experiment.camera.superstructure_wedges=[[0.0]]",
+            "experiment.camera.superstructure_wedges[0] must be [bearing_deg, width_deg], "
+            "got [0.0]",
+        ),
+        (
+            "experiment.camera.superstructure_wedges=[[0.0,200.0]]",
+            "experiment.camera.superstructure_wedges[0][1] (width_deg) must be in (0, 180], "
+            "got 200.0",
+        ),
+        (
+            "experiment.outdoor.inner_mask_elevation_deg=80.0",
+            "experiment.outdoor.inner_mask_elevation_deg must be in [-15, 60], got 80.0",
+        ),
+        ("experiment.ablation=maybe", "experiment.ablation must be true or false, got 'maybe'"),
+        (
+            "experiment.strength_sweep=[0.5,-1.0]",
+            "experiment.strength_sweep[1] must be in [0, 4], got -1.0",
+        ),
+        ("experiment.indoor.num_regions=1", "experiment.indoor.num_regions must be >= 2, got 1"),
+        (
+            "experiment.indoor.uniform_decor=maybe",
+            "experiment.indoor.uniform_decor must be true or false, got 'maybe'",
+        ),
+        (
+            "experiment.indoor.wall_hues=null",
+            "experiment.indoor.uniform_decor needs experiment.indoor.wall_hues (the decor is "
+            "shared per hue), got wall_hues null",
+        ),
+        ("experiment.indoor.wall_hues=0", "experiment.indoor.wall_hues must be >= 1, got 0"),
+        (
+            "experiment.camera.image_size=abc",
+            "experiment.camera.image_size must be an integer, got 'abc'",
+        ),
     ],
 )
-def test_bad_config_raises_one_line(tmp_path, override, match):
-    cfg = config(*TINY, override)
-    with pytest.raises(runner.ConfigError, match=match) as info:
-        blaer2002.blaer2002_experiment(cfg, runner.Outputs(str(tmp_path / "out")))
+def test_bad_config_raises_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        compose_config([*TINY, override])
+    assert str(info.value) == message
+
+
+def test_unknown_key_names_the_known_ones():
+    with pytest.raises(ConfigError) as info:
+        compose_config([*TINY, "experiment.nope=1"])
+    assert str(info.value).startswith("unknown config key 'experiment.nope'; known: name, camera")
     assert "\n" not in str(info.value)
 
 
 def test_sampling_errors_become_config_errors(tmp_path):
     # No point of a 5 x 4 m room is 3 m from every wall: the sampler's ValueError, one line.
-    cfg = config(*TINY, "experiment.indoor.clearance=3.0")
-    with pytest.raises(runner.ConfigError, match="indoor.clearance: no free position") as info:
-        blaer2002.blaer2002_experiment(cfg, runner.Outputs(str(tmp_path / "out")))
-    assert "\n" not in str(info.value)
+    cfg = compose_config([*TINY, "experiment.indoor.clearance=3.0"])
+    with pytest.raises(ConfigError) as info:
+        blaer2002_experiment(cfg, Outputs(str(tmp_path / "out")))
+    message = str(info.value)
+    assert (
+        message.startswith("experiment.indoor.clearance: no free position") and "\n" not in message
+    )

@@ -9,13 +9,12 @@ import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from experiments import ble_aoa
-from experiments import run as runner
+from experiments.common import Outputs
+from experiments.config import ConfigError, compose_config
 from jaxloc.io import ble_uca
-
-CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +26,7 @@ def ble_dir(data_dir):
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        return compose(config_name="config", overrides=["experiment=ble_aoa", *overrides])
+    return compose_config(["experiment=ble_aoa", *overrides])
 
 
 # ------------------------------------------------------------------ files
@@ -152,7 +150,7 @@ def test_tone_rotation_removal_gives_the_antenna_phases():
 
 def test_alias_is_chosen_by_the_manifold_fit():
     """A plane wave on the UCA, tone 268 kHz (alias 9): the fit prefers k = 9."""
-    from jaxloc.sensors.aoa import steering_vectors
+    from jaxloc.features.aoa import steering_vectors
 
     rng = np.random.default_rng(2)
     positions = ble_uca.uca_positions(0.0, clockwise=False)
@@ -195,13 +193,45 @@ def test_azimuth_end_to_end_on_a_development_file(ble_dir):
     assert math.hypot(pose["x"] - 6.0, pose["y"] - 6.0) < 1.5
 
 
-def test_split_is_checked():
-    with pytest.raises(runner.ConfigError, match="split must be one of dev, eval"):
-        ble_aoa.check_config(config("split=test"))
-    assert ble_aoa.check_config(config("split=eval")) == "eval"
-    with pytest.raises(runner.ConfigError, match="experiment.samples"):
-        ble_aoa.check_config(config("experiment.samples=[3]"))
-    runner.check_top_level(config())  # registered
+def test_the_config_is_typed_by_its_schemas():
+    cfg = config("split=eval", "experiment.pooling=median")
+    assert OmegaConf.get_type(cfg) is ble_aoa.BleAoaConfig
+    assert OmegaConf.get_type(cfg.experiment) is ble_aoa.BleAoaExperiment
+    assert cfg.split.value == "eval"
+    settings = ble_aoa.settings_from_config(cfg.experiment)
+    assert settings["pooling"] == "median" and settings["aliases"] == (7, 8, 9)
+    assert settings["phi0"] == 0.0 and settings["azimuth_step"] == pytest.approx(math.pi / 180)
+    assert config("experiment.files=[x0y1,x2y2]").experiment.files == ["x0y1", "x2y2"]
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("split=test", "split must be one of dev, eval, got 'test'"),
+        (
+            "experiment.pooling=mean",
+            "experiment.pooling must be one of spectrum, median, got 'mean'",
+        ),
+        ("experiment.samples=[3]", "experiment.samples[0] must be in [0, 2], got 3"),
+        ("experiment.samples=[]", "experiment.samples must have at least 1 entries, got []"),
+        ("experiment.drop_edge_slots=9", "experiment.drop_edge_slots must be in [0, 8], got 9"),
+        ("experiment.aliases=[]", "experiment.aliases must have at least 1 entries, got []"),
+        ("experiment.wavelength_m=0", "experiment.wavelength_m must be > 0, got 0.0"),
+        ("experiment.phi0_deg=200", "experiment.phi0_deg must be in [-180, 180], got 200.0"),
+        (
+            "experiment.azimuth_step_deg=abc",
+            "experiment.azimuth_step_deg must be a number, got 'abc'",
+        ),
+        ("experiment.clockwise=maybe", "experiment.clockwise must be true or false, got 'maybe'"),
+        ("experiment.dataset=null", "experiment.dataset must not be null"),
+        ("+runs=3", "unknown top-level key 'runs' for experiment 'ble_aoa'"),
+    ],
+)
+def test_bad_config_values_give_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        config(override)
+    assert str(info.value).startswith(message), str(info.value)
+    assert "\n" not in str(info.value)
 
 
 # ------------------------------------------------------------------ pose
@@ -213,7 +243,7 @@ def test_pose_solver_recovers_an_exact_pose(pose):
     beacons = ble_uca.beacon_positions([1, 2, 4, 5])
     measured = ble_uca.wrap(ble_uca.bearing(np.array([x, y])[None, :], beacons) - heading)
     found = ble_uca.solve_pose(measured, beacons)
-    # (The fix is float32: jaxloc.geometric.bearing_pose_fix.)
+    # (The fix is float32: jaxloc.solvers.bearing_pose_fix.)
     assert found["x"] == pytest.approx(x, abs=1e-4)
     assert found["y"] == pytest.approx(y, abs=1e-4)
     assert abs(ble_uca.wrap(found["heading"] - heading)) < 1e-5
@@ -242,7 +272,7 @@ def test_experiment_end_to_end_on_two_development_files(tmp_path, ble_dir):
         "experiment.files=[x0y1,x2y2]",
         "progress=false",
     )
-    out = runner.Outputs(str(tmp_path / "run"))
+    out = Outputs(str(tmp_path / "run"))
     metrics = ble_aoa.ble_aoa_experiment(cfg, out)
     for key in (
         "median_aoa_error_deg",
@@ -259,5 +289,9 @@ def test_experiment_end_to_end_on_two_development_files(tmp_path, ble_dir):
     assert os.path.exists(out.path("ble_aoa.png"))
     # A cell of the other split is refused with one line.
     bad = config(f"data_root={os.path.dirname(ble_dir)}", "experiment.files=[x1y1]")
-    with pytest.raises(runner.ConfigError, match="experiment.files must list cells of the dev"):
-        ble_aoa.ble_aoa_experiment(bad, runner.Outputs(str(tmp_path / "bad")))
+    with pytest.raises(ConfigError) as info:
+        ble_aoa.ble_aoa_experiment(bad, Outputs(str(tmp_path / "bad")))
+    assert str(info.value) == (
+        "experiment.files must list cells of the dev split (x0y1, x0y2, x0y3, x2y0, x2y1, "
+        "x2y2, x2y3, x2y4, x4y1, x4y2, x4y3), got ['x1y1']"
+    )

@@ -5,12 +5,10 @@ import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 from experiments import calibrate_carmen
-from experiments import run as runner
-
-CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
+from experiments.common import Outputs
+from experiments.config import ConfigError, compose_config
 
 # Small enough for a few tens of seconds: few particles and beams (fewer than 1,024 rays
 # per step keeps the ray caster's simple path), few scans and optimiser steps.
@@ -50,68 +48,142 @@ TINY_SETS = (
 )
 
 
-def config(*overrides):
-    with initialize_config_dir(config_dir=os.path.abspath(CONFIGS), version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
+DEVELOPMENT = "intel, aces, csail"
+HELD_OUT = (
+    "freiburg-079, freiburg-101, orebro, fhw, edmonton, belgioioso, acapulco, "
+    "infinite-corridor, freiburg-campus"
+)
+ALL_SETS = ", ".join(calibrate_carmen.SETS)
 
 
 @pytest.mark.parametrize(
-    "overrides, match",
+    "overrides, message",
     [
-        (["experiment.train_datasets=[intel,fhw]"], "experiment.train_datasets: 'fhw'"),
-        (["experiment.eval_datasets=[atlantis]"], "experiment.eval_datasets: unknown"),
-        (["experiment.eval_datasets=[intel]"], "experiment.eval_datasets: 'intel'"),
-        (["experiment.eval_datasets=[]"], "experiment.eval_datasets"),
-        (["experiment.dev_eval_datasets=[orebro]"], "experiment.dev_eval_datasets"),
-        (["experiment.gd_steps=0"], "experiment.gd_steps"),
-        (["experiment.filter_fit.soft_alpha=2.0"], "soft_alpha"),
-        (["experiment.filter_fit.robust_odometry_noise=0"], "robust_odometry_noise"),
-        (["experiment.filter_fit.mixed_odometry_noise=[]"], "mixed_odometry_noise"),
-        (["experiment.filter_fit.mixed_odometry_noise=[0.0,-1.0]"], "mixed_odometry_noise"),
-        (["experiment.sets=[gd_beam]"], "experiment.sets"),
-        (["experiment.sets=[default,magic]"], "experiment.sets"),
-        (["experiment.max_train_scans=-5"], "experiment.max_train_scans"),
-        (["experiment.beam_max_range=-1"], "experiment.beam_max_range"),
-        (["experiment.start_beam.z_hit=0.5"], "experiment.start_beam"),
-        (["experiment.max_eval_scans=1"], "experiment.max_eval_scans"),
+        (
+            ["experiment.train_datasets=[intel,fhw]"],
+            f"experiment.train_datasets[1] must be one of {DEVELOPMENT}, got 'fhw'",
+        ),
+        (
+            ["experiment.train_datasets=[freiburg-079]"],
+            f"experiment.train_datasets[0] must be one of {DEVELOPMENT}, got 'freiburg-079'",
+        ),
+        (
+            ["experiment.eval_datasets=[atlantis]"],
+            f"experiment.eval_datasets[0] must be one of {HELD_OUT}, got 'atlantis'",
+        ),
+        (
+            ["experiment.eval_datasets=[intel]"],
+            f"experiment.eval_datasets[0] must be one of {HELD_OUT}, got 'intel'",
+        ),
+        (
+            ["experiment.eval_datasets=[]"],
+            "experiment.eval_datasets must name at least one log, got []",
+        ),
+        (
+            ["experiment.dev_eval_datasets=[orebro]"],
+            f"experiment.dev_eval_datasets[0] must be one of {DEVELOPMENT}, got 'orebro'",
+        ),
+        (
+            ["experiment.train_datasets=[intel,intel]"],
+            "experiment.train_datasets must not repeat a log, got ['intel', 'intel']",
+        ),
+        (["experiment.gd_steps=0"], "experiment.gd_steps must be >= 1, got 0"),
+        (
+            ["experiment.filter_fit.soft_alpha=2.0"],
+            "experiment.filter_fit.soft_alpha must be in (0, 1], got 2.0",
+        ),
+        (
+            ["experiment.filter_fit.robust_odometry_noise=0"],
+            "experiment.filter_fit.robust_odometry_noise must be > 0, got 0.0",
+        ),
+        (
+            ["experiment.filter_fit.mixed_odometry_noise=[]"],
+            "experiment.filter_fit.mixed_odometry_noise must have at least 1 entries, got []",
+        ),
+        (
+            ["experiment.filter_fit.mixed_odometry_noise=[0.0,-1.0]"],
+            "experiment.filter_fit.mixed_odometry_noise[1] must be >= 0, got -1.0",
+        ),
+        (
+            ["experiment.sets=[gd_beam]"],
+            "experiment.sets must be null or include default, got ['gd_beam']",
+        ),
+        (["experiment.sets=[]"], "experiment.sets must be null or include default, got []"),
+        (
+            ["experiment.sets=[default,magic]"],
+            f"experiment.sets[1] must be one of {ALL_SETS}, got 'magic'",
+        ),
+        (["experiment.max_train_scans=-5"], "experiment.max_train_scans must be >= 1, got -5"),
+        (["experiment.beam_max_range=-1"], "experiment.beam_max_range must be > 0, got -1.0"),
+        (["experiment.max_eval_scans=1"], "experiment.max_eval_scans must be >= 2, got 1"),
+        (["experiment.em_tol=-1"], "experiment.em_tol must be >= 0, got -1.0"),
+        (["experiment.temperature=abc"], "experiment.temperature must be a number, got 'abc'"),
+        (["experiment.train_datasets=null"], "experiment.train_datasets must not be null"),
     ],
 )
-def test_bad_config_raises_one_line(overrides, match):
-    cfg = config("experiment=calibrate_carmen", *overrides)
-    with pytest.raises(runner.ConfigError, match=match) as info:
-        calibrate_carmen.check_config(cfg)
-    assert "\n" not in str(info.value)
+def test_bad_config_raises_one_line(overrides, message):
+    with pytest.raises(ConfigError) as info:
+        compose_config(["experiment=calibrate_carmen", *overrides])
+    assert str(info.value) == message
 
 
-def test_held_out_logs_never_train(tmp_path):
-    # Through the runner's entry: the error comes before any data is read or fitted.
-    cfg = config("experiment=calibrate_carmen", "experiment.train_datasets=[freiburg-079]")
-    out = runner.Outputs(str(tmp_path))
-    with pytest.raises(runner.ConfigError, match="not a development log"):
-        runner.RUNNERS["calibrate_carmen"](cfg, out)
+def test_bad_start_beam_stops_the_runner_before_any_data(tmp_path):
+    cfg = compose_config(
+        ["experiment=calibrate_carmen", "experiment.start_beam.z_hit=0.5", "data_root=/nowhere"]
+    )
+    out = Outputs(str(tmp_path))
+    with pytest.raises(ConfigError) as info:
+        calibrate_carmen.calibrate_carmen_experiment(cfg, out)
     out.discard()
+    assert str(info.value) == (
+        "experiment.start_beam: beam model: mixture weights (hit, short, max, rand) must sum "
+        "to 1, got [0.5, 0.1, 0.05, 0.05] (sum 0.7000)"
+    )
+
+
+def test_default_config_is_valid_and_keeps_the_roles_apart():
     assert set(calibrate_carmen.DEVELOPMENT_LOGS).isdisjoint(calibrate_carmen.HELD_OUT_LOGS)
+    exp = compose_config(["experiment=calibrate_carmen"]).experiment
+    assert calibrate_carmen._names(exp.train_datasets) == ["intel", "aces", "csail"]
+    assert calibrate_carmen._names(exp.eval_datasets) == list(calibrate_carmen.HELD_OUT_LOGS)
+    assert calibrate_carmen._names(exp.dev_eval_datasets) == ["intel", "aces", "csail"]
+    assert exp.temperature == pytest.approx(0.3) and exp.sets is None
+    # Overrides that worked before the typed config still do.
+    exp = compose_config(
+        [
+            "experiment=calibrate_carmen",
+            "experiment.sets=[mixed_e2e_likelihood_field,default]",
+            "experiment.dev_eval_datasets=[]",
+            "experiment.max_eval_scans=null",
+            "experiment.gd_learning_rate=1",
+        ]
+    ).experiment
+    assert calibrate_carmen._names(exp.sets) == ["mixed_e2e_likelihood_field", "default"]
+    assert list(exp.dev_eval_datasets) == [] and exp.max_eval_scans is None
+    assert exp.gd_learning_rate == 1.0 and isinstance(exp.gd_learning_rate, float)
+    assert set(calibrate_carmen.SETS) == {
+        "default",
+        "em_beam",
+        "gd_beam",
+        "gd_likelihood_field",
+    } | set(calibrate_carmen.THROUGH_FILTER)
 
 
-def test_default_config_is_valid():
-    settings = calibrate_carmen.check_config(config("experiment=calibrate_carmen"))
-    assert settings["train"] == ["intel", "aces", "csail"]
-    assert settings["eval"] == list(calibrate_carmen.HELD_OUT_LOGS)
-    assert settings["dev_eval"] == settings["train"]
-    assert settings["temperature"] == pytest.approx(0.3)
-    assert settings["start_beam"].max_range == settings["beam_max_range"]
-
-
-def test_subsample_is_even_and_bounded():
-    assert calibrate_carmen._subsample(10, 20).tolist() == list(range(10))
-    pick = calibrate_carmen._subsample(1000, 5)
-    assert pick.tolist() == [0, 250, 500, 749, 999]
+def test_a_window_longer_than_a_training_log_stops_before_any_fit(tmp_path, data_dir):
+    cfg = compose_config([*TINY, "experiment.filter_fit.window=5000", f"data_root={data_dir}"])
+    out = Outputs(str(tmp_path))
+    with pytest.raises(ConfigError) as info:
+        calibrate_carmen.calibrate_carmen_experiment(cfg, out)
+    out.discard()
+    assert str(info.value) == (
+        "experiment.filter_fit.window must be <= 908 (intel has 910 scans), got 5000"
+    )
 
 
 def test_tiny_end_to_end_run(tmp_path, data_dir):
-    cfg = config(*TINY, f"data_root={data_dir}")
-    out = runner.Outputs(str(tmp_path))
-    result = runner.RUNNERS["calibrate_carmen"](cfg, out)
+    cfg = compose_config([*TINY, f"data_root={data_dir}"])
+    out = Outputs(str(tmp_path))
+    result = calibrate_carmen.calibrate_carmen_experiment(cfg, out)
     out.write_json("metrics.json", result)
     out.commit()
     assert {"metrics.json", "heldout_rmse.png"} <= set(os.listdir(tmp_path))

@@ -1,8 +1,8 @@
 """Tests for jaxloc.calibration.fit and the calibration losses.
 
 - ``fit`` reaches the analytic minimiser of a quadratic, leaves frozen leaves bit
-  for bit unchanged, uses a fresh key per step for stochastic losses, and skips
-  non-finite gradients;
+  for bit unchanged, uses a fresh key per step for stochastic losses, skips
+  non-finite gradients, and takes its data as a jit argument (compiled once);
 - ``measurement_nll`` equals the sensor's own log-likelihood summed by hand, and
   gradient descent on it recovers the beam-model parameters of simulated beams;
 - ``negative_log_evidence`` equals the filter's own log-evidence.
@@ -52,6 +52,27 @@ def test_fit_with_a_key_and_a_non_finite_step():
     assert result.skipped == 5  # every gradient is NaN: the params never move
     assert float(result.params) == -3.0
     assert len(set(seen)) >= 5  # a fresh key each step
+
+
+def test_fit_passes_data_as_an_argument_and_compiles_once():
+    traces = []
+
+    def loss(p, d):
+        traces.append(1)
+        return d["scale"] * jnp.sum((p - d["target"]) ** 2)
+
+    optimizer = optax.sgd(0.1)
+    first = fit(jnp.zeros(3), loss, {"target": jnp.ones(3), "scale": 0.5}, optimizer, 20)
+    traced = len(traces)
+    # New data of the same shape: the cached programs run it, nothing is traced again.
+    second = fit(jnp.zeros(3), loss, {"target": 2.0 * jnp.ones(3), "scale": 0.5}, optimizer, 20)
+    assert len(traces) == traced
+    # Gradient descent on 0.5 |p - t|^2 from 0: p_k = t (1 - 0.9^k).
+    np.testing.assert_allclose(np.asarray(first.params), 1.0 - 0.9**20, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(second.params), 2.0 * (1.0 - 0.9**20), rtol=1e-5)
+    # A Python number in the data is a compile-time constant: a new value compiles again.
+    fit(jnp.zeros(3), loss, {"target": jnp.ones(3), "scale": 0.25}, optimizer, 20)
+    assert len(traces) > traced
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,9 @@ import os
 import pytest
 from hydra import compose, initialize_config_dir
 
-from experiments import run as runner
+import experiments.run  # noqa: F401  (registers every experiment)
+from experiments import common, mcl
+from experiments.config import ConfigError, check_config, compose_config
 
 CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
 
@@ -40,7 +42,7 @@ def config(*overrides):
 )
 def test_bad_top_level_values_raise(overrides, match):
     with pytest.raises(ValueError, match=match):
-        runner.check_top_level(config(*overrides))
+        check_config(config(*overrides))
 
 
 @pytest.mark.parametrize(
@@ -53,29 +55,27 @@ def test_bad_top_level_values_raise(overrides, match):
 )
 def test_bad_model_values_raise_one_line(overrides, match):
     with pytest.raises(ValueError, match=match) as info:
-        runner.build_models(config(*overrides))
+        common.build_models(config(*overrides))
     assert "\n" not in str(info.value)
 
 
 def test_bad_recovery_and_kld_values_raise():
     with pytest.raises(ValueError, match="alpha_slow"):
         cfg = config("recovery.enabled=true", "recovery.alpha_slow=0.5")
-        runner.build_filter(cfg, *runner.build_models(cfg))
+        common.build_filter(cfg, *common.build_models(cfg))
     with pytest.raises(ValueError, match="epsilon"):
         cfg = config("kld.enabled=true", "kld.epsilon=2.0")
-        runner.build_filter(cfg, *runner.build_models(cfg))
+        common.build_filter(cfg, *common.build_models(cfg))
 
 
 def test_unknown_dataset_lists_known_ones(data_dir):
     with pytest.raises(ValueError, match="intel"):
-        runner._load_carmen(
-            config("experiment=carmen", "dataset=atlantis", f"data_root={data_dir}")
-        )
+        common.load_carmen(config("experiment=carmen", "dataset=atlantis", f"data_root={data_dir}"))
 
 
 def test_missing_data_root_raises(tmp_path):
     with pytest.raises(ValueError, match="data_root"):
-        runner.data_root(config(f"data_root={tmp_path / 'nowhere'}"))
+        common.data_root(config(f"data_root={tmp_path / 'nowhere'}"))
 
 
 def test_default_experiment_writes_all_outputs(tmp_path):
@@ -92,8 +92,8 @@ def test_default_experiment_writes_all_outputs(tmp_path):
         "experiment.global_seeds=2",
         "experiment.global_num_particles=500",
     )
-    out = runner.Outputs(str(tmp_path))
-    result = runner.default_experiment(cfg, out)
+    out = common.Outputs(str(tmp_path))
+    result = mcl.default_experiment(cfg, out)
     out.write_json("metrics.json", result)
     out.commit()
     files = set(os.listdir(tmp_path))
@@ -113,7 +113,7 @@ def test_default_experiment_writes_all_outputs(tmp_path):
 
 
 def test_outputs_are_all_or_nothing(tmp_path):
-    out = runner.Outputs(str(tmp_path))
+    out = common.Outputs(str(tmp_path))
     with open(out.path("partial.png"), "w") as handle:
         handle.write("x")
     out.discard()
@@ -132,17 +132,15 @@ def test_carmen_controls_dropout_and_missing_odometry():
     cfg = config(
         "experiment=carmen", "experiment.odometry_dropout=0.5", "missing_odometry.enabled=true"
     )
-    motion, _ = runner.build_models(cfg)
-    (increments, missing), wrapped, dropped = runner.carmen_controls(cfg, log, motion)
+    motion, _ = common.build_models(cfg)
+    (increments, missing), wrapped, dropped = common.carmen_controls(cfg, log, motion)
     assert 60 < dropped < 140 and int(missing.sum()) == dropped
     assert float(increments[np.asarray(missing)].sum()) == 0.0
     assert wrapped.base is motion
-    plain, same, _ = runner.carmen_controls(config("experiment=carmen"), log, motion)
+    plain, same, _ = common.carmen_controls(config("experiment=carmen"), log, motion)
     assert same is motion and plain.shape == (200, 3)
-    with pytest.raises(ValueError, match="odometry_dropout"):
-        runner.carmen_controls(
-            config("experiment=carmen", "experiment.odometry_dropout=1.5"), log, motion
-        )
+    with pytest.raises(ConfigError, match=r"experiment.odometry_dropout must be in \[0, 1\)"):
+        check_config(config("experiment=carmen", "experiment.odometry_dropout=1.5"))
 
 
 CALIBRATE_BEAM_KEYS = {
@@ -159,25 +157,27 @@ CALIBRATE_BEAM_KEYS = {
 def test_calibrate_beam_experiment_small(tmp_path):
     from experiments import calibration
 
-    cfg = config(
-        "experiment=calibrate_beam",
-        "progress=false",
-        "experiment.world.rooms_per_side=2",
-        "experiment.world.resolution=0.1",
-        "experiment.speed=1.0",  # with dt 0.3: a third of the default tour's steps
-        "experiment.dt=0.3",
-        "experiment.num_beams=30",
-        "experiment.gd.steps=150",
-        "experiment.em.iterations=50",
-        "experiment.tracking_particles=100",
-        "experiment.tracking_seeds=1",  # the tracking is only checked for its keys
-        "experiment.motion_fit.steps=2",
-        "experiment.motion_fit.num_steps=10",
-        "experiment.motion_fit.num_particles=16",
-        "experiment.motion_fit.batch=1",
-        "experiment.end_to_end.enabled=false",
+    cfg = compose_config(
+        [
+            "experiment=calibrate_beam",
+            "progress=false",
+            "experiment.world.rooms_per_side=2",
+            "experiment.world.resolution=0.1",
+            "experiment.speed=1.0",  # with dt 0.3: a third of the default tour's steps
+            "experiment.dt=0.3",
+            "experiment.num_beams=30",
+            "experiment.gd.steps=150",
+            "experiment.em.iterations=50",
+            "experiment.tracking_particles=100",
+            "experiment.tracking_seeds=1",  # the tracking is only checked for its keys
+            "experiment.motion_fit.steps=2",
+            "experiment.motion_fit.num_steps=10",
+            "experiment.motion_fit.num_particles=16",
+            "experiment.motion_fit.batch=1",
+            "experiment.end_to_end.enabled=false",
+        ]
     )
-    out = runner.Outputs(str(tmp_path))
+    out = common.Outputs(str(tmp_path))
     result = calibration.calibrate_beam_experiment(cfg, out)
     out.write_json("metrics.json", result)
     out.commit()
@@ -197,22 +197,36 @@ def test_calibrate_beam_experiment_small(tmp_path):
     assert "end_to_end" not in metrics
 
 
-def test_calibrate_beam_bad_values_raise_one_line(tmp_path):
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("experiment.gd.steps=0", "experiment.gd.steps must be >= 1, got 0"),
+        ("experiment.em.tol=-1", "experiment.em.tol must be >= 0, got -1.0"),
+        ("experiment.tracking_seeds=0", "experiment.tracking_seeds must be >= 1, got 0"),
+        ("experiment.motion_fit.batch=0", "experiment.motion_fit.batch must be >= 1, got 0"),
+        (
+            "experiment.end_to_end.beam_stride=0",
+            "experiment.end_to_end.beam_stride must be >= 1, got 0",
+        ),
+        (
+            "experiment.start_beam.max_range=3.0",
+            "experiment.start_beam.max_range must equal experiment.true_beam.max_range (15.0), "
+            "got 3.0",
+        ),
+        ("experiment.gd.nope=1", "unknown config key 'experiment.gd.nope'; known: steps, "),
+    ],
+)
+def test_calibrate_beam_bad_values_raise_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        compose_config(["experiment=calibrate_beam", override])
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_calibrate_beam_bad_models_raise_one_line(tmp_path):
     from experiments import calibration
 
-    for override, match in (
-        ("experiment.gd.steps=0", "gd.steps"),
-        ("experiment.start_beam.sigma_hit=-1", "start_beam"),
-        ("experiment.start_beam.max_range=3.0", "max_range"),
-    ):
-        cfg = config(
-            "experiment=calibrate_beam",
-            "progress=false",
-            "experiment.world.resolution=0.1",
-            "experiment.world.rooms_per_side=2",
-            "experiment.num_beams=10",
-            override,
-        )
-        with pytest.raises(ValueError, match=match) as info:
-            calibration.calibrate_beam_experiment(cfg, runner.Outputs(str(tmp_path / "x")))
-        assert "\n" not in str(info.value)
+    cfg = compose_config(["experiment=calibrate_beam", "experiment.start_beam.sigma_hit=-1"])
+    with pytest.raises(ConfigError) as info:
+        calibration.calibrate_beam_experiment(cfg, common.Outputs(str(tmp_path / "x")))
+    assert str(info.value).startswith("experiment.start_beam: beam model sigma_hit must be")
+    assert "\n" not in str(info.value)

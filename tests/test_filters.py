@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flax import struct
 
-from jaxloc import filters, maps
+from jaxloc import batching, filters, maps
 from jaxloc.filters import AugmentedMCL, KLDSampling, particle_filter
 
 # ---------------------------------------------------------------- linear-Gaussian model
@@ -270,3 +270,85 @@ def test_step_jit_equals_eager_vmaps_and_does_not_retrace(corridor_grid):
     )
     states, infos = jax.jit(batched.step)(jax.random.key(4), states, control, scan, corridor_grid)
     assert states.particles.shape == (4, 64, 3) and infos.mean.shape == (4, 3)
+
+
+# ---------------------------------------------------------------- the chunked runner
+@struct.dataclass
+class TableLookup:
+    """log p(y | x) = -(y - x)^2 / 2R + table[cell of x]: a model whose array field plays
+    the part of a precomputed likelihood table. Counts its traces in ``TRACES``."""
+
+    table: jax.Array
+
+    def log_likelihood(self, observation, particles, world):
+        TRACES.append(1)
+        cell = jnp.clip(jnp.floor(particles[:, 0] * 4.0).astype(jnp.int32) + 50, 0, 99)
+        return -0.5 * (observation - particles[:, 0]) ** 2 / R + self.table[cell]
+
+
+TRACES = []
+
+
+@pytest.fixture(scope="module")
+def table_filter():
+    table = 0.3 * jax.random.normal(jax.random.key(7), (100,))
+    pf = particle_filter(
+        LinearGaussianMotion(), TableLookup(table), "systematic", 0.5, estimator=mean_estimator
+    )
+    ys, us = simulate(3)
+    particles = M0 + math.sqrt(P0) * jax.random.normal(jax.random.key(8), (32, 1))
+    return pf, pf.init(None, particles), jnp.asarray(us[:7]), jnp.asarray(ys[:7])
+
+
+def _assert_trees_equal(actual, expected):
+    for a, e in zip(
+        jax.tree_util.tree_leaves(actual), jax.tree_util.tree_leaves(expected), strict=True
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(e))
+
+
+@pytest.mark.parametrize("chunk_size", [1, 3, 7, 12])
+def test_run_chunked_equals_run_for_every_chunk_size(table_filter, chunk_size):
+    pf, state, us, ys = table_filter
+    key = jax.random.key(11)
+    final, infos, _ = filters.run(pf, key, state, us, ys)
+    assert 0 < int(infos.resampled.sum()) < len(us)  # both kinds of step are covered
+    result = filters.run_chunked(pf, key, state, us, ys, chunk_size=chunk_size, progress=False)
+    _assert_trees_equal(result.state, final)  # bit for bit, not only close
+    _assert_trees_equal(result.infos, infos)
+    assert isinstance(result.infos.mean, np.ndarray) and result.infos.mean.shape == (7, 1)
+
+
+def test_run_chunked_traces_the_models_as_arguments(table_filter):
+    pf, state, us, ys = table_filter
+    key = jax.random.key(12)
+    first = filters.run_chunked(pf, key, state, us, ys, chunk_size=4, progress=False)
+    traces = len(TRACES)
+    # Another table of the same shape: the cached program runs it without a new trace.
+    other = pf.replace(sensor_model=pf.sensor_model.replace(table=pf.sensor_model.table + 1.0))
+    second = filters.run_chunked(other, key, state, us, ys, chunk_size=4, progress=False)
+    assert len(TRACES) == traces
+    expected, _, _ = filters.run(other, key, state, us, ys)
+    _assert_trees_equal(second.state, expected)
+    assert float(second.state.log_evidence) != float(first.state.log_evidence)
+    # As a jit argument (its Python-number fields static), the filter's table is an
+    # input of the program, not a constant baked into it.
+    arrays, static = batching.split_static(pf)
+    run = jax.jit(lambda a, *args: filters.run(batching.merge_static(a, static), *args))
+    text = run.lower(arrays, key, state, us, ys).as_text()
+    constants = [line for line in text.splitlines() if "stablehlo.constant" in line]
+    assert "tensor<100xf32>" in text
+    assert not any("tensor<100xf32>" in line for line in constants)
+
+
+def test_batched_filter_runs_chunked_like_run(table_filter):
+    pf, state, us, ys = table_filter
+    batched = filters.batch_filter(pf)
+    particles = jnp.stack([state.particles, state.particles + 0.5])
+    states = batched.init(jax.random.split(jax.random.key(0), 2), particles)
+    key = jax.random.key(13)
+    final, infos, _ = filters.run(batched, key, states, us, ys)
+    result = filters.run_chunked(batched, key, states, us, ys, chunk_size=5, progress=False)
+    _assert_trees_equal(result.state, final)
+    _assert_trees_equal(result.infos, infos)
+    assert result.infos.mean.shape == (7, 2, 1)

@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial import distance as scipy_distance
 
-from jaxloc.sensors import (
+from jaxloc.features import (
     GRAY_WEIGHTS,
     chi_square_distance,
     chromaticity,
     color_histogram,
     gradient_orientation_histogram,
-    histogram_log_likelihood,
     jeffrey_divergence,
     l1_distance,
     normalize_counts,
@@ -28,6 +27,7 @@ from jaxloc.sensors import (
     to_gray,
     weighted_segment_sum,
 )
+from jaxloc.sensors import histogram_log_likelihood
 
 H, W = 32, 48
 

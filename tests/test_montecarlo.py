@@ -1,5 +1,5 @@
 """experiment=montecarlo: device-count invariance of the sharded batch, the end-to-end
-run through hydra, config errors, the Wilson interval against scipy, and jaxloc.sharding."""
+run through hydra, config errors, and jaxloc.sharding."""
 
 import json
 import os
@@ -10,15 +10,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from scipy import stats
 
 from experiments import montecarlo as mc
-from experiments import run as runner
+from experiments.config import ConfigError, compose_config
 from jaxloc import sharding
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
-CONFIGS = os.path.join(ROOT, "configs")
 
 # A tiny study: 2 x 2 rooms at 0.1 m, 64 particles, 12 steps in chunks of 5 (the last
 # chunk padded), 15 of 31 simulated beams.
@@ -56,11 +53,6 @@ print("RESULT " + json.dumps({
     "tail": padded["x"][-2:].tolist(),
 }))
 """
-
-
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
 
 
 def _env(devices: int) -> dict:
@@ -177,12 +169,36 @@ def test_shard_batch_on_four_devices():
     assert info["tail"] == [5.0, 5.0]
 
 
-@pytest.mark.parametrize("value", ["0", "-3", "2.5", "many"])
-def test_bad_runs_raise_one_line(tmp_path, value):
-    out = runner.Outputs(str(tmp_path))
-    with pytest.raises(runner.ConfigError, match="runs must be a positive integer") as info:
-        runner.RUNNERS["montecarlo"](config("experiment=montecarlo", f"runs={value}"), out)
-    assert "\n" not in str(info.value)
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("runs=0", "runs must be >= 1, got 0"),
+        ("runs=-3", "runs must be >= 1, got -3"),
+        ("runs=2.5", "runs must be an integer, got 2.5"),
+        ("runs=many", "runs must be an integer, got 'many'"),
+        ("experiment.steps=0", "experiment.steps must be >= 1, got 0"),
+        ("experiment.dt=0", "experiment.dt must be > 0, got 0.0"),
+        ("experiment.success.position_m=-1", "experiment.success.position_m must be > 0, got -1.0"),
+        ("experiment.success.heading_deg=0", "experiment.success.heading_deg must be > 0, got 0.0"),
+        ("+stray=1", "unknown top-level key 'stray' for experiment 'montecarlo'"),
+    ],
+)
+def test_bad_values_raise_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        compose_config(["experiment=montecarlo", override])
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_bad_models_raise_one_line(tmp_path):
+    from experiments.common import Outputs
+
+    cfg = compose_config([*TINY, "runs=2", "experiment.true_motion_alphas=[0.1,0.1,-0.1,0.1]"])
+    out = Outputs(str(tmp_path))
+    with pytest.raises(ConfigError) as info:
+        mc.montecarlo_experiment(cfg, out)
+    assert str(info.value) == (
+        "experiment.true_motion_alphas: odometry alpha3 must be a positive number, got -0.1"
+    )
     out.discard()
 
 
@@ -204,31 +220,8 @@ def test_runs_zero_from_the_command_line_is_one_line(tmp_path):
     )
     assert process.returncode != 0
     errors = [ln for ln in process.stderr.splitlines() if ln.startswith("jaxloc: error:")]
-    assert errors == ["jaxloc: error: runs must be a positive integer, got 0"]
+    assert errors == ["jaxloc: error: runs must be >= 1, got 0"]
     assert not os.path.exists(tmp_path / "run" / "metrics.json")
-
-
-@pytest.mark.parametrize(
-    "successes, trials", [(0, 10), (1, 10), (5, 10), (10, 10), (1, 1), (37, 1024), (1000, 1024)]
-)
-@pytest.mark.parametrize("confidence", [0.95, 0.9])
-def test_wilson_interval_matches_scipy(successes, trials, confidence):
-    low, high = mc.wilson_interval(successes, trials, confidence)
-    ref = stats.binomtest(successes, trials).proportion_ci(
-        confidence_level=confidence, method="wilson"
-    )
-    assert low == pytest.approx(ref.low, abs=1e-12)
-    assert high == pytest.approx(ref.high, abs=1e-12)
-    assert 0.0 <= low <= successes / trials <= high <= 1.0
-
-
-@pytest.mark.parametrize(
-    "args, match",
-    [((3, 0), "trials"), ((11, 10), "successes"), ((-1, 10), "successes"), ((1, 2.0), "trials")],
-)
-def test_wilson_interval_rejects_bad_counts(args, match):
-    with pytest.raises(ValueError, match=match):
-        mc.wilson_interval(*args)
 
 
 def test_shard_batch_on_the_local_devices():

@@ -6,12 +6,10 @@ import math
 import os
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 from experiments import olszewski
-from experiments import run as runner
-
-CONFIGS = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "configs"))
+from experiments.common import Outputs
+from experiments.config import EXPERIMENTS, ConfigError, compose_config
 
 # An 8 m corridor, 24 x 256 panoramas, 1.6 m wall windows, 8 pairs per condition, one
 # 2.9 m drive with 64 particles, 3 calibration steps. Every batch of poses has 16 of them
@@ -41,16 +39,11 @@ TINY = [
 ]
 
 
-def config(*overrides):
-    with initialize_config_dir(config_dir=CONFIGS, version_base=None):
-        return compose(config_name="config", overrides=list(overrides))
-
-
 def test_tiny_run_writes_metrics_and_plot(tmp_path):
-    cfg = config(*TINY)
-    runner.check_top_level(cfg)  # the experiment is registered
-    out = runner.Outputs(str(tmp_path))
-    result = runner.RUNNERS["olszewski"](cfg, out)
+    cfg = compose_config(TINY)
+    assert EXPERIMENTS["olszewski"].runner is olszewski.olszewski_experiment
+    out = Outputs(str(tmp_path))
+    result = olszewski.olszewski_experiment(cfg, out)
     out.write_json("metrics.json", result)
     out.commit()
     assert {"metrics.json", "olszewski.png"} <= set(os.listdir(tmp_path))
@@ -75,18 +68,91 @@ def test_tiny_run_writes_metrics_and_plot(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "override, match",
+    "override, message",
     [
-        ("experiment.corridor.contrast=1.5", "corridor.contrast"),
-        ("experiment.run.num_particles=0", "run.num_particles"),
-        ("experiment.displacement.max_shift=40", "max_shift must be below"),
-        ("experiment.calibration.num_candidates=4", "num_candidates must be odd"),
-        ("experiment.window.height_range_m=[0.4,-0.4]", "height_range_m"),
-        ("experiment.run.end_x=1.0", "end_x"),
+        (
+            "experiment.corridor.contrast=1.5",
+            "experiment.corridor.contrast must be in [0, 1], got 1.5",
+        ),
+        ("experiment.run.num_particles=0", "experiment.run.num_particles must be >= 1, got 0"),
+        ("experiment.run.speed=fast", "experiment.run.speed must be a number, got 'fast'"),
+        (
+            "experiment.run.init_std=[1,2]",
+            "experiment.run.init_std must have 3 entries, got [1.0, 2.0]",
+        ),
+        (
+            "experiment.displacement.max_shift=40",
+            "experiment.displacement.max_shift must be < window.num_columns / 2 = 16, got 40",
+        ),
+        (
+            "experiment.displacement.max_displacement=0.5",
+            "experiment.displacement.max_displacement must be <= max_shift columns in metres"
+            " = 0.4, got 0.5",
+        ),
+        (
+            "experiment.displacement.distances=[0.5,2.0]",
+            "experiment.displacement.distances[1] must be <= 0.9 corridor.width = 1.8, got 2.0",
+        ),
+        (
+            "experiment.calibration.num_candidates=4",
+            "experiment.calibration.num_candidates must be odd (0 is the middle candidate), got 4",
+        ),
+        (
+            "experiment.window.height_range_m=[0.4,-0.4]",
+            "experiment.window.height_range_m must be [low, high] with low < high, got [0.4, -0.4]",
+        ),
+        (
+            "experiment.window.num_coefficients=20",
+            "experiment.window.num_coefficients must be <= window.num_rows = 16, got 20",
+        ),
+        (
+            "experiment.run.end_x=1.0",
+            "experiment.run.end_x must be > run.start_x + 1 = 2.5, got 1.0",
+        ),
+        (
+            "experiment.run.start_x=30",
+            "experiment.run.start_x must be <= corridor.length = 8, got 30.0",
+        ),
+        (
+            "experiment.run.weave=[0.6,1.9]",
+            "experiment.run.weave[1] must be <= corridor.width - 0.2 = 1.8, got 1.9",
+        ),
+        (
+            "experiment.model.num_texture_walls=5",
+            "experiment.model.num_texture_walls must be <= laser.max_lines = 4, got 5",
+        ),
+        ("experiment.nope=1", "unknown config key 'experiment.nope'; known: name, corridor,"),
     ],
 )
-def test_bad_config_raises_one_line(tmp_path, override, match):
-    cfg = config(*TINY, override)
-    with pytest.raises(runner.ConfigError, match=match) as info:
-        olszewski.olszewski_experiment(cfg, runner.Outputs(str(tmp_path / "out")))
-    assert "\n" not in str(info.value)
+def test_bad_config_raises_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        compose_config([*TINY, override])
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (
+            [
+                "experiment.corridor.door_probability=0.6",
+                "experiment.corridor.poster_probability=0.6",
+            ],
+            "experiment.corridor: door_probability + poster_probability must be at most 1, got "
+            "0.6 + 0.6",
+        ),
+        (
+            ["experiment.model.temperature=-1"],
+            "experiment.model: wall texture model temperature must be > 0, got -1.0",
+        ),
+        (
+            ["experiment.run.filter_alphas=[0.1,0.1,0.1]"],
+            "experiment.run.filter_alphas: odometry alphas: expected 4 values (a1..a4), got 3",
+        ),
+    ],
+)
+def test_values_that_the_library_checks_fail_before_any_simulation(tmp_path, overrides, message):
+    cfg = compose_config([*TINY, *overrides])
+    with pytest.raises(ConfigError) as info:
+        olszewski.olszewski_experiment(cfg, Outputs(str(tmp_path / "out")))
+    assert str(info.value) == message

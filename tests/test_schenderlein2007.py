@@ -6,12 +6,11 @@ import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from experiments import run as runner
+from experiments.common import Outputs
+from experiments.config import ConfigError, compose_config
 from experiments.schenderlein2007 import schenderlein2007_experiment
 
-CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
 ROW_KEYS = {"mcl_position_error_m", "mcl_heading_error_deg", "odometry_position_error_m"}
 LEVELS = {"0.0", "0.25", "0.5"}
 TINY = [
@@ -32,8 +31,7 @@ TINY = [
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=os.path.abspath(CONFIGS), version_base=None):
-        return compose(config_name="config", overrides=["experiment=schenderlein2007", *overrides])
+    return compose_config(["experiment=schenderlein2007", *overrides])
 
 
 def check_table(table):
@@ -46,7 +44,7 @@ def check_table(table):
 
 
 def test_tiny_run_writes_metrics_and_plots(tmp_path):
-    out = runner.Outputs(str(tmp_path))
+    out = Outputs(str(tmp_path))
     result = schenderlein2007_experiment(config(*TINY), out)
     out.write_json("metrics.json", result)
     out.commit()
@@ -72,20 +70,61 @@ def test_tiny_run_writes_metrics_and_plots(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "override, match",
+    "override, message",
     [
-        ("experiment.sensor.k=7", "sensor.k"),
-        ("experiment.occlusions=[]", "occlusions"),
-        ("experiment.occlusions=[0.0,1.5]", "occlusions"),
-        ("experiment.runs=0", "experiment.runs"),
-        ("num_particles=0", "num_particles"),
-        ("experiment.calibration.learning_rate=-1.0", "learning_rate"),
-        ("experiment.filter.init_std=[0.1,0.1]", "init_std"),
-        ("experiment.camera.width=4", "camera.width"),
-        ("experiment.world.region_size=-5.0", "region_size"),
+        (
+            "experiment.sensor.k=7",
+            "experiment.sensor.k must be <= experiment.features.segments (6), got 7",
+        ),
+        ("experiment.occlusions=[]", "experiment.occlusions must have at least 1 entries, got []"),
+        ("experiment.occlusions=[0.0,1.5]", "experiment.occlusions[1] must be in [0, 1], got 1.5"),
+        (
+            "experiment.occlusions=[0.5,0.5]",
+            "experiment.occlusions must be distinct, got [0.5, 0.5]",
+        ),
+        ("experiment.runs=0", "experiment.runs must be >= 1, got 0"),
+        ("num_particles=0", "num_particles must be >= 1, got 0"),
+        (
+            "experiment.calibration.learning_rate=-1.0",
+            "experiment.calibration.learning_rate must be > 0, got -1.0",
+        ),
+        (
+            "experiment.filter.init_std=[0.1,0.1]",
+            "experiment.filter.init_std must have 3 entries, got [0.1, 0.1]",
+        ),
+        (
+            "experiment.camera.width=4",
+            "experiment.camera.width must be >= experiment.features.segments (6), got 4",
+        ),
+        (
+            "experiment.calibration.loss=mean",
+            "experiment.calibration.loss must be one of likelihood, tracking, got 'mean'",
+        ),
+        (
+            "experiment.odometry.scale_error=0.7",
+            "experiment.odometry.scale_error must be in [-0.5, 0.5], got 0.7",
+        ),
     ],
 )
-def test_bad_config_raises_one_line(tmp_path, override, match):
-    with pytest.raises(runner.ConfigError, match=match) as info:
-        schenderlein2007_experiment(config(*TINY, override), runner.Outputs(str(tmp_path)))
-    assert "\n" not in str(info.value)
+def test_bad_config_raises_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        config(*TINY, override)
+    assert str(info.value) == message
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("experiment.world.region_size=-5.0", "experiment.world / map: "),
+        (
+            "experiment.filter.alphas=[0.0,0.01,0.02,0.01]",
+            "experiment.filter.alphas: odometry alpha1",
+        ),
+        ("experiment.sensor.temperature=-1.0", "experiment.sensor: AppearanceModel temperature"),
+    ],
+)
+def test_model_and_world_errors_become_one_line(tmp_path, override, message):
+    # Checked by the library (create(), the world builder) when the runner builds them.
+    with pytest.raises(ConfigError) as info:
+        schenderlein2007_experiment(config(*TINY, override), Outputs(str(tmp_path)))
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)

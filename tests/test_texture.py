@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import scipy.fft
 
-from jaxloc.sensors import (
+from jaxloc.features import (
     ShiftEnergies,
     WallImage,
     WallMatch,

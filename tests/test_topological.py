@@ -8,10 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxloc.features import chi_square_distance
 from jaxloc.sensors import (
     ReferenceDatabase,
     TopologicalEstimate,
-    chi_square_distance,
     localize_region,
     localize_regions,
     region_distances,

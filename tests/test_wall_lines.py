@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import optimize
 
-from jaxloc import geometric, geometry
+from jaxloc import geometry, solvers
 
 NUM_BEAMS = 361
 MAX_RANGE = 8.0
@@ -83,17 +83,17 @@ def numpy_total_least_squares(points):
 
 @pytest.fixture(scope="module")
 def fit():
-    return jax.jit(geometric.fit_wall_lines)
+    return jax.jit(solvers.fit_wall_lines)
 
 
 @pytest.fixture(scope="module")
 def hough():
-    return jax.jit(functools.partial(geometric.hough_lines, max_lines=10))
+    return jax.jit(functools.partial(solvers.hough_lines, max_lines=10))
 
 
 @pytest.fixture(scope="module")
 def fit_batch():
-    return jax.jit(jax.vmap(geometric.fit_wall_lines))
+    return jax.jit(jax.vmap(solvers.fit_wall_lines))
 
 
 CONFIGS = [
@@ -153,7 +153,7 @@ def test_corridor_heading_and_offset_accuracy(corridor_results):
             worst_offset = max(worst_offset, offset_error.max())
         # The wall at `distance` through the corridor helper: heading and distance.
         k = match_wall(lines, walls[0])
-        robot_heading, wall_distance = geometric.wall_heading_and_distance(
+        robot_heading, wall_distance = solvers.wall_heading_and_distance(
             lines.angle[rows, k], lines.offset[rows, k], reference_heading=heading
         )
         heading_error = np.rad2deg(angle_error(np.asarray(robot_heading), heading))
@@ -214,7 +214,7 @@ def random_wall_points(rng, num_points=80, noise=NOISE):
 
 @pytest.fixture(scope="module")
 def fit_line():
-    return jax.jit(geometric.fit_line)
+    return jax.jit(solvers.fit_line)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -260,8 +260,8 @@ def test_residuals_and_inliers_match_numpy():
     line_angle = np.array([a, a + 0.3], np.float32)
     line_offset = np.array([c, c + 0.1], np.float32)
     args = [jnp.asarray(x, jnp.float32) for x in (ranges, angles, line_angle, line_offset)]
-    residuals = np.asarray(geometric.line_residuals(*args))
-    inliers = np.asarray(geometric.assign_inliers(*args, jnp.asarray(mask), inlier_threshold=0.04))
+    residuals = np.asarray(solvers.line_residuals(*args))
+    inliers = np.asarray(solvers.assign_inliers(*args, jnp.asarray(mask), inlier_threshold=0.04))
     usable = np.isfinite(ranges) & (ranges > 0)
     safe = np.where(usable, ranges, 0.0)
     expected = safe[None] * np.cos(line_angle[:, None] - angles[None]) - line_offset[:, None]
@@ -271,7 +271,7 @@ def test_residuals_and_inliers_match_numpy():
     reference = (np.abs(expected) <= 0.04) & (usable & mask)[None]
     np.testing.assert_array_equal(inliers[clear], reference[clear])
     assert inliers[0].sum() > 10
-    points = np.asarray(geometric.scan_points(args[0], args[1]))
+    points = np.asarray(solvers.scan_points(args[0], args[1]))
     np.testing.assert_array_equal(points[:3], 0.0)
     np.testing.assert_allclose(points[3:, 0], ranges[3:] * np.cos(angles[3:]), rtol=1e-5, atol=1e-6)
 
@@ -310,7 +310,7 @@ def test_jit_and_vmap_match_single_calls(fit, fit_batch):
             np.testing.assert_allclose(getattr(batched, name)[i], getattr(single, name), atol=2e-5)
     # The batched (GPU-style) and looped (CPU) forms of the vmap agree.
     vectorized = jax.jit(
-        jax.vmap(functools.partial(geometric.fit_wall_lines, batching="vectorized"))
+        jax.vmap(functools.partial(solvers.fit_wall_lines, batching="vectorized"))
     )(ranges, angles)
     np.testing.assert_array_equal(vectorized.inliers, batched.inliers)
     np.testing.assert_allclose(vectorized.offset, batched.offset, atol=2e-5)
@@ -336,7 +336,7 @@ def test_too_few_points_are_invalid_without_nan(fit, hough):
             assert np.isfinite(np.asarray(leaf, np.float64)).all(), name
         assert float(jnp.abs(lines.angle).sum() + lines.offset.sum() + lines.rms.sum()) == 0.0
     # The same nine points with a lower min_points make a line; a masked-out scan none.
-    lines = jax.jit(functools.partial(geometric.fit_wall_lines, min_points=5))(
+    lines = jax.jit(functools.partial(solvers.fit_wall_lines, min_points=5))(
         jnp.asarray(few, jnp.float32), beams
     )
     assert int(lines.valid.sum()) == 1 and int(lines.num_inliers[0]) == 9
@@ -399,7 +399,7 @@ def test_hough_accumulator_matches_numpy_and_vmaps():
     scans = np.stack([corridor_scan(rng, 0.8, h, beams) for h in (0.0, 0.6)]).astype(np.float32)
     angles = jnp.asarray(beams, jnp.float32)
     accumulate = functools.partial(
-        geometric.hough_accumulator, num_angles=90, num_offsets=100, max_offset=5.0
+        solvers.hough_accumulator, num_angles=90, num_offsets=100, max_offset=5.0
     )
     batched = np.asarray(jax.jit(jax.vmap(accumulate, in_axes=(0, None)))(scans, angles))
     for i in range(2):
@@ -446,9 +446,9 @@ def test_frames_round_trip_and_match_transformed_points():
     angle = jnp.asarray(rng.uniform(-np.pi, np.pi, 5), jnp.float32)
     offset = jnp.asarray(rng.uniform(0.1, 4.0, 5), jnp.float32)
     pose = jnp.asarray([1.3, -0.7, 2.4], jnp.float32)
-    world_angle, world_offset = geometric.lines_to_world(angle, offset, pose)
+    world_angle, world_offset = solvers.lines_to_world(angle, offset, pose)
     assert (np.asarray(world_offset) >= 0).all()
-    back_angle, back_offset = geometric.lines_to_sensor(world_angle, world_offset, pose)
+    back_angle, back_offset = solvers.lines_to_sensor(world_angle, world_offset, pose)
     np.testing.assert_allclose(angle_error(back_angle, angle), 0.0, atol=1e-5)
     np.testing.assert_allclose(back_offset, offset, atol=1e-5)
     # Two points on each sensor-frame line, mapped by the pose, lie on the world line.
@@ -460,11 +460,11 @@ def test_frames_round_trip_and_match_transformed_points():
         np.testing.assert_allclose(on_line, world_offset, atol=1e-5)
     # Under jit and vmap over poses.
     poses = jnp.asarray(rng.normal(size=(4, 3)), jnp.float32)
-    batched = jax.jit(jax.vmap(geometric.lines_to_world, in_axes=(None, None, 0)))(
+    batched = jax.jit(jax.vmap(solvers.lines_to_world, in_axes=(None, None, 0)))(
         angle, offset, poses
     )
     np.testing.assert_allclose(
-        batched[1][2], geometric.lines_to_world(angle, offset, poses[2])[1], atol=1e-5
+        batched[1][2], solvers.lines_to_world(angle, offset, poses[2])[1], atol=1e-5
     )
 
 
@@ -472,11 +472,11 @@ def test_frames_round_trip_and_match_transformed_points():
 def test_heading_and_distance_from_corridor_walls(heading_deg):
     heading = np.deg2rad(heading_deg)
     for wall_angle, wall_offset in corridor_walls(0.8, heading)[:2]:
-        angle, offset = geometric.normalize_lines(jnp.float32(wall_angle), jnp.float32(wall_offset))
-        modulo_pi, distance = geometric.wall_heading_and_distance(angle, offset)
+        angle, offset = solvers.normalize_lines(jnp.float32(wall_angle), jnp.float32(wall_offset))
+        modulo_pi, distance = solvers.wall_heading_and_distance(angle, offset)
         assert -np.pi / 2 <= float(modulo_pi) <= np.pi / 2
         assert angle_error(2 * float(modulo_pi), 2 * heading) < 1e-5
-        resolved, _ = geometric.wall_heading_and_distance(
+        resolved, _ = solvers.wall_heading_and_distance(
             angle, offset, reference_heading=heading + 0.4
         )
         assert angle_error(float(resolved), heading) < 1e-5
@@ -484,7 +484,7 @@ def test_heading_and_distance_from_corridor_walls(heading_deg):
 
 
 def test_normalize_lines_convention():
-    angle, offset = geometric.normalize_lines(
+    angle, offset = solvers.normalize_lines(
         jnp.asarray([0.0, 0.5, -3.0, np.pi, -np.pi, 7.0]),
         jnp.asarray([-1.0, 2.0, -0.5, 1.0, 1.0, 1.0]),
     )
@@ -504,7 +504,7 @@ def test_gradients_match_finite_differences(fit):
 
     @jax.jit
     def line(r):
-        angle, offset, rms = geometric.fit_line(r, angles, inliers)
+        angle, offset, rms = solvers.fit_line(r, angles, inliers)
         return jnp.stack([jnp.sin(angle), offset, rms])
 
     direction = jnp.asarray(rng.normal(size=ranges.shape), jnp.float32)
@@ -518,7 +518,7 @@ def test_gradients_match_finite_differences(fit):
     scan = jnp.asarray(corridor_scan(rng, 1.0, 0.2, beam_angles(180.0)), jnp.float32)
     lines = fit(scan, beams)
     pipeline = jax.jit(jax.grad(lambda r: fit(r, beams).offset[0]))(scan)
-    direct = jax.jit(jax.grad(lambda r: geometric.fit_line(r, beams, lines.inliers[0])[1]))(scan)
+    direct = jax.jit(jax.grad(lambda r: solvers.fit_line(r, beams, lines.inliers[0])[1]))(scan)
     assert np.isfinite(np.asarray(pipeline)).all()
     np.testing.assert_allclose(pipeline, direct, atol=1e-6)
 
@@ -526,7 +526,7 @@ def test_gradients_match_finite_differences(fit):
 def test_bad_input_raises_value_errors():
     ranges = jnp.ones(10)
     angles = jnp.linspace(-1.0, 1.0, 10)
-    fit = geometric.fit_wall_lines
+    fit = solvers.fit_wall_lines
     bad_calls = {
         "ranges": lambda: fit(jnp.ones((2, 10)), jnp.ones((2, 10))),
         "beam_angles": lambda: fit(ranges, jnp.ones(9)),
@@ -543,10 +543,10 @@ def test_bad_input_raises_value_errors():
         "suppression_offset": lambda: fit(ranges, angles, suppression_offset=float("nan")),
         "max_lines must be an integer": lambda: fit(ranges, angles, max_lines=2.5),
         "Python number": lambda: jax.jit(lambda t: fit(ranges, angles, inlier_threshold=t))(0.1),
-        "inliers": lambda: geometric.fit_line(ranges, angles, jnp.ones(3, bool)),
-        "pose": lambda: geometric.lines_to_world(angles, ranges, jnp.zeros((2, 3))),
+        "inliers": lambda: solvers.fit_line(ranges, angles, jnp.ones(3, bool)),
+        "pose": lambda: solvers.lines_to_world(angles, ranges, jnp.zeros((2, 3))),
         "batching": lambda: fit(ranges, angles, batching="gpu"),
-        "min_votes": lambda: geometric.hough_lines(ranges, angles, min_votes=0),
+        "min_votes": lambda: solvers.hough_lines(ranges, angles, min_votes=0),
     }
     for field, call in bad_calls.items():
         with pytest.raises(ValueError, match=field.split()[0]) as error:

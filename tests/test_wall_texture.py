@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxloc import sim
+from jaxloc.features import to_gray
 from jaxloc.sensors import (
     WallTextureMap,
     WallTextureModel,
@@ -17,7 +18,6 @@ from jaxloc.sensors import (
     observe_wall_texture,
     predicted_wall_lines,
     texture_strips,
-    to_gray,
 )
 
 SPACING = 0.05

@@ -4,6 +4,9 @@
 # light) and outdoors (8 campus blocks, the light changes between the map and the
 # queries, people in view). See experiments/blaer2002.py and papers/blaer2002/README.md.
 # Sizes chosen so that the default run takes about a minute on a 2-core CPU.
+defaults:
+  - /schema/experiment/blaer2002@experiment
+  - _self_
 experiment:
   name: blaer2002
   # The omni camera: a square image with the mirror circle inside it. The camera body

@@ -3,6 +3,9 @@
 # and receiver position + heading from four beacons (ALGORITHMS.md section 5). See
 # experiments/ble_aoa.py and jaxloc/io/ble_uca.py. Every setting was chosen on the
 # development files (split=dev); split=eval reports the held-out files once.
+defaults:
+  - /schema/root/ble_aoa@_here_
+  - _self_
 split: dev                   # dev (mapSmall_x0*, x2*, x4*) | eval (x1*, x3*)
 experiment:
   name: ble_aoa

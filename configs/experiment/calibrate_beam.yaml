@@ -1,6 +1,10 @@
 # @package _global_
 # Learn beam-model (and motion / likelihood-field) parameters on simulated runs whose
 # "true" parameters are known: gradient descent vs the classical EM baseline.
+# Types and ranges: experiments/calibration.py (CalibrateBeamExperiment).
+defaults:
+  - /schema/experiment/calibrate_beam@experiment
+  - _self_
 experiment:
   name: calibrate_beam
   world:

@@ -9,9 +9,12 @@
 # evidence (mean and worst development log; see filter_fit below and
 # experiments/calibrate_carmen.py).
 # Filter settings as experiment=carmen.
+defaults:
+  - /schema/experiment/calibrate_carmen@experiment
+  - _self_
 experiment:
   name: calibrate_carmen
-  # Training logs: development logs only (a held-out log here is a ConfigError).
+  # Training logs: development logs only (a held-out log here is a config error).
   train_datasets: [intel, aces, csail]
   # At most this many scans per training log, evenly spaced over the log (the three
   # development logs have 910 / 440 / 406 scans, so 1500 uses all of them).

@@ -1,5 +1,8 @@
 # @package _global_
 # Pose tracking on a CARMEN log (dataset=NAME) against its corrected poses.
+defaults:
+  - /schema/experiment/carmen@experiment
+  - _self_
 experiment:
   name: carmen
   # Fraction of scan gaps whose odometry is removed (seeded), to study robustness on

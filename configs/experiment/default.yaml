@@ -1,5 +1,8 @@
 # @package _global_
 # Simulated indoor world: pose tracking, then global localization over several seeds.
+defaults:
+  - /schema/experiment/default@experiment
+  - _self_
 experiment:
   name: default
   world:

@@ -3,6 +3,9 @@
 # synthetic circular array (SAR) -> AoA to each Wi-Fi AP -> position + heading. Simulated
 # library floor (2-D); see experiments/kumar2014.py and papers/kumar2014/README.md.
 # Sizes chosen so that the default run takes a few minutes on a 2-core CPU.
+defaults:
+  - /schema/experiment/kumar2014@experiment
+  - _self_
 experiment:
   name: kumar2014
   floor:

@@ -4,6 +4,10 @@
 # everything from fold_in(fold_in(key(seed), 1), r)) in one jitted vmap, the batch sharded over
 # the local devices. Filter: augmented MCL as in the default experiment's global run.
 # Sizes chosen so that the default (1,024 runs) takes a few minutes on a 2-core CPU.
+# Types and ranges: experiments/montecarlo.py (MontecarloConfig, MontecarloExperiment).
+defaults:
+  - /schema/root/montecarlo@_here_
+  - _self_
 runs: 1024
 num_particles: 1000   # per run, uniform over the free space at the start
 max_beams: 30         # beams scored per scan (of experiment.num_beams simulated)

@@ -3,6 +3,9 @@
 # the displacement along a corridor wall that a laser alone cannot observe. Simulated
 # 30 x 2 m corridor; see experiments/olszewski.py and papers/olszewski/README.md.
 # Sizes chosen so that the default run takes a few minutes on a 2-core CPU.
+defaults:
+  - /schema/experiment/olszewski@experiment
+  - _self_
 experiment:
   name: olszewski
   corridor:

@@ -5,6 +5,9 @@
 # view; against odometry alone. See experiments/schenderlein2007.py and
 # papers/schenderlein2007/README.md. Sizes chosen so that the default run takes a few
 # minutes on a 2-core CPU.
+defaults:
+  - /schema/experiment/schenderlein2007@experiment
+  - _self_
 num_particles: 1000           # per filter run
 experiment:
   name: schenderlein2007

@@ -1,5 +1,8 @@
 # @package _global_
 # Global localization on a Wean Hall log (no ground truth: convergence and consistency).
+defaults:
+  - /schema/experiment/wean@experiment
+  - _self_
 experiment:
   name: wean
   log: robotdata1

@@ -1,4 +1,4 @@
-"""Benchmark area ``aoa``: the angle-of-arrival spectra of :mod:`jaxloc.sensors.aoa`
+"""Benchmark area ``aoa``: the angle-of-arrival spectra of :mod:`jaxloc.features.aoa`
 against the NumPy baselines of :mod:`experiments.bench.baselines`.
 
 :func:`run_aoa_benchmarks` returns a JSON-serialisable dict and :func:`format_aoa_table`
@@ -7,7 +7,7 @@ its markdown table. Run alone with ``python -m experiments.bench --only aoa [--q
 Inputs (seeded NumPy arrays, float32 / complex64, built before any timing and passed to
 JAX as device arrays): ``B`` access points (APs), an evenly spaced full-circle azimuth
 grid of ``A`` points (``[-pi, pi)``, no duplicated endpoint) and the 2.4 GHz wavelength
-``lambda = 0.125`` m. Channels follow the convention of :mod:`jaxloc.sensors.aoa`
+``lambda = 0.125`` m. Channels follow the convention of :mod:`jaxloc.features.aoa`
 (``h(p) = exp(+j (2 pi / lambda) <p, u(alpha)>)``).
 
 * SAR: per AP a source at a random azimuth ``alpha_b``, ``N`` snapshots of an antenna
@@ -31,7 +31,7 @@ see the same background load, and each ratio comes from its own pairing;
    ``P(alpha) = |(1/N) sum_i h_i exp(-j k r cos(alpha - phi_i))|^2 / max`` of every AP,
    ``[B, A]``. Throughput: snapshot x azimuth evaluations ``B * N * A`` per second.
 
-   * JAX: :func:`~jaxloc.sensors.aoa.sar_spectrum` (real arithmetic: ``cos`` / ``sin``
+   * JAX: :func:`~jaxloc.features.aoa.sar_spectrum` (real arithmetic: ``cos`` / ``sin``
      of the ``[A, N]`` phase, two means) under ``jit(vmap(...))`` over the APs
      (``vmap``); the same per AP under ``jit(lax.map(..., batch_size=C))``
      (``map_chunk``: chunks of ``C`` APs vmapped inside a loop) and under a plain
@@ -51,7 +51,7 @@ see the same background load, and each ratio comes from its own pairing;
    (``vmap``) and each NumPy baseline, and between the JAX variants, must be
    ``< 1e-4``; the fraction of APs whose spectrum peaks within 2 degrees of the true
    azimuth is reported (for all three spectra).
-2. ``bartlett``: :func:`~jaxloc.sensors.aoa.array_spectrum`, which for ``T > M``
+2. ``bartlett``: :func:`~jaxloc.features.aoa.array_spectrum`, which for ``T > M``
    snapshots evaluates the covariance form ``P(alpha) = Re(a^H R a)``,
    ``R = Y^T conj(Y) / T`` ``[M, M]`` (``O(T M^2 + A M^2)``), divided by its maximum,
    under ``jit(vmap(...))`` over the APs (``vmap``) and under ``jit(lax.map(...))``, one
@@ -61,7 +61,7 @@ see the same background load, and each ratio comes from its own pairing;
    (``numpy_beams``, timed against ``vmap``): the beams ``Y @ conj(S).T`` ``[T, A]`` per AP
    and ``sum(Re^2 + Im^2) / T``, the direct ``O(T A M)`` sum.
    Checked to ``< 1e-4`` (both baselines and the ``loop`` variant against ``vmap``).
-3. ``music``: :func:`~jaxloc.sensors.aoa.music_spectrum` with one source (sample
+3. ``music``: :func:`~jaxloc.features.aoa.music_spectrum` with one source (sample
    covariance, ``eigh``, the ``M - 1`` noise eigenvectors, ``1 / max(||E_n^H a||^2 / M,
    1e-20)``, divided by its maximum) under ``jit(vmap(...))`` over the APs, against
    NumPy doing the same on the stacked ``[B, M, M]`` covariances (one
@@ -94,7 +94,7 @@ from experiments.bench.baselines import (
 )
 from experiments.bench.harness import compile_jit, markdown_table, paired_times, register
 from experiments.bench.harness import say as stderr_say
-from jaxloc.sensors.aoa import array_spectrum, music_spectrum, sar_spectrum
+from jaxloc.features.aoa import array_spectrum, music_spectrum, sar_spectrum
 
 __all__ = [
     "FULL",

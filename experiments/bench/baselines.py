@@ -674,7 +674,7 @@ def chromaticity_levels(image: np.ndarray, bins: int, reciprocal: bool = False) 
     """Chromaticity bins of a ``uint8`` RGB image as ``uint8 [H, W, 3]`` (``bins <= 256``).
 
     float32 ``rgb / (R + G + B)`` binned by ``min(floor(v bins), bins - 1)``; black pixels
-    get the bin of ``float32(1/3)``, as :func:`~jaxloc.sensors.histograms.chromaticity`
+    get the bin of ``float32(1/3)``, as :func:`~jaxloc.features.histograms.chromaticity`
     documents. ``reciprocal=True`` computes ``rgb * (1 / (R + G + B))`` instead, which is
     what XLA's algebraic simplifier turns ``rgb / broadcast(total)`` into (used only to
     explain the check, never timed)."""

@@ -28,7 +28,7 @@ by :func:`experiments.bench.harness.paired_times`; ``ratio = OpenCV time / JAX t
    * ``chromaticity``: JAX the same with ``normalize=True``; OpenCV per image the
      chromaticity in NumPy (float32 ``rgb / max(R + G + B, 1)``, binned by
      ``min(floor(v * 256), 255)`` into ``uint8`` levels, black pixels set to the bin of
-     ``float32(1/3)``: the rule of :func:`~jaxloc.sensors.histograms.color_histogram`),
+     ``float32(1/3)``: the rule of :func:`~jaxloc.features.histograms.color_histogram`),
      then ``cv2.calcHist`` per band. Compared bin by bin: XLA rewrites
      ``rgb / broadcast(total)`` as ``rgb * broadcast(1 / total)``, so a ratio that is
      exactly a bin edge (``94 / 376 = 1/4``) can come out one ulp low and one bin lower
@@ -106,7 +106,7 @@ from experiments.bench.harness import (
     register,
 )
 from experiments.bench.harness import say as stderr_say
-from jaxloc.sensors.histograms import (
+from jaxloc.features.histograms import (
     color_histogram,
     gradient_orientation_histogram,
     segment_distances,

@@ -37,7 +37,7 @@ import numpy as np
 from experiments.bench.baselines import np_dct_shift_energies
 from experiments.bench.harness import compile_jit, markdown_table, paired_times, register
 from experiments.bench.harness import say as stderr_say
-from jaxloc.sensors import dct_features, shift_energies
+from jaxloc.features import dct_features, shift_energies
 
 __all__ = ["FULL", "QUICK", "TextureSizes", "format_texture_table", "run_texture_benchmarks"]
 

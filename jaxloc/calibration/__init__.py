@@ -3,6 +3,7 @@
 from jaxloc.calibration.em import EMResult, beam_nll, em_beam_intrinsics
 from jaxloc.calibration.fit import FitResult, fit, trainable_labels
 from jaxloc.calibration.losses import (
+    candidate_nll,
     measurement_nll,
     negative_log_evidence,
     tracking_loss,
@@ -12,6 +13,7 @@ from jaxloc.calibration.losses import (
 __all__ = [
     "EMResult",
     "beam_nll",
+    "candidate_nll",
     "em_beam_intrinsics",
     "FitResult",
     "fit",
@@ -20,4 +22,81 @@ __all__ = [
     "tracking_loss",
     "trainable_labels",
     "uncached",
+]
+
+# The texture likelihood of a wall-texture model, calibrated on the along-wall position.
+from jaxloc.calibration.along_wall import (  # noqa: E402
+    along_wall_candidates,
+    along_wall_nll,
+    along_wall_summary,
+    along_wall_terms,
+)
+
+__all__ += ["along_wall_candidates", "along_wall_nll", "along_wall_summary", "along_wall_terms"]
+
+# Supervised data at reference poses, and learning through the filter on log windows.
+from jaxloc.calibration.supervised import (  # noqa: E402
+    beam_training_data,
+    evenly_spaced,
+    pooled_measurement_nll,
+)
+from jaxloc.calibration.windows import (  # noqa: E402
+    FilterWindows,
+    TrainingLog,
+    corrupt_controls,
+    filter_windows,
+    windowed_filter_loss,
+)
+
+__all__ += ["beam_training_data", "evenly_spaced", "pooled_measurement_nll"]
+__all__ += [
+    "FilterWindows",
+    "TrainingLog",
+    "corrupt_controls",
+    "filter_windows",
+    "windowed_filter_loss",
+]
+
+# A two-antenna pair's separation and phase offset from twists with known AoA.
+from jaxloc.calibration.antenna_pair import (  # noqa: E402
+    PairData,
+    PairFit,
+    coherent_pair_loss,
+    fit_antenna_pair,
+    pair_error_medians,
+    pair_errors,
+    pair_parameters,
+    pair_params,
+)
+
+__all__ += [
+    "PairData",
+    "PairFit",
+    "coherent_pair_loss",
+    "fit_antenna_pair",
+    "pair_error_medians",
+    "pair_errors",
+    "pair_parameters",
+    "pair_params",
+]
+
+# Judging a calibration: readable beam values, recovery errors, paired tracking runs.
+from jaxloc.calibration.evaluation import (  # noqa: E402
+    BEAM_SCALES,
+    BEAM_WEIGHTS,
+    BeamRecovery,
+    beam_parameters,
+    beam_recovery,
+    recovery_errors,
+    track_parameter_sets,
+)
+
+__all__ += [
+    "BEAM_SCALES",
+    "BEAM_WEIGHTS",
+    "BeamRecovery",
+    "beam_parameters",
+    "beam_recovery",
+    "recovery_errors",
+    "track_parameter_sets",
 ]

@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
@@ -30,6 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from jaxtyping import PRNGKeyArray
+
+from jaxloc.batching import Static, merge_static, progress_bar, split_static
 
 __all__ = ["FitResult", "fit", "trainable_labels"]
 
@@ -103,6 +106,43 @@ def trainable_labels(params: Any, trainable=None) -> Any:
     return jax.tree_util.tree_unflatten(treedef, ["train" if f else "freeze" for f in flags])
 
 
+@functools.lru_cache(maxsize=16)
+def _fit_programs(loss_fn, optimizer, labels: Static, steps: int, stochastic: bool):
+    """The optax transformation and the jitted update and loss of one configuration.
+
+    Built once per ``(loss_fn, optimizer, trainable labels, steps)``; ``data`` and the
+    key are arguments of the jitted functions (``data`` split by :func:`split_static`,
+    its static part a static argument), so a call with other data of the same shapes
+    reuses the compiled programs.
+    """
+    transform = optax.apply_if_finite(
+        optax.multi_transform(
+            {"train": optimizer, "freeze": optax.set_to_zero()}, merge_static([], labels)
+        ),
+        max_consecutive_errors=steps,
+    )
+
+    def loss_at(p, data, step_key):
+        return loss_fn(p, data, step_key) if stochastic else loss_fn(p, data)
+
+    def update(data_static, p, opt_state, step, data_arrays, key):
+        data = merge_static(data_arrays, data_static)
+        step_key = jax.random.fold_in(key, step) if stochastic else None
+        loss, grads = jax.value_and_grad(loss_at)(p, data, step_key)
+        updates, opt_state = transform.update(grads, opt_state, p)
+        return optax.apply_updates(p, updates), opt_state, loss
+
+    def evaluate(data_static, p, step, data_arrays, key):
+        data = merge_static(data_arrays, data_static)
+        return loss_at(p, data, jax.random.fold_in(key, step) if stochastic else None)
+
+    return (
+        transform,
+        jax.jit(update, static_argnums=0),
+        jax.jit(evaluate, static_argnums=0),
+    )
+
+
 def fit(
     params: Any,
     loss_fn: Callable[..., jax.Array],
@@ -122,59 +162,54 @@ def fit(
             models, a dict ...).
         loss_fn: ``loss_fn(params, data) -> scalar``, or ``loss_fn(params, data, key)``
             when ``key`` is given (a fresh ``fold_in(key, step)`` each step).
-        data: a pytree passed to ``loss_fn`` unchanged. It is closed over by the
-            jitted update, so XLA sees it as constants: compile time grows with its
-            size (tens of MB compile slowly); pass large per-step arrays inside
-            ``params`` as frozen leaves (``trainable=``) to keep them traced.
+        data: a pytree passed to ``loss_fn`` unchanged. Its arrays are arguments of
+            the compiled update (traced, not constants baked into the program, so
+            compile time does not grow with their size); its other leaves (Python
+            numbers, strings, static model fields) are compile-time constants.
         optimizer: any optax transformation (e.g. ``optax.adam(1e-2)``).
         steps: number of updates, ``>= 1``.
         key: makes the loss stochastic (see above).
         trainable: which leaves train; see :func:`trainable_labels`.
-        progress: show a tqdm progress bar with the current loss.
+        progress: show a progress bar with the current loss (tqdm, if installed).
 
     Returns:
         :class:`FitResult` (parameters after the last update, loss history,
-        skipped non-finite steps, wall and compile time in seconds).
+        skipped non-finite steps, wall and compile time in seconds). The compiled
+        update is cached: a second call with the same ``loss_fn``, ``optimizer``,
+        ``trainable`` leaves and ``steps`` and data of the same shapes compiles
+        nothing (``compile_time_s`` about 0).
     """
     if not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
     labels = trainable_labels(params, trainable)
-    transform = optax.apply_if_finite(
-        optax.multi_transform({"train": optimizer, "freeze": optax.set_to_zero()}, labels),
-        max_consecutive_errors=steps,
-    )
     stochastic = key is not None
-
-    def loss_at(p, step_key):
-        return loss_fn(p, data, step_key) if stochastic else loss_fn(p, data)
-
-    @jax.jit
-    def update(p, opt_state, step):
-        step_key = jax.random.fold_in(key, step) if stochastic else None
-        loss, grads = jax.value_and_grad(loss_at)(p, step_key)
-        updates, opt_state = transform.update(grads, opt_state, p)
-        return optax.apply_updates(p, updates), opt_state, loss
-
-    @jax.jit
-    def evaluate(p, step):
-        return loss_at(p, jax.random.fold_in(key, step) if stochastic else None)
+    _, label_static = split_static(labels)
+    try:
+        transform, update, evaluate = _fit_programs(
+            loss_fn, optimizer, label_static, steps, stochastic
+        )
+    except TypeError:  # an unhashable loss_fn or optimizer: build for this call only
+        transform, update, evaluate = _fit_programs.__wrapped__(
+            loss_fn, optimizer, label_static, steps, stochastic
+        )
+    data_arrays, data_static = split_static(data)
 
     opt_state = transform.init(params)
     start = time.perf_counter()
-    compiled = update.lower(params, opt_state, 0).compile()
+    compiled = update.lower(data_static, params, opt_state, 0, data_arrays, key).compile()
     compile_time = time.perf_counter() - start
 
-    from tqdm.auto import tqdm
-
     losses = np.empty(steps, np.float64)
-    bar = tqdm(range(steps), desc=description, disable=not progress, leave=False)
+    bar = progress_bar(steps, description, progress)
     start = time.perf_counter()
-    for step in bar:
-        params, opt_state, loss = compiled(params, opt_state, step)
+    for step in range(steps):
+        params, opt_state, loss = compiled(params, opt_state, step, data_arrays, key)
         losses[step] = float(loss)
         if progress and (step % 10 == 0 or step == steps - 1):
             bar.set_postfix(loss=f"{losses[step]:.5g}")
-    final_loss = float(evaluate(params, steps - 1))
+        bar.update(1)
+    final_loss = float(evaluate(data_static, params, steps - 1, data_arrays, key))
     wall_time = time.perf_counter() - start
+    bar.close()
     skipped = int(opt_state.total_notfinite)
     return FitResult(params, losses, final_loss, skipped, wall_time, compile_time)

@@ -32,7 +32,13 @@ from jaxtyping import Array, Float, PRNGKeyArray, Scalar
 from jaxloc import geometry
 from jaxloc.filters import particle_filter, run
 
-__all__ = ["measurement_nll", "negative_log_evidence", "tracking_loss", "uncached"]
+__all__ = [
+    "candidate_nll",
+    "measurement_nll",
+    "negative_log_evidence",
+    "tracking_loss",
+    "uncached",
+]
 
 
 def uncached(sensor: Any) -> Any:
@@ -138,3 +144,42 @@ def tracking_loss(
     position = jnp.sum((infos.mean[:, :2] - reference[:, :2]) ** 2, axis=1)
     heading = geometry.angle_difference(infos.mean[:, 2], reference[:, 2]) ** 2
     return jnp.mean(position + heading_weight * heading)
+
+
+def candidate_nll(
+    sensor: Any,
+    observations: Any,
+    poses: Float[Array, "T 3"],
+    candidates: Float[Array, "T C 3"],
+    world: Any = None,
+) -> Float[Scalar, ""]:
+    """Measurement likelihood at known poses, normalised over candidate poses.
+
+    ``-(1/T) sum_t log [p(z_t | x_t) / (p(z_t | x_t) + sum_c p(z_t | x_tc))]``: the
+    log-probability of picking the true pose ``x_t`` among itself and ``C`` candidates
+    ``x_tc`` (e.g. drawn around it) by the sensor's likelihood. Unlike
+    :func:`measurement_nll` it has an optimum for a likelihood's temperature: an
+    unnormalised ``log p = -d / tau`` grows without bound with ``tau``, while this
+    ratio rewards only telling the true pose from the others. ``0 <= loss`` and
+    ``loss = log(C + 1)`` for a sensor that cannot tell them apart.
+
+    Args:
+        sensor: a sensor model with ``log_likelihood(observation, poses [N, 3], world)``.
+        observations: a pytree with a leading time axis ``T``.
+        poses: ``[T, 3]`` true poses.
+        candidates: ``[T, C, 3]`` other poses per step.
+        world: the map the sensor scores against.
+
+    Example:
+        >>> noise = 0.5 * jax.random.normal(key, (T, 64, 3))
+        >>> loss = candidate_nll(model, histograms, truth, geometry.compose(truth[:, None], noise),
+        ...                      visual_map)
+    """
+    sensor = uncached(sensor)
+
+    def one(observation, pose, alternatives):
+        scored = jnp.concatenate([pose[None], alternatives], axis=0)
+        log_likelihood = sensor.log_likelihood(observation, scored, world)
+        return jax.nn.logsumexp(log_likelihood) - log_likelihood[0]
+
+    return jnp.mean(jax.vmap(one)(observations, jnp.asarray(poses), jnp.asarray(candidates)))

@@ -1,4 +1,6 @@
-"""Particle filtering: the ``(init, step)`` filter, resampling, estimates, recovery, KLD."""
+"""Particle filtering: the ``(init, step)`` filter, resampling, estimates, recovery, KLD;
+the host-side runner in chunks (:mod:`jaxloc.filters.runner`) and many independent
+runs at once (:mod:`jaxloc.filters.independent`)."""
 
 from jaxloc.filters import differentiable, resampling
 from jaxloc.filters.differentiable import (
@@ -14,19 +16,22 @@ from jaxloc.filters.estimates import (
     weighted_mean,
     weighted_pose_moments,
 )
+from jaxloc.filters.independent import IndependentRuns, run_independent
+from jaxloc.filters.initialization import gaussian_pose_particles
 from jaxloc.filters.kalman import kalman_filter, kalman_filter_from_models
 from jaxloc.filters.kld import KLDSampling, kld_sample_size
 from jaxloc.filters.particle_filter import (
-    ChunkedRun,
+    BatchedParticleFilter,
     ParticleFilter,
     ParticleFilterInfo,
     ParticleFilterState,
     batch_filter,
     particle_filter,
     run,
-    run_chunked,
+    run_with_keys,
 )
 from jaxloc.filters.recovery import AugmentedMCL, RecoveryState
+from jaxloc.filters.runner import ChunkedRun, run_chunked
 
 __all__ = [
     "GumbelSoftmax",
@@ -38,19 +43,24 @@ __all__ = [
     "kalman_filter",
     "kalman_filter_from_models",
     "AugmentedMCL",
+    "BatchedParticleFilter",
     "ChunkedRun",
+    "IndependentRuns",
     "KLDSampling",
     "ParticleFilter",
     "ParticleFilterInfo",
     "ParticleFilterState",
     "RecoveryState",
     "batch_filter",
+    "gaussian_pose_particles",
     "heaviest_cluster_mean",
     "kld_sample_size",
     "particle_filter",
     "resampling",
     "run",
     "run_chunked",
+    "run_independent",
+    "run_with_keys",
     "weighted_covariance",
     "weighted_mean",
     "weighted_pose_moments",

@@ -3,8 +3,9 @@
 * :func:`weighted_mean`: (x, y) weighted mean, heading by circular mean
   ``atan2(sum w sin, sum w cos)``;
 * :func:`weighted_covariance`: covariance about that mean, heading residual wrapped;
-* :func:`weighted_pose_moments`: both at once from linear weights (what the particle
-  filter's default estimator uses: one ``sin``/``cos`` pass, one softmax);
+* :func:`weighted_pose_moments` (:func:`jaxloc.geometry.weighted_pose_moments`): both
+  at once from linear weights (what the particle filter's default estimator uses: one
+  ``sin``/``cos`` pass, one normalisation);
 * :func:`heaviest_cluster_mean`: for multi-modal sets (global localization), the
   weighted mean of the particles near the heaviest cell of a coarse grid, so that
   two modes are not averaged into a point between them.
@@ -19,6 +20,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from jaxloc import geometry
+from jaxloc.geometry import weighted_pose_moments
 
 __all__ = ["weighted_mean", "weighted_covariance", "weighted_pose_moments", "heaviest_cluster_mean"]
 
@@ -39,38 +41,6 @@ def weighted_covariance(
 ) -> Float[Array, "3 3"]:
     """Weighted pose covariance (heading residuals wrapped) about :func:`weighted_mean`."""
     return geometry.weighted_pose_covariance(particles, _weights(log_weights))
-
-
-def weighted_pose_moments(
-    particles: Float[Array, "N 3"], weights: Float[Array, "N"]
-) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
-    """Weighted mean pose and covariance, :func:`weighted_mean` and
-    :func:`weighted_covariance` in one go, from linear weights ``w`` (need not sum to 1).
-
-    With ``w`` normalised, ``m = (sum w x, sum w y, atan2(sum w sin t, sum w cos t))``
-    and ``Sigma = sum_i w_i r_i r_i^T``, ``r_i = (x_i - m_x, y_i - m_y, wrap(t_i - m_t))``.
-
-    Equal to the two functions up to float rounding, at about half the cost: the
-    heading's ``sin``/``cos`` (the dearest elementwise work) are evaluated once, the
-    weights are normalised once, and the six distinct entries of ``Sigma`` are plain
-    weighted sums over columns (XLA fuses them into one multi-output reduction
-    instead of an ``[N, 3] x [N, 3]`` dot with a strided operand).
-    """
-    dtype = particles.dtype
-    w = weights.astype(dtype)
-    w = w / jnp.maximum(jnp.sum(w), jnp.finfo(dtype).tiny)
-    x, y, t = particles[:, 0], particles[:, 1], particles[:, 2]
-    mean_x = jnp.sum(w * x)
-    mean_y = jnp.sum(w * y)
-    mean_t = geometry.safe_atan2(jnp.sum(w * jnp.sin(t)), jnp.sum(w * jnp.cos(t)))
-    rx, ry, rt = x - mean_x, y - mean_y, geometry.wrap_angle(t - mean_t)
-    wx, wy, wt = w * rx, w * ry, w * rt
-    sxx, sxy, sxt = jnp.sum(wx * rx), jnp.sum(wx * ry), jnp.sum(wx * rt)
-    syy, syt, stt = jnp.sum(wy * ry), jnp.sum(wy * rt), jnp.sum(wt * rt)
-    covariance = jnp.stack(
-        [jnp.stack([sxx, sxy, sxt]), jnp.stack([sxy, syy, syt]), jnp.stack([sxt, syt, stt])]
-    )
-    return jnp.stack([mean_x, mean_y, mean_t]), covariance
 
 
 def heaviest_cluster_mean(

@@ -92,6 +92,7 @@ import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Float, Int32, PRNGKeyArray
 
+from jaxloc._validation import static_number
 from jaxloc.filters.resampler_protocol import Resampled, check_angle_dims
 
 __all__ = ["OptimalTransport", "TransportPlan"]
@@ -147,16 +148,6 @@ def _argmax_last(values: Float[Array, "M N"]) -> Int32[Array, "M"]:
     index = lax.broadcasted_iota(jnp.int32, values.shape, values.ndim - 1)
     packed = (as_int & ~mask) | (mask - index)
     return mask - (jnp.max(packed, axis=-1) & mask)
-
-
-def _positive_integer(name: str, value, minimum: int) -> int:
-    try:
-        ok = not isinstance(value, bool) and int(value) == value and value >= minimum
-    except (TypeError, ValueError, OverflowError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 class OptimalTransport:
@@ -225,13 +216,17 @@ class OptimalTransport:
                 f"scaling must be 1/k for an integer k >= 2 (e.g. 0.5), got {scaling!r}"
             )
         self.epsilon = epsilon
-        self.num_iterations = _positive_integer("num_iterations", num_iterations, 1)
+        self.num_iterations = static_number("num_iterations", num_iterations, low=1, integer=True)
         self.scaling = scaling
         self._power = int(round(power))
-        self.num_scales = _positive_integer("num_scales", num_scales, 0)
-        self.scale_iterations = _positive_integer("scale_iterations", scale_iterations, 1)
+        self.num_scales = static_number("num_scales", num_scales, low=0, integer=True)
+        self.scale_iterations = static_number(
+            "scale_iterations", scale_iterations, low=1, integer=True
+        )
         self.absorb_every = (
-            None if absorb_every is None else _positive_integer("absorb_every", absorb_every, 1)
+            None
+            if absorb_every is None
+            else static_number("absorb_every", absorb_every, low=1, integer=True)
         )
         self.angle_dims = check_angle_dims(angle_dims)
         self.standardise = bool(standardise)

@@ -15,6 +15,13 @@ A step whose log-weights all become ``-inf`` (no particle explains the
 measurement) keeps the predicted particles with their previous weights and is
 flagged ``degenerate`` in ``info``; its evidence increment is ``-inf``.
 
+The filter is a pytree (a ``flax.struct`` dataclass) that carries its models: their
+arrays (parameters, a sensor's precomputed table) are leaves, the resampler, the ESS
+threshold and the estimator are static. So a filter can be passed to ``jax.jit`` as an
+argument (``jax.jit(run)(pf, ...)``), and a new model of the same shape reuses the
+compiled program (``pf.replace(sensor_model=fitted)``). The host-side runner in chunks
+with a progress bar is :func:`jaxloc.filters.runner.run_chunked`.
+
 Example:
     >>> pf = particle_filter(OdometryMotionModel.create(), LikelihoodFieldModel.create())
     >>> state = pf.init(jax.random.key(0), initial_particles)          # [N, 3]
@@ -24,12 +31,12 @@ Example:
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 from jaxtyping import Array, Bool, Float, Int, PRNGKeyArray
 
 from jaxloc.filters import differentiable
@@ -39,14 +46,14 @@ from jaxloc.filters.kld import KLDSampling
 from jaxloc.filters.recovery import AugmentedMCL, RecoveryState
 
 __all__ = [
-    "ChunkedRun",
+    "BatchedParticleFilter",
     "ParticleFilter",
     "ParticleFilterInfo",
     "ParticleFilterState",
     "batch_filter",
     "particle_filter",
     "run",
-    "run_chunked",
+    "run_with_keys",
 ]
 
 
@@ -74,19 +81,6 @@ class ParticleFilterInfo(NamedTuple):
     covariance: Float[Array, "D D"]
 
 
-class ChunkedRun(NamedTuple):
-    state: ParticleFilterState
-    infos: ParticleFilterInfo
-    snapshots: list
-    compile_time_s: float
-    wall_time_s: float
-
-
-class ParticleFilter(NamedTuple):
-    init: Callable[..., ParticleFilterState]
-    step: Callable[..., tuple[ParticleFilterState, ParticleFilterInfo]]
-
-
 def _pose_estimator(particles, log_weights):
     """The default SE(2) estimate: :func:`weighted_mean` and :func:`weighted_covariance`."""
     return weighted_mean(particles, log_weights), weighted_covariance(particles, log_weights)
@@ -98,41 +92,25 @@ def _normalise(log_weights):
     return resampling_lib.normalize_log_weights(log_weights)
 
 
-def particle_filter(
-    motion_model: Any,
-    sensor_model: Any,
-    resampler: Any = "systematic",
-    ess_threshold: float = 0.5,
-    recovery: AugmentedMCL | None = None,
-    kld: KLDSampling | None = None,
-    estimator: Callable | None = None,
-) -> ParticleFilter:
-    """Build a particle filter.
+@struct.dataclass
+class ParticleFilter:
+    """A particle filter over its motion and sensor models; build with :func:`particle_filter`.
 
-    Args:
-        motion_model: has ``sample(key, particles [N, D], control) -> [N, D]``.
-        sensor_model: has ``log_likelihood(observation, particles [N, D], world) -> [N]``.
-        resampler: a :class:`jaxloc.filters.differentiable.ParticleResampler` (e.g.
-            ``StopGradient()``, ``Soft(0.5)``, ``OptimalTransport()``), a name that
-            :func:`~jaxloc.filters.differentiable.as_resampler` knows, or an index
-            function ``(key, log_weights [N], num_samples) -> ancestors [num_samples]``.
-        ess_threshold: resample when ``ESS < ess_threshold * N_live``; in ``(0, 1]``.
-        recovery: augmented-MCL injection of free-space particles (needs SE(2)
-            particles and a world its sampler understands).
-        kld: adapt the number of live particles by KLD sampling (fixed maximum ``N``).
-        estimator: ``(particles, log_weights) -> (mean [D], covariance [D, D])``;
-            defaults to the SE(2) weighted mean with circular heading.
-
-    Returns:
-        ``ParticleFilter(init, step)`` of pure functions.
+    ``init(key, particles)`` and ``step(key, state, control, observation, world)`` are
+    pure; the models' arrays are leaves of this pytree, the rest of the configuration
+    is static (see the module docstring).
     """
-    resampler = differentiable.as_resampler(resampler)
-    if not 0.0 < float(ess_threshold) <= 1.0:
-        raise ValueError(f"ess_threshold must be in (0, 1], got {ess_threshold}")
-    default_estimator = estimator is None
-    estimator = estimator or _pose_estimator
+
+    motion_model: Any
+    sensor_model: Any
+    recovery: AugmentedMCL | None = None
+    kld: KLDSampling | None = None
+    resampler: Any = struct.field(pytree_node=False, default=None)
+    ess_threshold: float = struct.field(pytree_node=False, default=0.5)
+    estimator: Callable | None = struct.field(pytree_node=False, default=None)
 
     def init(
+        self,
         key: PRNGKeyArray,
         particles: Float[Array, "N D"],
         log_weights: Float[Array, "N"] | None = None,
@@ -152,6 +130,7 @@ def particle_filter(
         )
 
     def step(
+        self,
         key: PRNGKeyArray,
         state: ParticleFilterState,
         control: Any,
@@ -159,12 +138,14 @@ def particle_filter(
         world: Any = None,
     ) -> tuple[ParticleFilterState, ParticleFilterInfo]:
         """One predict-weight-resample step; see the module docstring."""
+        resampler, recovery, kld = self.resampler, self.recovery, self.kld
+        ess_threshold = self.ess_threshold
         key_motion, key_resample, key_inject, key_order = jax.random.split(key, 4)
         n = state.particles.shape[0]
         index = jnp.arange(n)
 
-        particles = motion_model.sample(key_motion, state.particles, control)
-        log_likelihood = sensor_model.log_likelihood(observation, particles, world)
+        particles = self.motion_model.sample(key_motion, state.particles, control)
+        log_likelihood = self.sensor_model.log_likelihood(observation, particles, world)
         log_likelihood = jnp.where(jnp.isnan(log_likelihood), -jnp.inf, log_likelihood)
         log_weights, increment = _normalise(state.log_weights + log_likelihood)
         degenerate = ~jnp.isfinite(increment)
@@ -177,10 +158,10 @@ def particle_filter(
         # effective_sample_size up to rounding) and the default estimate reuses them.
         weights = jnp.exp(log_weights)
         ess = 1.0 / jnp.sum(weights * weights)
-        if default_estimator:
+        if self.estimator is None:
             mean, covariance = weighted_pose_moments(particles, weights)
         else:
-            mean, covariance = estimator(particles, log_weights)
+            mean, covariance = self.estimator(particles, log_weights)
 
         recovery_state = state.recovery
         if recovery is not None:
@@ -239,38 +220,84 @@ def particle_filter(
         )
         return new_state, info
 
-    return ParticleFilter(init, step)
+
+def particle_filter(
+    motion_model: Any,
+    sensor_model: Any,
+    resampler: Any = "systematic",
+    ess_threshold: float = 0.5,
+    recovery: AugmentedMCL | None = None,
+    kld: KLDSampling | None = None,
+    estimator: Callable | None = None,
+) -> ParticleFilter:
+    """Build a particle filter.
+
+    Args:
+        motion_model: has ``sample(key, particles [N, D], control) -> [N, D]``.
+        sensor_model: has ``log_likelihood(observation, particles [N, D], world) -> [N]``.
+        resampler: a :class:`jaxloc.filters.differentiable.ParticleResampler` (e.g.
+            ``StopGradient()``, ``Soft(0.5)``, ``OptimalTransport()``), a name that
+            :func:`~jaxloc.filters.differentiable.as_resampler` knows, or an index
+            function ``(key, log_weights [N], num_samples) -> ancestors [num_samples]``.
+        ess_threshold: resample when ``ESS < ess_threshold * N_live``; in ``(0, 1]``.
+        recovery: augmented-MCL injection of free-space particles (needs SE(2)
+            particles and a world its sampler understands).
+        kld: adapt the number of live particles by KLD sampling (fixed maximum ``N``).
+        estimator: ``(particles, log_weights) -> (mean [D], covariance [D, D])``;
+            defaults to the SE(2) weighted mean with circular heading.
+
+    Returns:
+        A :class:`ParticleFilter`, whose ``init`` and ``step`` are pure functions.
+    """
+    resampler = differentiable.as_resampler(resampler)
+    if not 0.0 < float(ess_threshold) <= 1.0:
+        raise ValueError(f"ess_threshold must be in (0, 1], got {ess_threshold}")
+    return ParticleFilter(
+        motion_model=motion_model,
+        sensor_model=sensor_model,
+        recovery=recovery,
+        kld=kld,
+        resampler=resampler,
+        ess_threshold=ess_threshold,
+        estimator=estimator,
+    )
 
 
-def batch_filter(pf: ParticleFilter) -> ParticleFilter:
+@struct.dataclass
+class BatchedParticleFilter:
+    """``B`` independent particle sets of one filter sharing controls, observations and
+    world; build with :func:`batch_filter`."""
+
+    base: ParticleFilter
+
+    def init(self, keys, particles, log_weights=None):
+        """``init(keys [B], particles [B, N, D])``: ``vmap`` of the base filter's ``init``."""
+        if log_weights is None:
+            return jax.vmap(lambda k, p: self.base.init(k, p))(keys, particles)
+        return jax.vmap(self.base.init)(keys, particles, log_weights)
+
+    def step(self, key, states, control, observation, world=None):
+        """One step of every member: ``key`` is split into ``B`` keys, one per member."""
+        num = jax.tree_util.tree_leaves(states)[0].shape[0]
+        return jax.vmap(self.base.step, in_axes=(0, 0, None, None, None))(
+            jax.random.split(key, num), states, control, observation, world
+        )
+
+
+def batch_filter(pf: ParticleFilter) -> BatchedParticleFilter:
     """A filter over a batch of ``B`` independent particle sets sharing controls,
     observations and world (e.g. seeds of a global localization run).
 
-    ``init(keys [B], particles [B, N, D])`` and ``step(keys [B], states, control,
+    ``init(keys [B], particles [B, N, D])`` and ``step(key, states, control,
     observation, world)``: both are ``jax.vmap`` of the single-instance functions, so
     ``run`` and ``run_chunked`` work unchanged and ``info`` fields get a ``B`` axis.
     """
-
-    def init(keys, particles, log_weights=None):
-        if log_weights is None:
-            return jax.vmap(lambda k, p: pf.init(k, p))(keys, particles)
-        return jax.vmap(pf.init)(keys, particles, log_weights)
-
-    def step(keys, states, control, observation, world=None):
-        return jax.vmap(pf.step, in_axes=(0, 0, None, None, None))(
-            keys, states, control, observation, world
-        )
-
-    def step_with_key(key, states, control, observation, world=None):
-        num = jax.tree_util.tree_leaves(states)[0].shape[0]
-        return step(jax.random.split(key, num), states, control, observation, world)
-
-    return ParticleFilter(init, step_with_key)
+    return BatchedParticleFilter(pf)
 
 
-def run(
-    pf: ParticleFilter,
-    key: PRNGKeyArray,
+def run_with_keys(
+    pf: Any,
+    keys: PRNGKeyArray,
     state: ParticleFilterState,
     controls: Any,
     observations: Any,
@@ -278,21 +305,15 @@ def run(
     valid: Bool[Array, "T"] | None = None,
     return_states: bool = False,
 ):
-    """Run ``pf.step`` over ``T`` steps with ``lax.scan``.
+    """:func:`run` with the per-step keys given: ``keys [T]``, one per step.
 
-    Args:
-        controls, observations: pytrees with a leading time axis ``T``.
-        valid: optional ``[T]`` mask; a step with ``valid=False`` leaves the state
-            unchanged (used to pad the last chunk in :func:`run_chunked`).
-        return_states: also stack the state after every step.
-
-    Returns:
-        ``(final_state, infos, states)``; ``infos`` fields have a leading ``T`` axis;
-        ``states`` is ``None`` unless ``return_states``.
+    ``run(pf, key, ...)`` is ``run_with_keys(pf, jax.random.split(key, T), ...)``, so a
+    run split into consecutive pieces, each given its slice of the same ``T`` keys,
+    computes the same steps as one run (this is how
+    :func:`jaxloc.filters.runner.run_chunked` equals :func:`run`).
     """
-    num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
-    keys = jax.random.split(key, num_steps)
     if valid is None:
+        num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
         valid = jnp.ones((num_steps,), bool)
 
     def body(carry, inputs):
@@ -307,88 +328,32 @@ def run(
     return final_state, infos, states
 
 
-def run_chunked(
-    pf: ParticleFilter,
+def run(
+    pf: Any,
     key: PRNGKeyArray,
     state: ParticleFilterState,
     controls: Any,
     observations: Any,
     world: Any = None,
-    chunk_size: int = 100,
-    progress: bool = True,
-    description: str = "filter",
-    snapshot_every: int = 0,
+    valid: Bool[Array, "T"] | None = None,
+    return_states: bool = False,
 ):
-    """:func:`run` in jitted chunks of ``chunk_size`` steps with a progress bar.
+    """Run ``pf.step`` over ``T`` steps with ``lax.scan``, step ``t`` with the key
+    ``jax.random.split(key, T)[t]``.
 
-    Compiles once, ahead of time (the last chunk is padded and masked), and
-    returns a :class:`ChunkedRun`: the final state, ``infos`` as NumPy arrays with
-    a leading ``T`` axis, ``(step, particles, log_weights)`` snapshots taken at
-    chunk ends every ``snapshot_every`` steps (0: none), the compile time and the
-    wall time of the run after compilation (seconds).
+    Args:
+        pf: a :class:`ParticleFilter` (or anything with its ``step``, e.g.
+            :func:`batch_filter`'s result).
+        controls, observations: pytrees with a leading time axis ``T``.
+        valid: optional ``[T]`` mask; a step with ``valid=False`` leaves the state
+            unchanged (used to pad the last chunk in
+            :func:`~jaxloc.filters.runner.run_chunked`).
+        return_states: also stack the state after every step.
+
+    Returns:
+        ``(final_state, infos, states)``; ``infos`` fields have a leading ``T`` axis;
+        ``states`` is ``None`` unless ``return_states``.
     """
-    import numpy as np
-    from tqdm.auto import tqdm
-
     num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
-    chunk_size = min(chunk_size, num_steps)
-    num_chunks = -(-num_steps // chunk_size)
-    padded = num_chunks * chunk_size
-
-    def pad(x):
-        x = jnp.asarray(x)
-        widths = [(0, padded - num_steps)] + [(0, 0)] * (x.ndim - 1)
-        return jnp.pad(x, widths, mode="edge")
-
-    controls = jax.tree_util.tree_map(pad, controls)
-    observations = jax.tree_util.tree_map(pad, observations)
-    valid = jnp.arange(padded) < num_steps
-
-    def run_chunk(
-        chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid
-    ):
-        return run(
-            pf, chunk_key, chunk_state, chunk_controls, chunk_observations, chunk_world, chunk_valid
-        )[:2]
-
-    def window(c):
-        part = slice(c * chunk_size, (c + 1) * chunk_size)
-        return (
-            jax.tree_util.tree_map(lambda x: x[part], controls),
-            jax.tree_util.tree_map(lambda x: x[part], observations),
-            valid[part],
-        )
-
-    keys = jax.random.split(key, num_chunks)
-    start = time.perf_counter()
-    first_controls, first_observations, first_valid = window(0)
-    compiled = (
-        jax.jit(run_chunk)
-        .lower(keys[0], state, first_controls, first_observations, world, first_valid)
-        .compile()
-    )
-    compile_time = time.perf_counter() - start
-
-    chunks = []
-    snapshots = []
-    bar = tqdm(total=num_steps, desc=description, disable=not progress, leave=False)
-    start = time.perf_counter()
-    for c in range(num_chunks):
-        chunk_controls, chunk_observations, chunk_valid = window(c)
-        state, infos = compiled(
-            keys[c], state, chunk_controls, chunk_observations, world, chunk_valid
-        )
-        chunks.append(jax.tree_util.tree_map(np.asarray, infos))
-        done = min((c + 1) * chunk_size, num_steps)
-        if snapshot_every and (
-            c == 0 or done // snapshot_every > (done - chunk_size) // snapshot_every
-        ):
-            snapshots.append((done, np.asarray(state.particles), np.asarray(state.log_weights)))
-        bar.update(done - c * chunk_size)
-    jax.block_until_ready(state)
-    wall_time = time.perf_counter() - start
-    bar.close()
-    infos = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:num_steps], *chunks)
-    return ChunkedRun(state, infos, snapshots, compile_time, wall_time)
+    keys = jax.random.split(key, num_steps)
+    return run_with_keys(pf, keys, state, controls, observations, world, valid, return_states)

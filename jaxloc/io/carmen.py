@@ -39,6 +39,8 @@ import zlib
 
 import numpy as np
 
+from jaxloc.geometry import wrap_angle_np
+
 __all__ = [
     "CARMEN_DATASETS",
     "CarmenLog",
@@ -149,17 +151,15 @@ def carmen_beam_angles(num_beams: int) -> np.ndarray:
     return np.deg2rad(angles_deg).astype(np.float32)
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return np.arctan2(np.sin(angle), np.cos(angle))
-
-
 def relative_poses(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pose of ``b`` in the frame of ``a`` (NumPy, float64): ``a^-1 (+) b``, ``[..., 3]``."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, _wrap(b[..., 2] - a[..., 2])], axis=-1)
+    return np.stack(
+        [c * dx + s * dy, -s * dx + c * dy, wrap_angle_np(b[..., 2] - a[..., 2])], axis=-1
+    )
 
 
 def chain_increments(start: np.ndarray, increments: np.ndarray) -> np.ndarray:
@@ -183,7 +183,7 @@ def chain_increments(start: np.ndarray, increments: np.ndarray) -> np.ndarray:
     c, s = np.cos(previous_heading), np.sin(previous_heading)
     x = start[0] + np.cumsum(c * steps[:, 0] - s * steps[:, 1])
     y = start[1] + np.cumsum(s * steps[:, 0] + c * steps[:, 1])
-    return np.stack([x, y, _wrap(headings)], axis=-1)
+    return np.stack([x, y, wrap_angle_np(headings)], axis=-1)
 
 
 def honest_increments(
@@ -238,7 +238,7 @@ def honest_increments(
         (count > 0)
         & (np.abs(difference[:, 0]) <= tolerance)
         & (np.abs(difference[:, 1]) <= tolerance)
-        & (np.abs(_wrap(difference[:, 2])) <= tolerance)
+        & (np.abs(wrap_angle_np(difference[:, 2])) <= tolerance)
     )
     start = np.where(anchored | (before_previous < 0), first, before_previous)
     has_motion = count > 0

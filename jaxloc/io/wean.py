@@ -41,7 +41,8 @@ import os
 
 import numpy as np
 
-from jaxloc.io.carmen import _read_text, _wrap, relative_poses
+from jaxloc.geometry import wrap_angle_np
+from jaxloc.io.carmen import _read_text, relative_poses
 
 __all__ = [
     "WeanMap",
@@ -299,7 +300,7 @@ def load_wean_log(path: str | os.PathLike) -> WeanLog:
     increments = np.zeros_like(robot)
     increments[1:] = relative_poses(robot[:-1], robot[1:])
     odometry = robot.copy()
-    odometry[:, 2] = _wrap(odometry[:, 2])
+    odometry[:, 2] = wrap_angle_np(odometry[:, 2])
     name = os.path.basename(path)
     for suffix in (".gz", ".log"):
         if name.endswith(suffix):

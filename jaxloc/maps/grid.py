@@ -36,6 +36,7 @@ import yaml
 from flax import struct
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, Int8, PRNGKeyArray
 
+from jaxloc._validation import is_traced, static_number
 from jaxloc.geometry import transform_points
 from jaxloc.maps.distance import distance_field
 
@@ -66,26 +67,8 @@ _MODES = ("trinary", "scale", "raw")
 _REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 
 
-def _is_traced(*values) -> bool:
-    return any(isinstance(value, jax.core.Tracer) for value in values)
-
-
-def _check_static_float(name: str, value, *, positive: bool = True, allow_inf: bool = False):
-    if _is_traced(value):
-        raise ValueError(f"OccupancyGrid {name} must be a static Python float, got a traced value")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"OccupancyGrid {name} must be a number, got {value!r}") from None
-    finite = math.isfinite(number) or (allow_inf and number == math.inf)
-    if not finite or (positive and number <= 0):
-        expected = "a positive number" if positive else "a finite number"
-        raise ValueError(f"OccupancyGrid {name} must be {expected}, got {value!r}")
-    return number
-
-
 def _check_origin(origin) -> Float[Array, "3"]:
-    if _is_traced(origin):
+    if is_traced(origin):
         return jnp.asarray(origin, dtype=jnp.float32)
     array = np.asarray(origin, dtype=np.float64)
     if array.shape != (3,) or not np.all(np.isfinite(array)):
@@ -137,10 +120,12 @@ class OccupancyGrid:
         traced input (inside ``jit``/``vmap``, e.g. simulated worlds) is not.
         ``resolution`` and ``max_distance`` are static Python floats.
         """
-        resolution = _check_static_float("resolution", resolution)
-        max_distance = _check_static_float("max_distance", max_distance, allow_inf=True)
+        resolution = static_number("OccupancyGrid resolution", resolution, low=0.0, low_open=True)
+        max_distance = static_number(
+            "OccupancyGrid max_distance", max_distance, low=0.0, low_open=True, allow_inf=True
+        )
         origin = _check_origin(origin)
-        if _is_traced(data):
+        if is_traced(data):
             data = jnp.asarray(data)
             if data.ndim != 2:
                 raise ValueError(f"OccupancyGrid data must be 2-D [H, W], got shape {data.shape}")
@@ -174,7 +159,7 @@ class OccupancyGrid:
         occupied_thresh, free_thresh = _check_thresholds(
             "OccupancyGrid.from_probabilities", occupied_thresh, free_thresh
         )
-        if not _is_traced(probabilities):
+        if not is_traced(probabilities):
             array = np.asarray(probabilities, dtype=np.float64)
             if array.ndim != 2:
                 raise ValueError(
@@ -192,7 +177,7 @@ class OccupancyGrid:
             jnp.int8(OCCUPIED),
             jnp.where(probabilities < free_thresh, jnp.int8(FREE), jnp.int8(UNKNOWN)),
         )
-        if _is_traced(data):
+        if is_traced(data):
             return cls.create(data, resolution, origin, max_distance)
         return cls.create(np.asarray(data), resolution, origin, max_distance)
 

@@ -1,50 +1,25 @@
-"""Sensor models: each has ``log_likelihood(observation, poses [N, 3], world) -> [N]``."""
+"""Sensor models: each has ``log_likelihood(observation, poses [N, 3], world) -> [N]``.
+
+The features they compare (histograms, DCT wall texture, AoA spectra) are in
+:mod:`jaxloc.features`.
+"""
 
 from jaxloc.sensors.appearance import (
     AppearanceModel,
     VisualMap,
     column_histograms,
     estimate_rotation,
+    histogram_log_likelihood,
     rotation_scores,
     soft_estimate_rotation,
     world_segment_histograms,
 )
 from jaxloc.sensors.beam import BeamModel
-from jaxloc.sensors.histograms import (
-    GRAY_WEIGHTS,
-    chi_square_distance,
-    chromaticity,
-    color_histogram,
-    gradient_orientation_histogram,
-    histogram_log_likelihood,
-    jeffrey_divergence,
-    l1_distance,
-    normalize_counts,
-    segment_distances,
-    smallest_k_sum,
-    sobel_gradients,
-    soft_color_histogram,
-    soft_smallest_k_sum,
-    to_gray,
-    weighted_segment_sum,
-)
 from jaxloc.sensors.landmarks import LandmarkRangeModel, LandmarkRanges
 from jaxloc.sensors.laser import LaserScan, select_beams, valid_beams
 from jaxloc.sensors.likelihood_field import LikelihoodFieldModel, beam_endpoints
 from jaxloc.sensors.linear import LinearGaussianSensor
 from jaxloc.sensors.tempered import Tempered
-from jaxloc.sensors.texture import (
-    ShiftEnergies,
-    WallImage,
-    WallMatch,
-    dct_features,
-    dct_matrix,
-    match_displacement,
-    shift_energies,
-    soft_match_displacement,
-    texture_strength,
-    wall_image,
-)
 from jaxloc.sensors.topological import (
     ReferenceDatabase,
     TopologicalEstimate,
@@ -71,98 +46,40 @@ from jaxloc.sensors.wall_texture import (
 __all__ = [
     "AppearanceModel",
     "BeamModel",
-    "GRAY_WEIGHTS",
     "LandmarkRangeModel",
     "LandmarkRanges",
     "LaserScan",
     "LikelihoodFieldModel",
     "LinearGaussianSensor",
     "ReferenceDatabase",
-    "ShiftEnergies",
     "Tempered",
     "TopologicalEstimate",
     "VisualMap",
-    "WallImage",
-    "WallMatch",
     "WallTextureMap",
     "WallTextureModel",
     "WallTextureObservation",
     "WallWindow",
     "beam_endpoints",
-    "chi_square_distance",
-    "chromaticity",
-    "color_histogram",
     "column_histograms",
-    "dct_features",
-    "dct_matrix",
     "estimate_rotation",
-    "gradient_orientation_histogram",
     "histogram_log_likelihood",
-    "jeffrey_divergence",
-    "l1_distance",
     "localize_region",
     "localize_regions",
-    "match_displacement",
-    "normalize_counts",
     "rotation_scores",
     "region_distances",
-    "segment_distances",
     "select_beams",
-    "shift_energies",
     "along_wall_coordinates",
     "observe_wall_texture",
     "predicted_wall_lines",
     "texture_strips",
-    "smallest_k_sum",
-    "sobel_gradients",
-    "soft_color_histogram",
     "soft_estimate_rotation",
-    "soft_match_displacement",
     "soft_region_distances",
-    "soft_smallest_k_sum",
     "summed_chi_square_distance",
     "summed_jeffrey_divergence",
     "summed_l1_distance",
     "summed_over_bands",
-    "texture_strength",
-    "to_gray",
     "valid_beams",
-    "wall_image",
-    "weighted_segment_sum",
     "world_segment_histograms",
-]
-
-# Angle-of-arrival spectra (ALGORITHMS.md section 5); public as jaxloc.sensors.aoa.* too.
-from jaxloc.sensors.aoa import (  # noqa: E402
-    array_spectrum,
-    compensate_gyro_drift,
-    estimate_gyro_drift,
-    music_spectrum,
-    phase_difference_aoa,
-    profile_sharpness,
-    relative_channels,
-    sar_power,
-    sar_spectrum,
-    sar_spectrum_3d,
-    soft_argmax_azimuth,
-    spectrum_peaks,
-    steering_vectors,
-)
-
-__all__ += [
-    "array_spectrum",
-    "compensate_gyro_drift",
-    "estimate_gyro_drift",
-    "music_spectrum",
-    "phase_difference_aoa",
-    "profile_sharpness",
-    "relative_channels",
-    "sar_power",
-    "sar_spectrum",
-    "sar_spectrum_3d",
-    "soft_argmax_azimuth",
-    "spectrum_peaks",
-    "steering_vectors",
 ]
 
 # The AoA likelihood for the particle filter (peaks of AoA spectra to known anchors).

@@ -6,22 +6,10 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import lax
 from jaxtyping import Array, Float
 
 from jaxloc import geometry
-
-
-def check_positive(name: str, value) -> float:
-    """``value`` as a finite float ``> 0``, else a ``ValueError`` naming it."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not math.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be a positive number, got {number}")
-    return number
 
 
 def mixture_logits(name: str, weights, components: tuple[str, ...]) -> jnp.ndarray:
@@ -59,23 +47,6 @@ def check_laser_pose(laser_pose) -> tuple[float, float, float]:
     if len(values) != 3:
         raise ValueError(f"laser_pose: expected (x, y, theta), got {laser_pose}")
     return values
-
-
-def concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or ``None`` when it is traced (under jit, vmap or grad)."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
-def check_count(name: str, value, minimum: int = 1) -> int:
-    """A static Python int ``>= minimum`` (not a bool), else a ``ValueError`` naming it."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(
-            f"{name} must be an int >= {minimum} (a static Python int under jit), got {value!r}"
-        )
-    return int(value)
 
 
 def is_symbolic_zero(tangent) -> bool:

@@ -3,7 +3,7 @@
 An observation is, for each of ``K`` anchors (access points, beacons) at known
 positions ``a_k``, up to ``P`` peaks of its angle spectrum: device-frame azimuths
 ``alpha_kp`` (radians, counter-clockwise from the device's +x axis, as
-:mod:`jaxloc.sensors.aoa`), their weights ``w_kp >= 0`` (e.g. the spectrum's value at the
+:mod:`jaxloc.features.aoa`), their weights ``w_kp >= 0`` (e.g. the spectrum's value at the
 peak) and a validity mask. For a particle at pose ``(x, y, theta)`` the predicted
 azimuth of anchor ``k`` is ``mu_k = wrap(atan2(a_k,y - y, a_k,x - x) - theta)``, and
 
@@ -35,8 +35,8 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
+from jaxloc._validation import concrete, static_number
 from jaxloc.geometry import bearings_from_pose, wrap_angle
-from jaxloc.sensors._common import check_positive, concrete
 
 __all__ = ["AoAModel", "AoAPeaks", "von_mises_log_density"]
 
@@ -102,7 +102,7 @@ class AoAModel:
             ValueError: a non-positive std, an outlier weight outside ``(0, 1)``,
             anchors not ``[K, 2]`` or not finite.
         """
-        std = check_positive("AoAModel angle_std", angle_std)
+        std = static_number("AoAModel angle_std", angle_std, low=0.0, low_open=True)
         try:
             outlier = float(outlier_weight)
         except (TypeError, ValueError):

@@ -51,6 +51,10 @@ A heading can also be read from two panoramas directly: :func:`estimate_rotation
 the circular column shift that best aligns a query with a reference (chi-square or
 correlation), :func:`soft_estimate_rotation` its differentiable soft-argmin.
 
+:func:`histogram_log_likelihood` turns any histogram distance ``d`` (e.g. a summed L1
+distance between colour histograms, :mod:`jaxloc.features.histograms`) into the
+log-likelihood ``-d / tau`` of the same form, for place recognition over a database.
+
 Cost: a filter step costs ``O(W bins)`` for the query's cumulative sum, ``O(N M)`` for
 the nearest references (a grid look-up of ``M`` candidates per particle, exact inside
 the map's grid; see :class:`VisualMap`) and ``O(N S bins)`` (times ``K`` when
@@ -76,14 +80,16 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float, Int
 
-from jaxloc.sensors._common import check_count, check_positive, concrete
-from jaxloc.sensors.histograms import chi_square_distance, gradient_orientation_histogram
+from jaxloc._validation import concrete, static_int, static_number
+from jaxloc.features.histograms import chi_square_distance, gradient_orientation_histogram
+from jaxloc.geometry import circular_mean, wrap_angle
 
 __all__ = [
     "AppearanceModel",
     "VisualMap",
     "column_histograms",
     "estimate_rotation",
+    "histogram_log_likelihood",
     "rotation_scores",
     "soft_estimate_rotation",
     "world_segment_histograms",
@@ -130,7 +136,7 @@ def column_histograms(
         raise ValueError(
             f"column_histograms panorama must be [H, W] or [H, W, 3], got {tuple(panorama.shape)}"
         )
-    bins = check_count("column_histograms bins", bins)
+    bins = static_int("column_histograms bins", bins)
     return gradient_orientation_histogram(
         panorama, bins, segments=panorama.shape[1], soft=soft, bandwidth=bandwidth
     )
@@ -187,7 +193,7 @@ def world_segment_histograms(
         ``[*P, S, bins]`` (not normalised).
     """
     columns = _check_columns("world_segment_histograms columns", columns)
-    segments = check_count("world_segment_histograms segments", segments)
+    segments = static_int("world_segment_histograms segments", segments)
     if segments > columns.shape[0]:
         raise ValueError(
             f"world_segment_histograms: segments={segments} exceeds the panorama width "
@@ -296,13 +302,13 @@ class VisualMap:
             max_neighbours: nearest references the grid supports (the interpolating
                 model needs ``num_neighbours + 1``).
         """
-        bins = check_count("VisualMap bins", bins)
-        segments = check_count("VisualMap segments", segments)
-        cell_size = check_positive("VisualMap cell_size", cell_size)
+        bins = static_int("VisualMap bins", bins)
+        segments = static_int("VisualMap segments", segments)
+        cell_size = static_number("VisualMap cell_size", cell_size, low=0.0, low_open=True)
         margin = float(margin)
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"VisualMap margin must be a number >= 0, got {margin!r}")
-        max_neighbours = check_count("VisualMap max_neighbours", max_neighbours)
+        max_neighbours = static_int("VisualMap max_neighbours", max_neighbours)
         pose_array = np.asarray(poses, dtype=np.float64)
         if pose_array.ndim != 2 or pose_array.shape[1] != 3 or pose_array.shape[0] < 1:
             raise ValueError(
@@ -413,7 +419,7 @@ class VisualMap:
     ) -> tuple[Int[Array, "N count"], Float[Array, "N count"]]:
         """The ``count`` nearest references of each position, nearest first: indices and
         squared distances (differentiable w.r.t. the positions)."""
-        count = check_count("neighbours count", count)
+        count = static_int("neighbours count", count)
         if count > self.max_neighbours:
             raise ValueError(
                 f"neighbours count={count} exceeds the map's max_neighbours="
@@ -484,13 +490,15 @@ class AppearanceModel:
                 sum to ``k`` (their overall scale is ``tau``'s).
             normalize: normalise each segment histogram to sum 1 before comparing.
         """
-        temperature = check_positive("AppearanceModel temperature", temperature)
-        segments = check_count("AppearanceModel segments", segments)
-        k = check_count("AppearanceModel k", k)
+        temperature = static_number(
+            "AppearanceModel temperature", temperature, low=0.0, low_open=True
+        )
+        segments = static_int("AppearanceModel segments", segments)
+        k = static_int("AppearanceModel k", k)
         if k > segments:
             raise ValueError(f"AppearanceModel k={k} exceeds segments={segments}")
-        bandwidth = check_positive("AppearanceModel bandwidth", bandwidth)
-        num_neighbours = check_count("AppearanceModel num_neighbours", num_neighbours)
+        bandwidth = static_number("AppearanceModel bandwidth", bandwidth, low=0.0, low_open=True)
+        num_neighbours = static_int("AppearanceModel num_neighbours", num_neighbours)
         dtype = _default_float()
         if segment_weights is None:
             logits = jnp.zeros((k,), dtype)
@@ -661,7 +669,7 @@ def rotation_scores(
     if method not in _ROTATION_METHODS:
         raise ValueError(f"method must be one of {_ROTATION_METHODS}, got {method!r}")
     width = query.shape[0]
-    window = check_count("window", window)
+    window = static_int("window", window)
     if window > width:
         raise ValueError(f"window={window} exceeds the panorama width {width}")
     dtype = jnp.promote_types(query.dtype, reference.dtype)
@@ -680,8 +688,7 @@ def rotation_scores(
 
 
 def _shift_angles(width: int, dtype) -> Float[Array, "W"]:
-    angles = jnp.arange(width, dtype=dtype) * (_TWO_PI / width)
-    return angles - _TWO_PI * jnp.round(angles / _TWO_PI)
+    return wrap_angle(jnp.arange(width, dtype=dtype) * (_TWO_PI / width))
 
 
 def estimate_rotation(
@@ -719,4 +726,15 @@ def soft_estimate_rotation(
     scores = rotation_scores(query_columns, reference_columns, method, window)
     weights = jax.nn.softmax(-scores / jnp.asarray(temperature, scores.dtype))
     angles = _shift_angles(scores.shape[0], scores.dtype)
-    return jnp.arctan2(jnp.sum(weights * jnp.sin(angles)), jnp.sum(weights * jnp.cos(angles)))
+    return circular_mean(angles, weights)
+
+
+def histogram_log_likelihood(
+    distance: Float[Array, "..."], log_temperature: float | Float[Array, ""]
+) -> Float[Array, "..."]:
+    """``log p(z | x) = -d / tau``, ``tau = exp(log_temperature)``: likelihood ``exp(-d / tau)``.
+
+    The temperature is stored as its log so an optax step keeps ``tau > 0``; the
+    normalising constant is left out (it cancels in particle weights).
+    """
+    return -jnp.asarray(distance) * jnp.exp(-jnp.asarray(log_temperature))

@@ -29,7 +29,8 @@ from jax.scipy.special import ndtr
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import maps
-from jaxloc.sensors._common import check_laser_pose, check_positive, laser_poses, mixture_logits
+from jaxloc._validation import static_number
+from jaxloc.sensors._common import check_laser_pose, laser_poses, mixture_logits
 from jaxloc.sensors.laser import LaserScan
 
 __all__ = ["BeamModel"]
@@ -75,11 +76,13 @@ class BeamModel:
     ) -> BeamModel:
         """Build from readable values (weights must form a mixture; scales > 0)."""
         logits = mixture_logits("beam model", (z_hit, z_short, z_max, z_rand), _COMPONENTS)
-        sigma_hit = check_positive("beam model sigma_hit", sigma_hit)
-        lambda_short = check_positive("beam model lambda_short", lambda_short)
-        max_range = check_positive("beam model max_range", max_range)
-        max_width = check_positive("beam model max_width", max_width)
-        temperature = check_positive("beam model temperature", temperature)
+        sigma_hit = static_number("beam model sigma_hit", sigma_hit, low=0.0, low_open=True)
+        lambda_short = static_number(
+            "beam model lambda_short", lambda_short, low=0.0, low_open=True
+        )
+        max_range = static_number("beam model max_range", max_range, low=0.0, low_open=True)
+        max_width = static_number("beam model max_width", max_width, low=0.0, low_open=True)
+        temperature = static_number("beam model temperature", temperature, low=0.0, low_open=True)
         if not 0.0 <= float(min_range) < max_range:
             raise ValueError(f"beam model min_range must be in [0, max_range), got {min_range}")
         if raycaster not in ("exact", "differentiable"):

@@ -34,8 +34,9 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
+from jaxloc._validation import static_number
 from jaxloc.motion.linear import check_matrix
-from jaxloc.sensors._common import check_positive, is_symbolic_zero, sum_columns
+from jaxloc.sensors._common import is_symbolic_zero, sum_columns
 
 __all__ = ["LandmarkRangeModel", "LandmarkRanges", "landmark_distances", "range_log_likelihood"]
 
@@ -197,7 +198,7 @@ class LandmarkRangeModel:
             ValueError: ``range_std <= 0`` (or not finite), landmarks not ``[L, 2]`` or
             not finite.
         """
-        std = check_positive("landmark range_std", range_std)
+        std = static_number("landmark range_std", range_std, low=0.0, low_open=True)
         stored = None
         if landmarks is not None:
             array = check_matrix("landmarks", landmarks, (None, 2))

@@ -41,9 +41,9 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from jaxloc import geometry, maps
+from jaxloc._validation import static_number
 from jaxloc.sensors._common import (
     check_laser_pose,
-    check_positive,
     is_symbolic_zero,
     laser_poses,
     mixture_logits,
@@ -125,7 +125,7 @@ def scan_log_density(
             "scan_log_density: mixture_logits must be [2] and log_sigma a scalar, got "
             f"{mixture_logits.shape} and {log_sigma.shape}"
         )
-    max_range = check_positive("scan_log_density max_range", max_range)
+    max_range = static_number("scan_log_density max_range", max_range, low=0.0, low_open=True)
     return _scan_log_density(distance, mask, mixture_logits, log_sigma, max_range)
 
 
@@ -197,9 +197,11 @@ class LikelihoodFieldModel:
     ) -> LikelihoodFieldModel:
         """Build from readable values (weights must form a mixture; scales > 0)."""
         logits = mixture_logits("likelihood field", (z_hit, z_rand), ("hit", "rand"))
-        sigma = check_positive("likelihood field sigma", sigma)
-        max_range = check_positive("likelihood field max_range", max_range)
-        temperature = check_positive("likelihood field temperature", temperature)
+        sigma = static_number("likelihood field sigma", sigma, low=0.0, low_open=True)
+        max_range = static_number("likelihood field max_range", max_range, low=0.0, low_open=True)
+        temperature = static_number(
+            "likelihood field temperature", temperature, low=0.0, low_open=True
+        )
         if not 0.0 <= float(min_range) < max_range:
             raise ValueError(
                 f"likelihood field min_range must be in [0, max_range), got {min_range}"

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Float
 
-from jaxloc.sensors._common import check_positive
+from jaxloc._validation import static_number
 
 __all__ = ["Tempered"]
 
@@ -50,7 +50,7 @@ class Tempered:
                 f"{type(sensor).__name__}"
             )
         value = sensor.temperature if temperature is None else temperature
-        value = check_positive("Tempered temperature", value)
+        value = static_number("Tempered temperature", value, low=0.0, low_open=True)
         inner = sensor.replace(temperature=1.0)
         return cls(inner, jnp.asarray(math.log(value), jnp.float32))
 

@@ -45,8 +45,8 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from jaxloc.sensors._common import concrete
-from jaxloc.sensors.histograms import chi_square_distance, jeffrey_divergence, l1_distance
+from jaxloc._validation import concrete
+from jaxloc.features.histograms import chi_square_distance, jeffrey_divergence, l1_distance
 
 __all__ = [
     "ReferenceDatabase",
@@ -69,7 +69,7 @@ def summed_over_bands(histogram_distance: Callable) -> Callable:
     """``(m, n) -> sum_b histogram_distance(m_b, n_b)``: a per-band distance, summed.
 
     ``histogram_distance`` compares histograms along their last axis (as
-    :func:`jaxloc.sensors.l1_distance`); the result sums it over every other axis, so
+    :func:`jaxloc.features.l1_distance`); the result sums it over every other axis, so
     ``[3, 256]`` colour histograms give the paper's sum over the R, G and B bands.
     Build these once (module level): each call makes a new function, which ``jit``
     treats as a new static argument.

@@ -7,17 +7,17 @@ likelihood ``log p(z | pose, map)`` for a particle set.
 
 **The map** (:class:`WallTextureMap`, the ``world`` argument): the walls as segments
 ``start + u t`` (``u`` in ``[0, length]``, ``t`` the unit direction) and, per wall, a
-*texture strip*: DCT column features (:func:`jaxloc.sensors.dct_features`) at the
+*texture strip*: DCT column features (:func:`jaxloc.features.dct_features`) at the
 along-wall coordinates ``u_j = (j + 1/2) s``, ``s`` the wall-image column spacing.
 :func:`texture_strips` records them from panoramas at known poses (a mapping run): strip
 column ``j`` comes from the pose whose perpendicular foot on the wall is nearest to
-``u_j``, resampled with :func:`jaxloc.sensors.wall_image`, which normalises for the
+``u_j``, resampled with :func:`jaxloc.features.wall_image`, which normalises for the
 distance to the wall (inverse perspective), so a strip recorded 1 m from the wall serves
 a robot 0.5 m or 1.5 m from it.
 
 **The observation** (:class:`WallTextureObservation`, from :func:`observe_wall_texture`):
 the fitted laser lines ``(a_k, c_k)`` in the sensor frame (normal form of
-:mod:`jaxloc.geometric.lines`: ``x cos a + y sin a = c``, ``c >= 0``), and for up to
+:mod:`jaxloc.solvers.lines`: ``x cos a + y sin a = c``, ``c >= 0``), and for up to
 ``J`` of them (the largest valid lines within ``max_texture_distance``) the wall image's
 DCT features ``[D, M]`` with their column mask, along-wall coordinates ``w_m`` (relative to
 the foot point, positive counter-clockwise) and ranges ``R_m``, its texture strength and
@@ -45,9 +45,9 @@ a validity flag.
       log p_j = logaddexp(log(1 - eps_tex) - E(x) / T, log eps_tex),
 
   ``T`` the temperature (the energy scale the soft-argmin of
-  :func:`jaxloc.sensors.soft_match_displacement` uses). Evaluating ``E`` at every
+  :func:`jaxloc.features.soft_match_displacement` uses). Evaluating ``E`` at every
   particle's own along-wall position is the shift search of the paper done on the
-  particles: ``E(x)`` as a function of ``u(x)`` is :func:`jaxloc.sensors.shift_energies`
+  particles: ``E(x)`` as a function of ``u(x)`` is :func:`jaxloc.features.shift_energies`
   against the strip. A particle whose window misses the strip gets the floor ``log eps``.
 * **no measurement**: a texture wall whose flag is False (no line, too far, or its
   texture strength below ``min_texture_strength``: a plain wall, where the matcher must
@@ -63,7 +63,7 @@ switch the parts off (both off: the odometry-only filter). Batched over particle
 Example:
     >>> window = WallWindow(width_m=3.2, num_columns=64)
     >>> world = texture_strips(gray_panoramas, mapping_poses, wall_segments, window)
-    >>> lines = fit_wall_lines(ranges, beam_angles)                    # jaxloc.geometric
+    >>> lines = fit_wall_lines(ranges, beam_angles)                    # jaxloc.solvers
     >>> z = observe_wall_texture(gray_panorama, lines.angle, lines.offset, lines.valid, window)
     >>> model = WallTextureModel.create(temperature=0.01)
     >>> model.log_likelihood(z, particles, world)                       # [N]
@@ -82,7 +82,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from jaxloc import geometry
-from jaxloc.sensors.texture import dct_features, texture_strength, wall_image
+from jaxloc.features.texture import dct_features, texture_strength, wall_image
 
 __all__ = [
     "WallTextureMap",
@@ -102,8 +102,8 @@ class WallWindow(NamedTuple):
     """Static geometry of the wall images (hashable; the same for map and observations).
 
     ``width_m / num_columns`` is the column spacing ``s`` of both the observed windows and
-    the map's strips. The rest is as :func:`jaxloc.sensors.wall_image` and
-    :func:`jaxloc.sensors.dct_features`.
+    the map's strips. The rest is as :func:`jaxloc.features.wall_image` and
+    :func:`jaxloc.features.dct_features`.
     """
 
     width_m: float = 3.2
@@ -156,7 +156,7 @@ class WallTextureObservation(NamedTuple):
         column_along: ``[J, M]`` along-wall coordinate ``w_m`` of each column (metres from
             the foot point, counter-clockwise positive).
         column_ranges: ``[J, M]`` robot-to-column distance ``R_m`` (metres).
-        strength: ``[J]`` :func:`jaxloc.sensors.texture_strength` of each wall image.
+        strength: ``[J]`` :func:`jaxloc.features.texture_strength` of each wall image.
         texture_valid: ``[J]`` bool: a line within range with some valid columns.
     """
 
@@ -259,14 +259,14 @@ def texture_strips(
 
     Strip column ``j`` of wall ``l`` (at ``u_j = (j + 1/2) s``, ``s = window.spacing``,
     ``S = ceil(max length / s)`` columns for every wall) is resampled with
-    :func:`jaxloc.sensors.wall_image` (one column, ``window``'s rows and heights) from the
+    :func:`jaxloc.features.wall_image` (one column, ``window``'s rows and heights) from the
     pose whose foot point on the wall is nearest to ``u_j`` among those at least
     ``min_distance`` from it and in front of the segment; it is valid when every pixel
     was seen and ``u_j`` is on the wall. NumPy checks, then one jitted computation.
 
     Args:
         panoramas: ``[P, H, W]`` grey panoramas (``jaxloc.sim.render_panoramas`` then
-            :func:`jaxloc.sensors.to_gray`).
+            :func:`jaxloc.features.to_gray`).
         poses: ``[P, 3]`` their true poses.
         walls: ``[L, 4]`` wall segments ``(x0, y0, x1, y1)``.
         window: the wall-image geometry (its spacing is the strip's).
@@ -358,10 +358,10 @@ def observe_wall_texture(
 ) -> WallTextureObservation:
     """The observation of one time step: laser lines plus the texture of the first
     ``J = num_texture_walls`` lines (valid lines come first, largest first, as
-    :func:`jaxloc.geometric.fit_wall_lines` returns them).
+    :func:`jaxloc.solvers.fit_wall_lines` returns them).
 
     Each texture wall is resampled from the grey panorama with
-    :func:`jaxloc.sensors.wall_image` centred on the line's foot point; a line that is
+    :func:`jaxloc.features.wall_image` centred on the line's foot point; a line that is
     invalid, farther than ``max_texture_distance`` or shows no valid column gives a
     texture wall flagged invalid (zeros, no NaN). ``jit``/``vmap`` over time steps with
     the settings static.

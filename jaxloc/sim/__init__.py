@@ -81,3 +81,92 @@ __all__ += [
     "rotation_channels",
     "twist_path",
 ]
+
+# Simulated laser runs (tour, odometry, scans) for Monte Carlo localization studies.
+from jaxloc.sim.laser_world import (  # noqa: E402
+    LaserTour,
+    LoopRun,
+    LoopTour,
+    build_indoor_world,
+    loop_tour,
+    loop_trajectories,
+    simulate_laser_tour,
+    simulate_loop_run,
+    steps_per_lap,
+    tour_length,
+)
+
+__all__ += [
+    "LaserTour",
+    "LoopRun",
+    "LoopTour",
+    "build_indoor_world",
+    "loop_tour",
+    "loop_trajectories",
+    "simulate_laser_tour",
+    "simulate_loop_run",
+    "steps_per_lap",
+    "tour_length",
+]
+
+# A hand-held device twisted among Wi-Fi access points (SAR angle-of-arrival studies).
+from jaxloc.sim.twisted_device import TwistDraw, TwistScene, simulate_twist  # noqa: E402
+
+__all__ += ["TwistDraw", "TwistScene", "simulate_twist"]
+
+# Random drives on a lane lattice; map and query views of a panorama scene.
+from jaxloc.sim.tours import (  # noqa: E402
+    LaneLattice,
+    drifting_odometry,
+    lane_drive,
+    lane_drives,
+    lane_lattice,
+    random_tour,
+    usable_moves,
+)
+from jaxloc.sim.views import (  # noqa: E402
+    RevisitView,
+    noisy_views,
+    random_revisit_view,
+    random_revisit_views,
+    revisit_features,
+    revisit_summary,
+    revisit_view,
+    sample_region_poses,
+    turn_sun,
+)
+
+__all__ += [
+    "LaneLattice",
+    "RevisitView",
+    "drifting_odometry",
+    "lane_drive",
+    "lane_drives",
+    "lane_lattice",
+    "noisy_views",
+    "random_revisit_view",
+    "random_revisit_views",
+    "random_tour",
+    "revisit_features",
+    "revisit_summary",
+    "revisit_view",
+    "sample_region_poses",
+    "turn_sun",
+    "usable_moves",
+]
+
+# A laser and an omnicamera in a panorama world; drives along a corridor.
+from jaxloc.sim.corridor_drives import centre_line_poses, weaving_drive  # noqa: E402
+from jaxloc.sim.laser_camera import (  # noqa: E402
+    DisplacementTrial,
+    LaserCameraRig,
+    displacement_trial,
+)
+
+__all__ += [
+    "DisplacementTrial",
+    "LaserCameraRig",
+    "centre_line_poses",
+    "displacement_trial",
+    "weaving_drive",
+]

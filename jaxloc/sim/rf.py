@@ -1,5 +1,5 @@
 """Narrowband radio channels of a rotating (twisted) device, for the AoA spectra of
-:mod:`jaxloc.sensors.aoa` (ALGORITHMS.md section 5).
+:mod:`jaxloc.features.aoa` (ALGORITHMS.md section 5).
 
 **Channel model.** Antenna ``m`` of the device at snapshot ``i`` sits at
 ``p_im = c_i + R(theta_i) o_m`` (centre ``c_i`` ``[N, 2]``, orientation ``theta_i``,
@@ -22,7 +22,7 @@ With wavenumber ``k = 2 pi / lambda``,
   offset, packet detection delay), shared by the device's antennas, if ``random_phase``;
 - ``n_im`` is circular complex Gaussian noise, ``E|n|^2 = noise_std^2``.
 
-The direct path's phase matches the convention of :mod:`jaxloc.sensors.aoa`
+The direct path's phase matches the convention of :mod:`jaxloc.features.aoa`
 (``exp(+j k <p, u>)`` for a source in direction ``u``), so a spectrum of these channels
 peaks at :func:`azimuth_to` of the AP.
 
@@ -45,8 +45,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Complex, Float, PRNGKeyArray
 
+from jaxloc._validation import concrete, static_int
 from jaxloc.geometry import atan2
-from jaxloc.sensors._common import check_count, concrete
 
 __all__ = [
     "WAVELENGTH_2_4GHZ",
@@ -172,7 +172,7 @@ def rotation_channels(
             f"like centres, got {tuple(orientations.shape)}"
         )
     offsets, single = _antenna_offsets(antenna_offsets)
-    num_paths = check_count("rotation_channels num_paths", num_paths)
+    num_paths = static_int("rotation_channels num_paths", num_paths)
     gain_low, gain_high = _check_range("rotation_channels reflection_gain", reflection_gain)
     extra_low, extra_high = _check_range("rotation_channels extra_path_range", extra_path_range)
     real = jnp.result_type(ap_position, centres, orientations, offsets, jnp.float32)
@@ -255,10 +255,10 @@ def twist_path(
       wobble about the origin with RMS about ``translation_std_m`` per axis.
     - Gyroscope: ``theta_measured = theta + drift t + w``, ``w`` a random walk with
       ``N(0, gyro_noise_std^2)`` increments per snapshot and ``w(0) = 0`` (integrated rate
-      noise). :func:`jaxloc.sensors.aoa.compensate_gyro_drift` with the true drift leaves
+      noise). :func:`jaxloc.features.aoa.compensate_gyro_drift` with the true drift leaves
       only ``w``.
     """
-    n = check_count("twist_path n", n, minimum=2)
+    n = static_int("twist_path n", n, minimum=2)
     for name, value, strict in (
         ("translation_std_m", translation_std_m, False),
         ("gyro_noise_std", gyro_noise_std, False),

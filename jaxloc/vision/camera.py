@@ -50,6 +50,8 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
+from jaxloc.geometry import wrap_angle_np
+
 __all__ = [
     "OmniCamera",
     "annulus_mask",
@@ -411,7 +413,7 @@ def superstructure_bitmap(camera: OmniCamera, wedges) -> np.ndarray:
     bearing = np.arctan2(float(camera.cy) - rows, cols - float(camera.cx))
     blocked = np.zeros(camera.image_shape, bool)
     for centre_deg, width_deg in wedges:
-        offset = np.angle(np.exp(1j * (bearing - math.radians(centre_deg))))
+        offset = wrap_angle_np(bearing - math.radians(centre_deg))
         blocked |= np.abs(offset) <= 0.5 * math.radians(width_deg)
     return blocked
 

@@ -45,8 +45,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from jaxloc._validation import concrete, static_int, static_number
 from jaxloc.geometry import bearings_from_pose, wrap_angle
-from jaxloc.sensors._common import check_count, check_positive, concrete
 
 __all__ = [
     "BearingFix",
@@ -202,8 +202,8 @@ def bearing_pose_fix(
         ValueError: shapes that do not match, non-finite inputs, fewer than 3 bearings
         (when ``mask`` / shapes are concrete; under ``jit`` the fix is flagged invalid).
     """
-    num_headings = check_count("bearing_pose_fix num_headings", num_headings)
-    iterations = check_count("bearing_pose_fix iterations", iterations, minimum=0)
+    num_headings = static_int("bearing_pose_fix num_headings", num_headings)
+    iterations = static_int("bearing_pose_fix iterations", iterations, minimum=0)
     bearings, anchors, mask = _check_inputs("bearing_pose_fix", bearings, anchors, mask)
     if bearings.ndim != 1:
         raise ValueError(f"bearing_pose_fix: bearings must be [K], got {tuple(bearings.shape)}")
@@ -245,11 +245,15 @@ def bearing_pose_fix_candidates(
     Cost: ``P^K`` small solves (``3^5 = 243`` for five access points and three peaks;
     ``(P + 1)^K`` with ``outlier_cost``); keep ``P`` and ``K`` small.
     """
-    num_headings = check_count("bearing_pose_fix_candidates num_headings", num_headings)
-    residual_std = check_positive("bearing_pose_fix_candidates residual_std", residual_std)
-    iterations = check_count("bearing_pose_fix_candidates iterations", iterations, minimum=0)
+    num_headings = static_int("bearing_pose_fix_candidates num_headings", num_headings)
+    residual_std = static_number(
+        "bearing_pose_fix_candidates residual_std", residual_std, low=0.0, low_open=True
+    )
+    iterations = static_int("bearing_pose_fix_candidates iterations", iterations, minimum=0)
     if outlier_cost is not None:
-        outlier_cost = check_positive("bearing_pose_fix_candidates outlier_cost", outlier_cost)
+        outlier_cost = static_number(
+            "bearing_pose_fix_candidates outlier_cost", outlier_cost, low=0.0, low_open=True
+        )
     candidates = jnp.asarray(candidates)
     if candidates.ndim != 2:
         raise ValueError(

@@ -1,20 +1,22 @@
-"""Closed-form and least-squares geometry on sensor data: wall lines from laser scans,
-pose fixes from bearings (angles of arrival) to known anchors.
+"""Closed-form and least-squares fixes from sensor data: wall lines from laser scans
+(:mod:`jaxloc.solvers.lines`), pose fixes from bearings (angles of arrival) to known
+anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
+:mod:`jaxloc.solvers.compass_pose`).
 
 Example:
-    >>> from jaxloc import geometric
-    >>> lines = geometric.fit_wall_lines(ranges, beam_angles)        # WallLines, [K]
-    >>> heading, distance = geometric.wall_heading_and_distance(lines.angle, lines.offset)
+    >>> from jaxloc import solvers
+    >>> lines = solvers.fit_wall_lines(ranges, beam_angles)        # WallLines, [K]
+    >>> heading, distance = solvers.wall_heading_and_distance(lines.angle, lines.offset)
 """
 
-from jaxloc.geometric.bearings import (
+from jaxloc.solvers.bearings import (
     BearingFix,
     bearing_pose_fix,
     bearing_pose_fix_candidates,
     bearing_residuals,
     bearings_from_pose,
 )
-from jaxloc.geometric.lines import (
+from jaxloc.solvers.lines import (
     HoughLines,
     WallLines,
     assign_inliers,

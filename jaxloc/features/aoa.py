@@ -72,8 +72,8 @@ import numpy as np
 import optax
 from jaxtyping import Array, Bool, Complex, Float
 
+from jaxloc._validation import concrete, scalar, static_int
 from jaxloc.geometry import atan2, circular_mean, sincos, wrap_angle
-from jaxloc.sensors._common import check_count, concrete
 
 __all__ = [
     "array_spectrum",
@@ -111,17 +111,6 @@ def _check_finite(name: str, values) -> None:
     if values is not None and not np.all(np.isfinite(values)):
         bad = int(np.size(values) - np.count_nonzero(np.isfinite(values)))
         raise ValueError(f"{name} contains {bad} non-finite value(s) (NaN or inf)")
-
-
-def _check_positive_value(name: str, value) -> Array:
-    """A scalar that must be ``> 0``; checked when concrete, passed through when traced."""
-    array = jnp.asarray(value)
-    if array.ndim != 0:
-        raise ValueError(f"{name} must be a scalar, got shape {tuple(array.shape)}")
-    number = concrete(array)
-    if number is not None and not (np.isfinite(number) and number > 0):
-        raise ValueError(f"{name} must be a positive number, got {number}")
-    return array
 
 
 def _check_vector(name: str, values, complex_values: bool = False) -> Array:
@@ -223,8 +212,8 @@ def sar_power(
     """
     channels, orientations = _check_channels("sar_power", channels, orientations)
     azimuths = _check_vector("sar_power azimuths", azimuths)
-    radius = _check_positive_value("sar_power radius", radius)
-    wavelength = _check_positive_value("sar_power wavelength", wavelength)
+    radius = scalar("sar_power radius", radius, low=0.0, low_open=True)
+    wavelength = scalar("sar_power wavelength", wavelength, low=0.0, low_open=True)
     one = jnp.ones((1, 1, 1), _real_dtype(channels))
     total_re, total_im = _sar_sum(channels, orientations, radius, wavelength, azimuths, one)
     return (total_re**2 + total_im**2)[:, 0]
@@ -278,8 +267,8 @@ def sar_spectrum_3d(
     channels, orientations = _check_channels(name, channels, orientations)
     azimuths = _check_vector(f"{name} azimuths", azimuths)
     polar_angles = _check_vector(f"{name} polar_angles", polar_angles)
-    radius = _check_positive_value(f"{name} radius", radius)
-    wavelength = _check_positive_value(f"{name} wavelength", wavelength)
+    radius = scalar(f"{name} radius", radius, low=0.0, low_open=True)
+    wavelength = scalar(f"{name} wavelength", wavelength, low=0.0, low_open=True)
     sin_polar = jnp.sin(polar_angles.astype(_real_dtype(channels)))[None, :, None]  # [1, E, 1]
     total_re, total_im = _sar_sum(channels, orientations, radius, wavelength, azimuths, sin_polar)
     return _normalise_max(total_re**2 + total_im**2)
@@ -323,7 +312,7 @@ def steering_vectors(
             f"got {tuple(positions.shape)}"
         )
     azimuths = _check_vector("steering_vectors azimuths", azimuths)
-    wavelength = _check_positive_value("steering_vectors wavelength", wavelength)
+    wavelength = scalar("steering_vectors wavelength", wavelength, low=0.0, low_open=True)
     real = jnp.result_type(positions, azimuths, jnp.float32)
     azimuths = azimuths.astype(real)
     positions = positions.astype(real)
@@ -385,7 +374,7 @@ def music_spectrum(
     """
     snapshots, positions = _check_snapshots("music_spectrum", snapshots, antenna_positions)
     num_antennas = positions.shape[0]
-    num_sources = check_count("music_spectrum num_sources", num_sources)
+    num_sources = static_int("music_spectrum num_sources", num_sources)
     if num_sources >= num_antennas:
         raise ValueError(
             f"music_spectrum num_sources ({num_sources}) must be < the number of antennas "
@@ -427,8 +416,8 @@ def phase_difference_aoa(
             f"phase_difference_aoa: h1 and h2 must have the same length, "
             f"got {h1.shape[0]} and {h2.shape[0]}"
         )
-    separation = _check_positive_value("phase_difference_aoa separation", separation)
-    wavelength = _check_positive_value("phase_difference_aoa wavelength", wavelength)
+    separation = scalar("phase_difference_aoa separation", separation, low=0.0, low_open=True)
+    wavelength = scalar("phase_difference_aoa wavelength", wavelength, low=0.0, low_open=True)
     total = jnp.sum(relative_channels(h1, h2))
     phase = atan2(jnp.imag(total), jnp.real(total))
     ratio = phase * wavelength / (2.0 * math.pi * separation)
@@ -471,7 +460,7 @@ def spectrum_peaks(
         than ``k`` peaks exist the rest have ``valid=False``, value 0 and angle 0.
     """
     spectrum, azimuths = _check_spectrum("spectrum_peaks", spectrum, azimuths)
-    k = check_count("spectrum_peaks k", k)
+    k = static_int("spectrum_peaks k", k)
     separation = float(min_separation)
     if not math.isfinite(separation) or separation < 0:
         raise ValueError(f"spectrum_peaks min_separation must be >= 0, got {min_separation}")
@@ -511,7 +500,7 @@ def soft_argmax_azimuth(
     the maximum (``0.01`` to ``0.05`` suits a max-normalised spectrum on a 1-degree grid).
     """
     spectrum, azimuths = _check_spectrum("soft_argmax_azimuth", spectrum, azimuths)
-    temperature = _check_positive_value("soft_argmax_azimuth temperature", temperature)
+    temperature = scalar("soft_argmax_azimuth temperature", temperature, low=0.0, low_open=True)
     return circular_mean(azimuths, jax.nn.softmax(spectrum / temperature))
 
 
@@ -640,8 +629,8 @@ def estimate_gyro_drift(
             f"got {times.shape[0]} and {orientations.shape[0]}"
         )
     azimuths = _check_vector(f"{name} azimuths", azimuths)
-    radius = _check_positive_value(f"{name} radius", radius)
-    wavelength = _check_positive_value(f"{name} wavelength", wavelength)
+    radius = scalar(f"{name} radius", radius, low=0.0, low_open=True)
+    wavelength = scalar(f"{name} wavelength", wavelength, low=0.0, low_open=True)
     if method not in _DRIFT_METHODS:
         raise ValueError(f"{name} method must be one of {_DRIFT_METHODS}, got {method!r}")
     real = _real_dtype(channels)
@@ -662,7 +651,7 @@ def estimate_gyro_drift(
             raise ValueError(
                 f"{name} drift_range must be (low, high) with low < high, got {drift_range}"
             )
-        num_drifts = check_count(f"{name} num_drifts", num_drifts, minimum=3)
+        num_drifts = static_int(f"{name} num_drifts", num_drifts, minimum=3)
         drifts = jnp.linspace(low, high, num_drifts, dtype=real)
         scores = jax.lax.map(sharpness, drifts)
         best = jnp.clip(jnp.argmax(scores), 1, num_drifts - 2)
@@ -673,7 +662,7 @@ def estimate_gyro_drift(
         offset = jnp.where(curvature < 0, 0.5 * (s_left - s_right) / safe, 0.0)
         return drifts[best] + jnp.clip(offset, -1.0, 1.0) * step
 
-    num_steps = check_count(f"{name} num_steps", num_steps)
+    num_steps = static_int(f"{name} num_steps", num_steps)
     span = jnp.max(times) - jnp.min(times)
     span = jnp.where(span > 0, span, jnp.ones_like(span))
     optimiser = optax.adam(float(learning_rate))

@@ -76,7 +76,6 @@ Example:
 from __future__ import annotations
 
 import math
-import numbers
 from typing import NamedTuple
 
 import jax
@@ -84,7 +83,8 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float, Int
 
-from jaxloc.geometry import safe_atan2
+from jaxloc._validation import static_number
+from jaxloc.geometry import canonical_angle, safe_atan2
 
 __all__ = [
     "HoughLines",
@@ -138,27 +138,6 @@ class WallLines:
 # Boundary checks (Python values only: they run at trace time, never inside jit).
 
 
-def _check_int(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
-    return int(value)
-
-
-def _check_number(name: str, value, allow_zero: bool = False) -> float:
-    try:
-        number = float(value)
-    except TypeError as error:  # includes a jax tracer (ConcretizationTypeError)
-        raise ValueError(
-            f"{name} must be a Python number (a static setting), got {value!r}"
-        ) from error
-    if not math.isfinite(number) or number < 0.0 or (number == 0.0 and not allow_zero):
-        expected = "a non-negative" if allow_zero else "a positive"
-        raise ValueError(f"{name} must be {expected} finite number, got {value!r}")
-    return number
-
-
 def _check_scan(ranges, beam_angles, mask):
     """``ranges [P]``, ``beam_angles [P]`` and ``mask [P]`` (or None) as arrays."""
     ranges = jnp.asarray(ranges)
@@ -190,11 +169,6 @@ def _check_scan(ranges, beam_angles, mask):
 # Angles and frames.
 
 
-def _wrap_half_open(angle):
-    """Wrap to ``(-pi, pi]`` with derivative 1."""
-    return math.pi - jnp.mod(math.pi - angle, 2.0 * math.pi)
-
-
 def normalize_lines(
     angle: Float[Array, "..."], offset: Float[Array, "..."]
 ) -> tuple[Float[Array, "..."], Float[Array, "..."]]:
@@ -206,7 +180,7 @@ def normalize_lines(
     angle = jnp.asarray(angle)
     offset = jnp.asarray(offset)
     flip = offset < 0.0
-    return _wrap_half_open(jnp.where(flip, angle + math.pi, angle)), jnp.abs(offset)
+    return canonical_angle(jnp.where(flip, angle + math.pi, angle)), jnp.abs(offset)
 
 
 def _check_pose(pose):
@@ -275,7 +249,7 @@ def wall_heading_and_distance(
     if reference_heading is not None:
         reference = jnp.asarray(reference_heading, dtype=heading.dtype)
         step = heading - reference
-        heading = _wrap_half_open(reference + step - math.pi * jnp.round(step / math.pi))
+        heading = canonical_angle(reference + step - math.pi * jnp.round(step / math.pi))
     return heading, offset
 
 
@@ -342,7 +316,7 @@ def assign_inliers(
     Not exclusive: a point near a corner may be an inlier of two lines
     (:func:`fit_wall_lines` makes them disjoint)."""
     ranges, beam_angles, mask = _check_scan(ranges, beam_angles, mask)
-    threshold = _check_number("inlier_threshold", inlier_threshold)
+    threshold = static_number("inlier_threshold", inlier_threshold, low=0.0, low_open=True)
     valid = _valid_points(ranges, beam_angles, mask)
     points = _points(ranges, beam_angles, valid)
     residuals = _residuals(points, jnp.asarray(angle), jnp.asarray(offset))
@@ -479,9 +453,9 @@ def hough_accumulator(
     :func:`fit_wall_lines`).
     """
     ranges, beam_angles, mask = _check_scan(ranges, beam_angles, mask)
-    num_angles = _check_int("num_angles", num_angles, 2)
-    num_offsets = _check_int("num_offsets", num_offsets, 1)
-    max_offset = _check_number("max_offset", max_offset)
+    num_angles = static_number("num_angles", num_angles, low=2, integer=True)
+    num_offsets = static_number("num_offsets", num_offsets, low=1, integer=True)
+    max_offset = static_number("max_offset", max_offset, low=0.0, low_open=True)
     sequential = _sequential(batching)
     valid = _valid_points(ranges, beam_angles, mask)
     points = jax.lax.stop_gradient(_points(ranges, beam_angles, valid))
@@ -584,17 +558,17 @@ def hough_lines(
         convention (``offset >= 0``, ``angle`` in ``(-pi, pi]``).
     """
     ranges, beam_angles, mask = _check_scan(ranges, beam_angles, mask)
-    num_angles = _check_int("num_angles", num_angles, 2)
-    num_offsets = _check_int("num_offsets", num_offsets, 1)
-    max_offset = _check_number("max_offset", max_offset)
-    max_lines = _check_int("max_lines", max_lines, 1)
-    min_votes = _check_int("min_votes", min_votes, 1)
+    num_angles = static_number("num_angles", num_angles, low=2, integer=True)
+    num_offsets = static_number("num_offsets", num_offsets, low=1, integer=True)
+    max_offset = static_number("max_offset", max_offset, low=0.0, low_open=True)
+    max_lines = static_number("max_lines", max_lines, low=1, integer=True)
+    min_votes = static_number("min_votes", min_votes, low=1, integer=True)
     cells = _cells(
         num_angles,
         num_offsets,
         max_offset,
-        _check_number("suppression_angle", suppression_angle, allow_zero=True),
-        _check_number("suppression_offset", suppression_offset, allow_zero=True),
+        static_number("suppression_angle", suppression_angle, low=0.0),
+        static_number("suppression_offset", suppression_offset, low=0.0),
         ranges.dtype,
     )
     sequential = _sequential(batching)
@@ -743,22 +717,22 @@ def fit_wall_lines(
         fewer than ``min_points`` usable beams gives no valid line and no NaN.
     """
     ranges, beam_angles, mask = _check_scan(ranges, beam_angles, mask)
-    max_lines = _check_int("max_lines", max_lines, 1)
-    min_points = _check_int("min_points", min_points, 2)
-    threshold = _check_number("inlier_threshold", inlier_threshold)
-    num_iterations = _check_int("num_iterations", num_iterations, 1)
+    max_lines = static_number("max_lines", max_lines, low=1, integer=True)
+    min_points = static_number("min_points", min_points, low=2, integer=True)
+    threshold = static_number("inlier_threshold", inlier_threshold, low=0.0, low_open=True)
+    num_iterations = static_number("num_iterations", num_iterations, low=1, integer=True)
     if num_candidates is None:
         num_candidates = 2 * max_lines
-    num_candidates = _check_int("num_candidates", num_candidates, max_lines)
-    num_angles = _check_int("num_angles", num_angles, 2)
-    num_offsets = _check_int("num_offsets", num_offsets, 1)
-    max_offset = _check_number("max_offset", max_offset)
+    num_candidates = static_number("num_candidates", num_candidates, low=max_lines, integer=True)
+    num_angles = static_number("num_angles", num_angles, low=2, integer=True)
+    num_offsets = static_number("num_offsets", num_offsets, low=1, integer=True)
+    max_offset = static_number("max_offset", max_offset, low=0.0, low_open=True)
     cells = _cells(
         num_angles,
         num_offsets,
         max_offset,
-        _check_number("suppression_angle", suppression_angle, allow_zero=True),
-        _check_number("suppression_offset", suppression_offset, allow_zero=True),
+        static_number("suppression_angle", suppression_angle, low=0.0),
+        static_number("suppression_offset", suppression_offset, low=0.0),
         ranges.dtype,
     )
     sequential = _sequential(batching)

@@ -75,7 +75,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from jaxloc.sensors._common import check_count, concrete
+from jaxloc._validation import concrete, scalar, static_int, static_number
 
 __all__ = [
     "ShiftEnergies",
@@ -156,29 +156,11 @@ class WallMatch(NamedTuple):
 # Input checks (static: shapes, dtypes, Python numbers).
 
 
-def _check_number(name: str, value, *, positive: bool = False) -> float:
-    if isinstance(value, jax.core.Tracer):
-        raise ValueError(f"{name} must be a static Python number, got a traced value")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number) or (positive and number <= 0.0):
-        wanted = "a positive finite number" if positive else "finite"
-        raise ValueError(f"{name} must be {wanted}, got {value!r}")
-    return number
-
-
 def _check_scalar(name: str, value) -> Array:
-    """A scalar that may be traced; a concrete one must be finite."""
-    array = jnp.asarray(value)
-    if array.ndim != 0:
-        raise ValueError(f"{name} must be a scalar, got shape {tuple(array.shape)}")
+    """A scalar that may be traced (a concrete one must be finite), as a float array."""
+    array = scalar(name, value)
     if not jnp.issubdtype(array.dtype, jnp.floating):
         array = array.astype(jnp.float32)
-    value = concrete(array)
-    if value is not None and not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {float(value)}")
     return array
 
 
@@ -299,10 +281,10 @@ def wall_image(
     wall_angle = _check_scalar("wall_image wall_angle", wall_angle)
     wall_distance = _check_scalar("wall_image wall_distance", wall_distance)
     centre_m = _check_scalar("wall_image centre_m", centre_m)
-    width_m = _check_number("wall_image width_m", width_m, positive=True)
+    width_m = static_number("wall_image width_m", width_m, low=0.0, low_open=True)
     try:
         height_low, height_high = (
-            _check_number("wall_image height_range_m", h) for h in height_range_m
+            static_number("wall_image height_range_m", h) for h in height_range_m
         )
     except TypeError:
         raise ValueError(
@@ -312,16 +294,16 @@ def wall_image(
         raise ValueError(
             f"wall_image height_range_m must have h_low < h_high, got {tuple(height_range_m)}"
         )
-    num_columns = check_count("wall_image num_columns", num_columns)
-    num_rows = check_count("wall_image num_rows", num_rows)
-    top = _check_number("wall_image elevation_max_deg", elevation_max_deg)
-    bottom = _check_number("wall_image elevation_min_deg", elevation_min_deg)
+    num_columns = static_int("wall_image num_columns", num_columns)
+    num_rows = static_int("wall_image num_rows", num_rows)
+    top = static_number("wall_image elevation_max_deg", elevation_max_deg)
+    bottom = static_number("wall_image elevation_min_deg", elevation_min_deg)
     if not (-90.0 < top < 90.0 and -90.0 < bottom < 90.0 and top + bottom > 0.0):
         raise ValueError(
             "wall_image elevation_max_deg and elevation_min_deg must be in (-90, 90) with a "
             f"positive sum (the vertical field of view), got {top} and {bottom}"
         )
-    off_normal = _check_number("wall_image max_off_normal_deg", max_off_normal_deg)
+    off_normal = static_number("wall_image max_off_normal_deg", max_off_normal_deg)
     if not 0.0 < off_normal < 90.0:
         raise ValueError(f"wall_image max_off_normal_deg must be in (0, 90), got {off_normal}")
 
@@ -468,8 +450,8 @@ def dct_matrix(num_rows: int, num_coefficients: int = 8, dtype=jnp.float32) -> F
     ``K = num_coefficients <= N = num_rows``. The full ``[N, N]`` matrix is orthogonal
     (``D D^T = I``). Built in float64 NumPy, returned in ``dtype``.
     """
-    num_rows = check_count("dct_matrix num_rows", num_rows)
-    num_coefficients = check_count("dct_matrix num_coefficients", num_coefficients)
+    num_rows = static_int("dct_matrix num_rows", num_rows)
+    num_coefficients = static_int("dct_matrix num_coefficients", num_coefficients)
     if num_coefficients > num_rows:
         raise ValueError(
             f"dct_matrix num_coefficients ({num_coefficients}) must be <= num_rows ({num_rows})"
@@ -498,7 +480,7 @@ def dct_features(
         ``[K, M]`` (or ``[K, M, C]``) in the image's float dtype.
     """
     image = _check_float_image("dct_features wall_image", wall_image)
-    num_coefficients = check_count("dct_features num_coefficients", num_coefficients)
+    num_coefficients = static_int("dct_features num_coefficients", num_coefficients)
     num_rows = image.shape[0]
     if num_coefficients > num_rows:
         raise ValueError(
@@ -579,10 +561,10 @@ def _check_match_inputs(name, features1, features2, max_shift, ranges, valid1, v
         )
     dtype = jnp.result_type(features1.dtype, features2.dtype)
     columns1, columns2 = features1.shape[1], features2.shape[1]
-    max_shift = check_count(f"{name} max_shift", max_shift, minimum=0)
+    max_shift = static_int(f"{name} max_shift", max_shift, minimum=0)
     if min_overlap is None:
         min_overlap = max(1, (min(columns1, columns2) + 1) // 2)
-    min_overlap = check_count(f"{name} min_overlap", min_overlap)
+    min_overlap = static_int(f"{name} min_overlap", min_overlap)
     worst = min(_overlap(columns1, columns2, s) for s in (-max_shift, max_shift))
     if worst < min_overlap:
         raise ValueError(
@@ -757,7 +739,7 @@ def match_displacement(
     inputs = _check_match_inputs(
         name, features1, features2, max_shift, ranges, valid1, valid2, min_overlap
     )
-    min_distinctness = _check_number(f"{name} min_distinctness", min_distinctness)
+    min_distinctness = static_number(f"{name} min_distinctness", min_distinctness)
     *arrays, max_shift, min_overlap = inputs
     spacing = _check_spacing(name, column_spacing, arrays[0].dtype)
     return _hard_match(
@@ -827,7 +809,7 @@ def soft_match_displacement(
     inputs = _check_match_inputs(
         name, features1, features2, max_shift, ranges, valid1, valid2, min_overlap
     )
-    min_distinctness = _check_number(f"{name} min_distinctness", min_distinctness)
+    min_distinctness = static_number(f"{name} min_distinctness", min_distinctness)
     *arrays, max_shift, min_overlap = inputs
     dtype = arrays[0].dtype
     spacing = _check_spacing(name, column_spacing, dtype)

@@ -60,7 +60,6 @@ Example:
     >>> d = l1_distance(query[None], refs).sum(-1)                     # [R], summed over bands
     >>> f = gradient_orientation_histogram(panorama)                   # [6, 16]
     >>> d = smallest_k_sum(segment_distances(f[None], ref_features))   # [R]
-    >>> log_lik = histogram_log_likelihood(d, log_temperature)         # [R]
 """
 
 from __future__ import annotations
@@ -74,8 +73,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from jaxloc._validation import concrete, static_int
 from jaxloc.geometry import atan2
-from jaxloc.sensors._common import check_count, concrete
 
 __all__ = [
     "GRAY_WEIGHTS",
@@ -83,7 +82,6 @@ __all__ = [
     "chromaticity",
     "color_histogram",
     "gradient_orientation_histogram",
-    "histogram_log_likelihood",
     "jeffrey_divergence",
     "l1_distance",
     "normalize_counts",
@@ -172,7 +170,7 @@ def _resolve_radius(name: str, bandwidth, radius) -> int:
                 "(an int >= the largest bandwidth) to fix the number of kernel taps"
             )
         return max(1, math.ceil(value))
-    radius = check_count(f"{name} radius", radius)
+    radius = static_int(f"{name} radius", radius)
     if value is not None and radius < value:
         raise ValueError(f"{name} radius ({radius}) must be >= bandwidth ({value})")
     return radius
@@ -224,7 +222,7 @@ def _bincount(index: Int[Array, "P"], weights: Array, length: int) -> Float[Arra
 
     Under ``vmap`` the batch is looped (``jax.custom_batching.sequential_vmap``): XLA's
     CPU scatter with a batch dimension is several times slower per image than one 1-D
-    scatter per image (``python -m experiments.bench_histograms`` prints both). The
+    scatter per image (``python -m experiments.bench --only histograms`` prints both). The
     derivative w.r.t. ``weights`` is written out (the cotangent gathered at ``index``),
     since the looped batching rule has no autodiff of its own; reverse mode only.
     """
@@ -275,7 +273,7 @@ def color_histogram(
         normalize: bin chromaticity instead of the raw values (static).
     """
     image = _check_rgb("color_histogram image", image)
-    bins = check_count("color_histogram bins", bins)
+    bins = static_int("color_histogram bins", bins)
     keep = _check_mask("color_histogram", mask, image.shape[:2])
     if keep is None:
         keep = jnp.ones(image.shape[:2], bool)
@@ -331,7 +329,7 @@ def soft_color_histogram(
         ``[3, bins]`` in the image's float dtype (float32 for ``uint8``).
     """
     image = _check_rgb("soft_color_histogram image", image)
-    bins = check_count("soft_color_histogram bins", bins)
+    bins = static_int("soft_color_histogram bins", bins)
     keep = _check_mask("soft_color_histogram", mask, image.shape[:2])
     radius = _resolve_radius("soft_color_histogram", bandwidth, radius)
     values = chromaticity(image) if normalize else _as_float(image)
@@ -431,7 +429,7 @@ def sobel_gradients(
     # central difference as slices of it. XLA's CPU backend does not fuse a
     # reduce-window's operand into it, so the padded image (and whatever produced it,
     # e.g. an unwarp's gathers) is computed once rather than once per tap in every
-    # consumer: `python -m experiments.bench_histograms` runs 1.5x faster than with
+    # consumer: `python -m experiments.bench --only histograms` runs 1.5x faster than with
     # shifted slices of the padded image. Differencing smoothed values (rather than
     # one pass with the full Sobel kernel) keeps exact zeros where the neighbours are
     # equal, so a flat direction never takes a rounding-noise sign that would move its
@@ -510,8 +508,8 @@ def gradient_orientation_histogram(
         raise ValueError(
             f"{name} panorama must have shape [H, W] or [H, W, 3], got {tuple(panorama.shape)}"
         )
-    bins = check_count(f"{name} bins", bins)
-    segments = check_count(f"{name} segments", segments)
+    bins = static_int(f"{name} bins", bins)
+    segments = static_int(f"{name} segments", segments)
     height, width = gray.shape
     if width % segments:
         raise ValueError(f"{name}: panorama width {width} is not divisible by segments={segments}")
@@ -649,7 +647,7 @@ def segment_distances(
 
 
 def _check_k(name: str, k, count: int) -> int:
-    k = check_count(f"{name} k", k)
+    k = static_int(f"{name} k", k)
     if k > count:
         raise ValueError(f"{name}: k={k} exceeds the number of segments ({count})")
     return k
@@ -742,14 +740,3 @@ def weighted_segment_sum(
         )
     weights = jnp.exp(log_weights).reshape((1,) * (distances.ndim - 1) + log_weights.shape)
     return jnp.sum(distances * weights, axis=-1)
-
-
-def histogram_log_likelihood(
-    distance: Float[Array, "..."], log_temperature: float | Float[Array, ""]
-) -> Float[Array, "..."]:
-    """``log p(z | x) = -d / tau``, ``tau = exp(log_temperature)``: likelihood ``exp(-d / tau)``.
-
-    The temperature is stored as its log so an optax step keeps ``tau > 0``; the
-    normalising constant is left out (it cancels in particle weights).
-    """
-    return -jnp.asarray(distance) * jnp.exp(-jnp.asarray(log_temperature))

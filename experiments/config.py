@@ -1,0 +1,482 @@
+"""Typed configs for ``python -m experiments.run``: schemas, range rules, the experiment registry.
+
+The YAML files in ``configs/`` hold every default; the dataclasses here say what each
+key must be. ``configs/config.yaml`` lists :class:`Config` (stored as ``schema/config``)
+first in its defaults list, and each ``configs/experiment/NAME.yaml`` lists the schema
+of its ``experiment`` section, so hydra checks types, enums and unknown keys while it
+composes (the structured-config-schema pattern of hydra's docs)::
+
+    # configs/experiment/carmen.yaml
+    # @package _global_
+    defaults:
+      - /schema/experiment/carmen@experiment
+    experiment:
+      name: carmen
+      odometry_dropout: 0.0
+
+Schema fields are ``MISSING`` (``???``): the value comes from the YAML, and a key the
+YAML leaves out is reported as required by :func:`check_config`. Range rules sit on the
+fields (:func:`rule`), cross-field rules in a ``validate(cfg, path)`` static method of
+the dataclass; :func:`check_config` runs both once, after composition. Every failure is
+a :class:`ConfigError` of one line, e.g. ``experiment.num_seeds must be >= 1, got 0``;
+:func:`config_error_message` gives hydra's and OmegaConf's own type errors that form.
+
+An experiment registers its runner and schema with :func:`register_experiment`.
+Experiments without a schema yet keep an open (untyped) ``experiment`` section, and
+their extra top-level keys are accepted, until they register one.
+"""
+
+import dataclasses
+import math
+import os
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import (
+    ConfigAttributeError,
+    ConfigKeyError,
+    MissingMandatoryValue,
+    OmegaConfBaseException,
+    ValidationError,
+)
+
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
+
+
+class ConfigError(ValueError):
+    """A bad configuration value or input file, reported as one line."""
+
+
+# ------------------------------------------------------------------ range rules
+
+
+@dataclass(frozen=True)
+class Rule:
+    """Bounds on a number, or on every number of a (nested) list, and the list's length."""
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    length: int | None = None
+    min_length: int | None = None
+    max_length: int | None = None
+
+    def allowed(self) -> str:
+        """What the rule allows, as an error message says it (``>= 1``, ``in (0, 1]``)."""
+        low = (self.ge, "[", ">=") if self.ge is not None else (self.gt, "(", ">")
+        high = (self.le, "]", "<=") if self.le is not None else (self.lt, ")", "<")
+        if low[0] is not None and high[0] is not None:
+            return f"in {low[1]}{low[0]:g}, {high[0]:g}{high[1]}"
+        if low[0] is not None:
+            return f"{low[2]} {low[0]:g}"
+        if high[0] is not None:
+            return f"{high[2]} {high[0]:g}"
+        return "a finite number"
+
+    def _check_length(self, value, key: str) -> None:
+        count, shown = (
+            len(value),
+            OmegaConf.to_container(value) if isinstance(value, ListConfig) else list(value),
+        )
+        if self.length is not None and count != self.length:
+            raise ConfigError(f"{key} must have {self.length} entries, got {shown}")
+        if self.min_length is not None and count < self.min_length:
+            raise ConfigError(f"{key} must have at least {self.min_length} entries, got {shown}")
+        if self.max_length is not None and count > self.max_length:
+            raise ConfigError(f"{key} must have at most {self.max_length} entries, got {shown}")
+
+    def holds(self, value: float) -> bool:
+        return (
+            math.isfinite(value)
+            and (self.ge is None or value >= self.ge)
+            and (self.gt is None or value > self.gt)
+            and (self.le is None or value <= self.le)
+            and (self.lt is None or value < self.lt)
+        )
+
+    def check(self, value: Any, key: str, outer: bool = True) -> None:
+        """Raise a one-line :class:`ConfigError` naming ``key`` if ``value`` breaks the rule
+        (the lengths apply to the outer list, the bounds to every number in it)."""
+        if isinstance(value, ListConfig | list | tuple):
+            if outer:
+                self._check_length(value, key)
+            for index, item in enumerate(value):
+                self.check(item, f"{key}[{index}]", outer=False)
+            return
+        if value is None or isinstance(value, str | bool):
+            return  # an Optional field at null, or a list of names / flags: nothing to bound
+        if not self.holds(float(value)):
+            raise ConfigError(f"{key} must be {self.allowed()}, got {value}")
+
+
+def rule(
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    length: int | None = None,
+    min_length: int | None = None,
+    max_length: int | None = None,
+    default: Any = MISSING,
+) -> Any:
+    """A schema field with a range rule, checked by :func:`check_config`.
+
+    The bounds apply to the value, or to every number of a (nested) list field;
+    ``length``, ``min_length`` and ``max_length`` bound the list's length. A ``None``
+    (an Optional field at null) passes. The default stays ``MISSING``: the YAML gives
+    the value.
+
+    Example::
+
+        @dataclass
+        class FilterConfig:
+            ess_threshold: float = rule(gt=0, le=1)       # "... must be in (0, 1]"
+            init_std: list[float] = rule(ge=0, length=3)  # 3 entries, each >= 0
+    """
+    bounds = Rule(ge, gt, le, lt, length, min_length, max_length)
+    metadata = {"rule": bounds}
+    if isinstance(default, list | dict):
+        return field(default_factory=lambda: type(default)(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+def key_path(path: str, name: str) -> str:
+    """``path.name``, or ``name`` at the top level (for messages of ``validate`` hooks)."""
+    return f"{path}.{name}" if path else name
+
+
+# ------------------------------------------------------------------ the shared schema
+
+
+@dataclass
+class MissingOdometryConfig:
+    """A random walk of ``walk_std`` (m, m, rad) per step where a log has no odometry."""
+
+    enabled: bool = MISSING
+    walk_std: list[float] = MISSING  # checked by MissingOdometryMotionModel.create
+    constant_velocity: bool = MISSING
+
+
+@dataclass
+class FilterConfig:
+    resampler: str = MISSING  # a name jaxloc.filters.particle_filter knows
+    ess_threshold: float = rule(gt=0, le=1)
+    init_std: list[float] = rule(ge=0, length=3)
+
+
+@dataclass
+class RecoveryConfig:
+    """Augmented MCL (:class:`jaxloc.filters.AugmentedMCL` checks the values)."""
+
+    enabled: bool = MISSING
+    alpha_slow: float = MISSING
+    alpha_fast: float = MISSING
+    max_injection: float = MISSING
+
+
+@dataclass
+class KLDConfig:
+    """KLD sampling (:class:`jaxloc.filters.KLDSampling` checks the values)."""
+
+    enabled: bool = MISSING
+    epsilon: float = MISSING
+    delta: float = MISSING
+    bin_size: list[float] = MISSING
+    min_particles: int = MISSING
+
+
+@dataclass
+class ExperimentConfig:
+    """Base of every experiment section: ``name`` picks the registered runner."""
+
+    name: str = MISSING
+
+
+@dataclass
+class Config:
+    """The top level of ``configs/config.yaml``, shared by every experiment.
+
+    ``motion`` and ``sensor`` are ``_target_`` nodes: hydra instantiates them and the
+    models' ``create()`` checks their parameters. ``experiment`` is typed by the
+    experiment's own schema (a subclass of :class:`ExperimentConfig`).
+    """
+
+    seed: int = MISSING
+    num_particles: int = rule(ge=1)
+    max_beams: int = rule(ge=1)
+    dataset: str = MISSING
+    data_root: str | None = MISSING
+    progress: bool = MISSING
+    chunk_size: int = rule(ge=1)
+    snapshot_every: int = rule(ge=0)
+    motion: dict[str, Any] = MISSING
+    missing_odometry: MissingOdometryConfig = MISSING
+    sensor: dict[str, Any] = MISSING
+    filter: FilterConfig = MISSING
+    recovery: RecoveryConfig = MISSING
+    kld: KLDConfig = MISSING
+    experiment: Any = MISSING
+
+
+# ------------------------------------------------------------------ registry
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A registered experiment: its runner ``(cfg, out) -> metrics dict`` and schemas."""
+
+    name: str
+    runner: Callable
+    schema: type | None = None
+    root: type | None = None
+
+
+EXPERIMENTS: dict[str, Experiment] = {}
+
+
+def _open(schema: type) -> DictConfig:
+    # Top-level keys of experiments without a root schema stay accepted (their types
+    # unchecked); check_config rejects unknown keys once an experiment is typed.
+    node = OmegaConf.structured(schema)
+    OmegaConf.set_struct(node, False)
+    return node
+
+
+def register_experiment(
+    name: str, schema: type | None, runner: Callable, root: type | None = None
+) -> Experiment:
+    """Register ``runner`` as ``experiment=name`` with the schema of its section.
+
+    Args:
+        name: the experiment's name (``configs/experiment/NAME.yaml``, ``experiment.name``).
+        schema: a dataclass subclassing :class:`ExperimentConfig`, stored in hydra's
+            ConfigStore as ``schema/experiment/NAME``; the YAML lists it in its
+            defaults as ``/schema/experiment/NAME@experiment``. ``None``: the section
+            stays an open mapping (not typed yet).
+        runner: ``runner(cfg, out) -> dict`` of metrics (``out``: :class:`Outputs`).
+        root: for an experiment with top-level keys of its own (e.g. ``runs``), a
+            subclass of :class:`Config` declaring them (and ``experiment: schema``),
+            stored as ``schema/root/NAME`` and listed as ``/schema/root/NAME@_here_``.
+
+    Registering the same runner again without schemas keeps the typed entry.
+
+    Raises:
+        ValueError: ``name`` is registered already by another runner.
+    """
+    known = EXPERIMENTS.get(name)
+    if known is not None and (known.runner.__module__, known.runner.__qualname__) != (
+        runner.__module__,
+        runner.__qualname__,
+    ):
+        raise ValueError(f"experiment {name!r} is registered already ({known.runner.__module__})")
+    if known is not None and schema is None and root is None:
+        return known  # the same runner again, without schemas: keep the typed entry
+    store = ConfigStore.instance()
+    if schema is not None:
+        store.store(group="schema/experiment", name=name, node=schema)
+    if root is not None:
+        store.store(group="schema/root", name=name, node=root)
+    EXPERIMENTS[name] = Experiment(name=name, runner=runner, schema=schema, root=root)
+    return EXPERIMENTS[name]
+
+
+ConfigStore.instance().store(group="schema", name="config", node=_open(Config), package="_global_")
+
+
+# ------------------------------------------------------------------ checking
+
+
+def check_node(node: DictConfig, path: str = "") -> None:
+    """Range rules and ``validate`` hooks of a typed node and of the typed nodes below it
+    (``path``: the node's key in messages; open mappings are skipped).
+
+    Raises:
+        ConfigError: the first rule that fails, as one line.
+    """
+    schema = OmegaConf.get_type(node)
+    if not dataclasses.is_dataclass(schema):
+        return  # an open mapping (a _target_ node, an untyped section)
+    for spec in dataclasses.fields(schema):
+        key = key_path(path, spec.name)
+        value = node[spec.name]
+        if "rule" in spec.metadata:
+            spec.metadata["rule"].check(value, key)
+        if isinstance(value, DictConfig):
+            check_node(value, key)
+        elif isinstance(value, ListConfig):
+            for index, item in enumerate(value):
+                if isinstance(item, DictConfig):
+                    check_node(item, f"{key}[{index}]")
+    validate = getattr(schema, "validate", None)
+    if validate is not None:
+        validate(node, path)
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Check a composed config once: required keys, the experiment's name and schema,
+    unknown top-level keys of a typed experiment, range rules and ``validate`` hooks.
+
+    Raises:
+        ConfigError: one line naming the key, the value and what is allowed.
+    """
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if missing:
+        raise ConfigError(f"{missing[0]} is required: set it in the YAML or as {missing[0]}=...")
+    name = cfg.experiment.name
+    if name not in EXPERIMENTS:
+        raise ConfigError(f"unknown experiment {name!r}; known: {', '.join(sorted(EXPERIMENTS))}")
+    experiment = EXPERIMENTS[name]
+    if experiment.schema is not None and not issubclass(
+        OmegaConf.get_type(cfg.experiment) or dict, experiment.schema
+    ):
+        raise ConfigError(
+            f"experiment {name!r}: its section is not typed by {experiment.schema.__name__} "
+            f"(choose it with experiment={name}; configs/experiment/{name}.yaml lists "
+            f"/schema/experiment/{name}@experiment in its defaults)"
+        )
+    if experiment.schema is not None:
+        declared = {spec.name for spec in dataclasses.fields(OmegaConf.get_type(cfg))}
+        unknown = sorted(set(cfg) - declared)
+        if unknown:
+            raise ConfigError(
+                f"unknown top-level key {unknown[0]!r} for experiment {name!r} "
+                f"(declare it in a root schema: register_experiment(..., root=...))"
+            )
+    check_node(cfg)
+
+
+def compose_config(overrides: Sequence[str] = (), config_dir: str = CONFIG_DIR) -> DictConfig:
+    """The checked config of ``python -m experiments.run OVERRIDES`` (hydra's compose API,
+    without the run folder), for tests and notebooks.
+
+    Example::
+
+        cfg = compose_config(["experiment=carmen", "dataset=aces"])
+
+    Raises:
+        ConfigError: a composition error (a wrong type, an unknown key) or a rule of
+            :func:`check_config`, as one line.
+    """
+    from hydra import compose, initialize_config_dir
+
+    try:
+        with initialize_config_dir(config_dir=os.path.abspath(config_dir), version_base=None):
+            cfg = compose(config_name="config", overrides=list(overrides))
+    except Exception as error:
+        message = config_error_message(error)
+        if message is None:
+            raise
+        raise ConfigError(message) from None
+    check_config(cfg)
+    return cfg
+
+
+# ------------------------------------------------------------------ hydra's errors, one line
+
+_CONVERSION = re.compile(r"could not be converted to (\w+)")
+_TYPES = {
+    "Integer": "an integer",
+    "Float": "a number",
+    "Boolean": "true or false",
+    "String": "a string",
+}
+
+
+def config_error_message(error: BaseException) -> str | None:
+    """One line for an OmegaConf error raised while composing or reading a config (or
+    hydra's exception wrapping one), naming the key; ``None`` for any other error.
+
+    Example: ``num_particles=abc`` gives ``num_particles must be an integer, got 'abc'``.
+    """
+    cause = error
+    while cause is not None and not isinstance(cause, OmegaConfBaseException):
+        cause = cause.__cause__ or cause.__context__
+    if cause is None:
+        return None
+    key = cause.full_key or str(cause.key or "")
+    text = (cause.msg or str(cause)).splitlines()[0]
+    if isinstance(cause, ValidationError):
+        converted = _CONVERSION.search(text)
+        if converted and converted.group(1) in _TYPES:
+            return f"{key} must be {_TYPES[converted.group(1)]}, got {cause.value!r}"
+        choices = re.search(r"expected one of \[(.*)\]", text)
+        if choices:
+            return f"{key} must be one of {choices.group(1)}, got {cause.value!r}"
+        if "is not a valid bool" in text:
+            return f"{key} must be true or false, got {cause.value!r}"
+        if "is not Optional" in text or "Incompatible value 'None'" in text:
+            return f"{key} must not be null"
+        if "Cannot assign" in text:
+            return f"{key} has the wrong type: {text}"
+    if isinstance(cause, MissingMandatoryValue):
+        return f"{key} is required: set it in the YAML or as {key}=..."
+    if isinstance(cause, ConfigKeyError | ConfigAttributeError):
+        parent = cause.parent_node
+        known = f"; known: {', '.join(map(str, parent))}" if isinstance(parent, DictConfig) else ""
+        return f"unknown config key {key!r}{known}"
+    return f"{key}: {text}" if key else text
+
+
+# ------------------------------------------------------------------ checks by hand
+# For experiment sections without a schema yet; a schema's rule() replaces them.
+
+
+def positive_int(value, name: str) -> int:
+    """``value`` if it is an integer >= 1 (not a bool), else a one-line ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def bounded_number(value, where: str, low=None, high=None, low_open=False) -> float:
+    """``value`` as a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``;
+    ``None`` leaves a side open), else a one-line ConfigError naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    value = float(value)
+    bad_low = low is not None and (value <= low if low_open else value < low)
+    bad_high = high is not None and value > high
+    if not math.isfinite(value) or bad_low or bad_high:
+        left = "(" if low_open else "["
+        low_text = "-inf" if low is None else f"{low:g}"
+        high_text = "inf" if high is None else f"{high:g}"
+        raise ConfigError(f"{where} must be in {left}{low_text}, {high_text}], got {value}")
+    return value
+
+
+def config_node(exp: DictConfig, name: str, path: str = "experiment") -> DictConfig:
+    """``exp[name]`` if it is a mapping, else a one-line ConfigError naming ``path.name``."""
+    node = exp.get(name)
+    if not isinstance(node, DictConfig):
+        raise ConfigError(f"{path}.{name} is missing or not a mapping")
+    return node
+
+
+def config_number(node, name: str, path: str, low=None, high=None, low_open=False) -> float:
+    """:func:`bounded_number` of ``node[name]``, named ``path.name`` in the error."""
+    return bounded_number(node.get(name), f"{path}.{name}", low, high, low_open)
+
+
+def config_int(node, name: str, path: str) -> int:
+    """:func:`positive_int` of ``node[name]``, named ``path.name`` in the error."""
+    return positive_int(node.get(name), f"{path}.{name}")
+
+
+def config_list(
+    node, name: str, path: str, low=None, high=None, low_open=False, length=None
+) -> list[float]:
+    """``node[name]`` as a non-empty list of bounded numbers (``length`` of them if given)."""
+    value = node.get(name)
+    if not isinstance(value, list | tuple | ListConfig) or len(value) == 0:
+        raise ConfigError(f"{path}.{name} must be a non-empty list of numbers, got {value!r}")
+    if length is not None and len(value) != length:
+        raise ConfigError(f"{path}.{name} must have {length} numbers, got {list(value)}")
+    return [
+        bounded_number(v, f"{path}.{name}[{i}]", low, high, low_open) for i, v in enumerate(value)
+    ]

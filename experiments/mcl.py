@@ -1,0 +1,346 @@
+"""Monte Carlo localization with a laser, four experiments of ``python -m experiments.run``:
+
+- ``default``: a simulated indoor world; pose tracking, global localization over
+  several seeds, and a kidnapping with and without augmented MCL;
+- ``carmen``: pose tracking on a CARMEN log (``dataset=NAME``) against its corrected poses;
+- ``carmen_global``: global localization on a CARMEN log, seeds batched with vmap;
+- ``wean``: global localization on a Wean Hall log (no ground truth: the seeds'
+  agreement and the scans' fit to the map).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from experiments.common import (
+    Outputs,
+    build_filter,
+    build_models,
+    carmen_controls,
+    data_root,
+    global_on_log,
+    global_summary,
+    laser_observations,
+    load_carmen,
+    prepare_sensor,
+    run_global,
+    run_tracking,
+    simulate_world,
+    summarise,
+)
+from experiments.config import ConfigError, ExperimentConfig, register_experiment, rule
+from jaxloc import geometry, io, maps, metrics
+from jaxloc.sensors import beam_endpoints
+
+# ------------------------------------------------------------------ schemas
+
+
+@dataclass
+class DefaultExperiment(ExperimentConfig):
+    """``experiment=default``: the simulated world (``jaxloc.sim.indoor_world`` checks
+    ``world``), one tour of it, and the "true" models that generate the data."""
+
+    world: dict[str, Any] = MISSING
+    speed: float = rule(gt=0)
+    dt: float = rule(gt=0)
+    num_beams: int = rule(ge=1)
+    true_motion_alphas: list[float] = MISSING  # OdometryMotionModel.create checks them
+    true_beam: dict[str, Any] = MISSING  # BeamModel.create checks it
+    global_seeds: int = rule(ge=1)
+    global_num_particles: int = rule(ge=1)
+
+
+@dataclass
+class CarmenExperiment(ExperimentConfig):
+    """``experiment=carmen``: a seeded fraction of the scan gaps' odometry is removed."""
+
+    odometry_dropout: float = rule(ge=0, lt=1)
+
+
+@dataclass
+class CarmenGlobalExperiment(ExperimentConfig):
+    num_seeds: int = rule(ge=1)
+
+
+@dataclass
+class WeanExperiment(ExperimentConfig):
+    """``experiment=wean``: ``log`` names ``robotdataN.log``; a seed counts as converged
+    once its particle spread stays below ``converged_spread_m``."""
+
+    log: str = MISSING
+    num_seeds: int = rule(ge=1)
+    converged_spread_m: float = rule(gt=0)
+
+
+# ------------------------------------------------------------------ experiments
+
+
+def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    from jaxloc import plotting
+
+    exp = cfg.experiment
+    key = jax.random.key(cfg.seed)
+    key_world, key_odom, key_scan, key_track, key_global = jax.random.split(key, 5)
+    grid, truth, increments, ranges, beam_angles = simulate_world(
+        exp, key_world, key_odom, key_scan
+    )
+    num_steps = int(truth.shape[0])
+
+    motion, sensor = build_models(cfg)
+    observations = laser_observations(ranges, beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
+    pf = build_filter(cfg, motion, sensor)
+    tracked = run_tracking(
+        cfg, pf, key_track, truth[0], increments, observations, grid, cfg.num_particles, "tracking"
+    )
+    estimate = tracked.infos.mean
+    result = summarise(estimate, truth)
+    odometry = np.asarray(io.chain_increments(np.asarray(truth[0]), np.asarray(increments)))
+    result.update(
+        steps=num_steps,
+        num_particles=int(cfg.num_particles),
+        wall_time_s=tracked.wall_time_s,
+        compile_time_s=tracked.compile_time_s,
+        odometry_position_rmse_m=summarise(odometry, truth)["position_rmse_m"],
+        log_evidence=float(tracked.state.log_evidence),
+    )
+
+    global_cfg = OmegaConf.merge(cfg, {"recovery": {"enabled": True}})
+    pf_global = build_filter(global_cfg, motion, sensor, global_localization=True)
+    found = run_global(
+        cfg,
+        pf_global,
+        key_global,
+        increments,
+        observations,
+        grid,
+        int(exp.global_seeds),
+        int(exp.global_num_particles),
+        "global",
+    )
+    global_estimates = np.moveaxis(found.infos.mean, 1, 0)  # [B, T, 3]
+    result["global"] = global_summary(global_estimates, np.asarray(truth))
+    result["global"].update(
+        num_particles=int(exp.global_num_particles),
+        num_seeds=int(exp.global_seeds),
+        wall_time_s=found.wall_time_s,
+        compile_time_s=found.compile_time_s,
+    )
+    result["success_rate"] = result["global"]["success_rate"]
+    result["median_steps_to_converge"] = result["global"]["median_steps_to_converge"]
+
+    # Kidnapping: the filter believes the robot starts where it really is half-way
+    # through the tour; augmented MCL must notice and re-localize it.
+    kidnap = {}
+    wrong_start = truth[num_steps // 2]
+    for label, use_recovery in (("with_recovery", True), ("without_recovery", False)):
+        kidnap_cfg = OmegaConf.merge(cfg, {"recovery": {"enabled": use_recovery}})
+        pf_kidnap = build_filter(kidnap_cfg, motion, sensor)
+        kidnapped = run_tracking(
+            cfg,
+            pf_kidnap,
+            key_track,
+            wrong_start,
+            increments,
+            observations,
+            grid,
+            cfg.num_particles,
+            f"kidnapped ({label.replace('_', ' ')})",
+        )
+        step = int(metrics.convergence_step(kidnapped.infos.mean, truth))
+        kidnap[label] = {"recovered": step >= 0, "steps_to_recover": step if step >= 0 else None}
+    kidnap["start_error_m"] = float(jnp.linalg.norm(wrong_start[:2] - truth[0, :2]))
+    result["kidnap"] = kidnap
+
+    times = np.arange(num_steps) * float(exp.dt)
+    io.write_tum(out.path("trajectory_estimate.tum"), times, np.asarray(estimate))
+    io.write_tum(out.path("trajectory_truth.tum"), times, np.asarray(truth))
+    plotting.plot_trajectories(
+        grid,
+        out.path("tracking.png"),
+        truth=np.asarray(truth),
+        estimates=np.asarray(estimate),
+        odometry=odometry,
+        snapshots=tracked.snapshots,
+        title=f"simulated world, tracking: RMSE {result['position_rmse_m']:.3f} m",
+    )
+    plotting.plot_trajectories(
+        grid,
+        out.path("global.png"),
+        truth=np.asarray(truth),
+        estimates=global_estimates,
+        title=f"global localization: success {result['success_rate']:.2f}",
+    )
+    errors = np.asarray(
+        jax.vmap(metrics.position_errors, in_axes=(0, None))(global_estimates, truth)
+    )
+    headings = np.degrees(
+        np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(global_estimates, truth))
+    )
+    plotting.plot_errors(
+        errors, headings, out.path("global_errors.png"), "global localization errors"
+    )
+    return result
+
+
+def carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    from jaxloc import plotting
+
+    log, grid = load_carmen(cfg)
+    motion, sensor = build_models(cfg)
+    observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
+    sensor = prepare_sensor(sensor, grid)
+    controls, motion, dropped = carmen_controls(cfg, log, motion)
+    pf = build_filter(cfg, motion, sensor)
+    tracked = run_tracking(
+        cfg,
+        pf,
+        jax.random.key(cfg.seed),
+        log.poses[0],
+        controls,
+        observations,
+        grid,
+        cfg.num_particles,
+        f"carmen {cfg.dataset}",
+    )
+    estimate = tracked.infos.mean
+    result = summarise(estimate, log.poses)
+    result.update(
+        dataset=cfg.dataset,
+        steps=int(log.num_scans),
+        num_particles=int(cfg.num_particles),
+        wall_time_s=tracked.wall_time_s,
+        compile_time_s=tracked.compile_time_s,
+        odometry_position_rmse_m=summarise(log.odometry, log.poses)["position_rmse_m"],
+        degenerate_steps=int(np.sum(tracked.infos.degenerate)),
+        odometry_missing_steps=int(np.sum(log.odometry_missing)),
+        odometry_dropped_steps=dropped,
+        log_evidence=float(tracked.state.log_evidence),
+    )
+    io.write_tum(out.path("trajectory_estimate.tum"), log.timestamps, np.asarray(estimate))
+    io.write_tum(out.path("trajectory_truth.tum"), log.timestamps, log.poses)
+    io.write_tum(out.path("trajectory_odometry.tum"), log.timestamps, log.odometry)
+    plotting.plot_trajectories(
+        grid,
+        out.path("trajectories.png"),
+        truth=log.poses,
+        estimates=np.asarray(estimate),
+        odometry=log.odometry,
+        snapshots=tracked.snapshots,
+        title=f"{cfg.dataset}: position RMSE {result['position_rmse_m']:.3f} m",
+    )
+    plotting.plot_errors(
+        np.asarray(metrics.position_errors(estimate, log.poses)),
+        np.degrees(np.asarray(metrics.heading_errors(estimate, log.poses))),
+        out.path("errors.png"),
+        f"{cfg.dataset} tracking errors",
+    )
+    return result
+
+
+def carmen_global_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    from jaxloc import plotting
+
+    log, grid = load_carmen(cfg)
+    num_seeds = int(cfg.experiment.num_seeds)
+    found, _, _ = global_on_log(cfg, log, grid, num_seeds, f"global {cfg.dataset}")
+    estimates = np.moveaxis(found.infos.mean, 1, 0)
+    result = global_summary(estimates, log.poses)
+    per_seed = [summarise(e, log.poses) for e in estimates]
+    result.update(
+        dataset=cfg.dataset,
+        steps=int(log.num_scans),
+        num_particles=int(cfg.num_particles),
+        num_seeds=num_seeds,
+        wall_time_s=found.wall_time_s,
+        compile_time_s=found.compile_time_s,
+        # Tracking-style metrics of the first seed, for the same keys as `carmen`.
+        **per_seed[0],
+        position_rmse_m_per_seed=[s["position_rmse_m"] for s in per_seed],
+    )
+    io.write_tum(out.path("trajectory_estimate.tum"), log.timestamps, estimates[0])
+    io.write_tum(out.path("trajectory_truth.tum"), log.timestamps, log.poses)
+    plotting.plot_trajectories(
+        grid,
+        out.path("trajectories.png"),
+        truth=log.poses,
+        estimates=estimates,
+        title=f"{cfg.dataset} global: success {result['success_rate']:.2f}",
+    )
+    errors = np.asarray(jax.vmap(metrics.position_errors, in_axes=(0, None))(estimates, log.poses))
+    headings = np.degrees(
+        np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(estimates, log.poses))
+    )
+    plotting.plot_errors(
+        errors, headings, out.path("errors.png"), f"{cfg.dataset} global localization"
+    )
+    return result
+
+
+def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
+    from jaxloc import plotting
+
+    exp = cfg.experiment
+    root = os.path.join(data_root(cfg), "wean")
+    try:
+        wean_map = io.load_wean_map(os.path.join(root, "wean.dat.gz"))
+        log = io.load_wean_log(os.path.join(root, f"{exp.log}.log"))
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    grid = maps.OccupancyGrid.create(io.wean_to_ros_data(wean_map), wean_map.resolution)
+    num_seeds = int(exp.num_seeds)
+    found, sensor, observations = global_on_log(cfg, log, grid, num_seeds, f"wean {exp.log}")
+    estimates = np.moveaxis(found.infos.mean, 1, 0)  # [B, T, 3]
+    spread = np.sqrt(
+        np.trace(np.moveaxis(found.infos.covariance, 1, 0)[..., :2, :2], axis1=-2, axis2=-1)
+    )
+    converged = spread <= float(exp.converged_spread_m)
+    steps = np.asarray(jax.vmap(metrics.first_step_staying)(jnp.asarray(converged)))
+    final = estimates[:, -1]
+    agree = np.linalg.norm(final[:, None, :2] - final[None, :, :2], axis=-1)
+    # Consistency with the map: mean distance from the final scan's end points to the nearest wall.
+    last_scan = jax.tree_util.tree_map(lambda x: x[-1], observations)
+    sensor_poses = geometry.compose(jnp.asarray(final), jnp.asarray(sensor.laser_pose)[None, :])
+    ends = beam_endpoints(
+        sensor_poses, jnp.where(last_scan.mask, last_scan.ranges, 0.0), last_scan.beam_angles
+    )
+    distance = np.asarray(maps.lookup_distance(grid, ends))
+    mask = np.asarray(last_scan.mask)
+    result = {
+        "log": exp.log,
+        "steps": int(log.ranges.shape[0]),
+        "num_particles": int(cfg.num_particles),
+        "num_seeds": num_seeds,
+        # Seeds agreeing with each other (within 0.5 m, to the end) is the convergence
+        # evidence without ground truth; the particle spread is reported as well.
+        "steps_to_agreement": int(metrics.agreement_step(jnp.asarray(estimates))),
+        "steps_to_agreement_1m": int(metrics.agreement_step(jnp.asarray(estimates), 1.0)),
+        "converged_fraction": float((steps >= 0).mean()),
+        "median_steps_to_converge": float(np.median(steps[steps >= 0]))
+        if (steps >= 0).any()
+        else None,
+        "steps_to_converge_per_seed": [int(s) for s in steps],
+        "final_spread_m_per_seed": [float(s) for s in spread[:, -1]],
+        "final_seed_disagreement_m": float(agree.max()),
+        "final_endpoint_distance_m_per_seed": [float(d[mask].mean()) for d in distance],
+        "wall_time_s": found.wall_time_s,
+        "compile_time_s": found.compile_time_s,
+    }
+    io.write_tum(out.path("trajectory_estimate.tum"), log.timestamps, estimates[0])
+    plotting.plot_trajectories(
+        grid, out.path("trajectories.png"), estimates=estimates, title=f"Wean {exp.log}"
+    )
+    return result
+
+
+register_experiment("default", DefaultExperiment, default_experiment)
+register_experiment("carmen", CarmenExperiment, carmen_experiment)
+register_experiment("carmen_global", CarmenGlobalExperiment, carmen_global_experiment)
+register_experiment("wean", WeanExperiment, wean_experiment)

@@ -1,0 +1,109 @@
+"""Calibrating a wall-texture likelihood on the position along the wall.
+
+The laser's wall lines fix the heading and the distance to a wall; the texture term of
+:class:`jaxloc.sensors.WallTextureModel` must fix the position along it. Its temperature
+``T``, the reliability weighting ``beta`` (``a_m = 1 + beta R_m^2``) and the outlier rate
+are learnt here from frames at known poses: each true pose ``x_t`` is shifted by ``C``
+offsets ``o_c`` (odd ``C``, ``o`` evenly spaced in ``[-R, R]``, ``o = 0`` in the middle)
+along the wall, and the texture log-likelihoods ``l_c`` of the candidates are normalised
+over them,
+
+    p_t(c) = exp(l_c - logsumexp_c' l_c'),   nll_t = -log p_t(centre),
+    soft_t = sum_c p_t(c) o_c   (the soft-argmin estimate of the along-wall error).
+
+:func:`along_wall_nll` averages ``nll_t`` over the frames whose texture measures
+(:meth:`WallTextureModel.texture_valid`) and then over the corridors of the data; it is
+a loss for :func:`jaxloc.calibration.fit`. :func:`along_wall_summary` reports a model on
+one corridor (before and after fitting).
+
+Example:
+    >>> candidates, offsets = along_wall_candidates(poses, 1.0, 41)
+    >>> data = [(observations, candidates, offsets, world)]      # one corridor
+    >>> result = fit(model, along_wall_nll, data, optax.adam(0.05), 100,
+    ...              trainable=("log_temperature", "log_range_weight", "texture_outlier_logit"))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Scalar
+
+__all__ = ["along_wall_candidates", "along_wall_nll", "along_wall_summary", "along_wall_terms"]
+
+
+def along_wall_candidates(
+    poses: Float[Array, "T 3"],
+    range_m: float,
+    num_candidates: int,
+    direction: tuple[float, float] = (1.0, 0.0),
+) -> tuple[Float[Array, "T C 3"], Float[Array, " C"]]:
+    """Candidate poses ``[T, C, 3]``: each pose shifted by ``o_c`` along ``direction``
+    (a unit vector, the wall's), ``o = linspace(-range_m, range_m, C)``; and ``o`` ``[C]``.
+
+    ``num_candidates`` should be odd so that the true pose (``o = 0``) is the middle one.
+    """
+    offsets = jnp.linspace(-range_m, range_m, num_candidates)
+    axis = jnp.array([direction[0], direction[1], 0.0])
+    shifted = poses[:, None, :] + offsets[None, :, None] * axis[None, None, :]
+    return shifted, offsets
+
+
+def along_wall_terms(
+    model, observations, candidates: Float[Array, "T C 3"], offsets: Float[Array, " C"], world
+) -> tuple[Float[Array, " T"], Float[Array, " T"], Bool[Array, " T"]]:
+    """Per frame: ``nll_t`` of the true (middle) candidate, the soft-argmin offset
+    ``soft_t`` and whether any texture wall measures (``model.texture_valid``).
+
+    Args:
+        model: a :class:`jaxloc.sensors.WallTextureModel` (or any model with
+            ``texture_log_likelihood`` and ``texture_valid``).
+        observations: stacked :class:`jaxloc.sensors.WallTextureObservation` ``[T]``.
+        candidates, offsets: from :func:`along_wall_candidates`.
+        world: the :class:`jaxloc.sensors.WallTextureMap`.
+    """
+
+    def frame(z, poses):
+        log_p = model.texture_log_likelihood(z, poses, world)
+        log_p = log_p - jax.scipy.special.logsumexp(log_p)
+        centre = offsets.shape[0] // 2
+        return -log_p[centre], jnp.sum(jnp.exp(log_p) * offsets)
+
+    nll, estimate = jax.vmap(frame)(observations, candidates)
+    measured = jnp.any(model.texture_valid(observations), axis=1)
+    return nll, estimate, measured
+
+
+def along_wall_nll(model, data: Sequence[tuple]) -> Scalar:
+    """The calibration loss: the mean over ``data``'s corridors of the mean ``nll_t``
+    over their measuring frames (0 for a corridor with none).
+
+    Args:
+        model: as :func:`along_wall_terms`.
+        data: ``(observations, candidates, offsets, world)`` per corridor.
+    """
+    nll = []
+    for observations, candidates, offsets, world in data:
+        value, _, measured = along_wall_terms(model, observations, candidates, offsets, world)
+        nll.append(jnp.sum(jnp.where(measured, value, 0.0)) / jnp.maximum(jnp.sum(measured), 1))
+    return jnp.mean(jnp.stack(nll))
+
+
+def along_wall_summary(
+    model, observations, candidates: Float[Array, "T C 3"], offsets: Float[Array, " C"], world
+) -> dict:
+    """A model's texture term on one corridor (host side): over the measuring frames,
+    ``nll`` (mean ``nll_t``) and ``soft_argmin_rms_m`` (RMS of ``soft_t``, ``None`` for
+    both where no frame measures), and the ``measured_fraction`` of the frames.
+    Arguments as :func:`along_wall_terms`."""
+    nll, estimate, measured = along_wall_terms(model, observations, candidates, offsets, world)
+    measured = np.asarray(measured)
+    nll, estimate = np.asarray(nll)[measured], np.asarray(estimate)[measured]
+    return {
+        "nll": float(nll.mean()) if measured.any() else None,
+        "soft_argmin_rms_m": float(np.sqrt(np.mean(estimate**2))) if measured.any() else None,
+        "measured_fraction": float(measured.mean()),
+    }

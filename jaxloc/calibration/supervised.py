@@ -1,0 +1,122 @@
+"""Supervised calibration data from several recorded logs at their reference poses.
+
+A recorded log with reference (e.g. SLAM-corrected) poses ``x*_t`` gives what the
+supervised fits need, without running a filter:
+
+* :func:`evenly_spaced`: at most ``K`` evenly spaced scans of a log (a bounded, even
+  sample of a long log);
+* :func:`beam_training_data`: the readings ``z``, the ranges ``z*`` ray-cast from
+  ``x*_t`` along the same beams and a mask of the scored beams, flattened over every
+  scan of every log: the inputs of :func:`~jaxloc.calibration.em_beam_intrinsics`
+  (Prob. Rob. table 6.2) and :func:`~jaxloc.calibration.beam_nll`;
+* :func:`pooled_measurement_nll`: the measurement NLL of a sensor model per scan, all
+  logs pooled (each log weighted by its number of scans).
+
+Both take ``logs`` as a sequence of ``(observations, poses, world)``: observations a
+pytree with a leading scan axis ``S_l`` (a :class:`~jaxloc.sensors.LaserScan`), poses
+``[S_l, 3]`` and the log's map.
+
+Example:
+    >>> pick = evenly_spaced(log.num_scans, 1500)
+    >>> scans = jax.vmap(lambda r: select_beams(r, log.beam_angles, 60, 0.1, 20.0, True))(
+    ...     jnp.asarray(log.ranges[pick]))
+    >>> ranges, expected, mask = beam_training_data(beam, [(scans, log.poses[pick], grid)])
+    >>> em = em_beam_intrinsics(beam, ranges, expected, mask)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Scalar
+
+from jaxloc import batching
+from jaxloc.calibration.losses import measurement_nll
+
+__all__ = ["beam_training_data", "evenly_spaced", "pooled_measurement_nll"]
+
+
+def evenly_spaced(count: int, max_count: int) -> np.ndarray:
+    """At most ``max_count`` evenly spaced indices of ``range(count)``, first and last
+    included: every index if ``count <= max_count``, else the distinct roundings of
+    ``linspace(0, count - 1, max_count)``.
+
+    Example:
+        >>> evenly_spaced(1000, 5).tolist()
+        [0, 250, 500, 749, 999]
+    """
+    if count <= max_count:
+        return np.arange(count)
+    return np.unique(np.round(np.linspace(0, count - 1, max_count)).astype(np.int64))
+
+
+def _expected_ranges(pose, beam_angles, model, world):
+    return model.expected_ranges(pose[None, :], beam_angles, world)[0]
+
+
+def beam_training_data(
+    model: Any, logs: Sequence[tuple], batch_size: int = 256
+) -> tuple[Float[Array, "K"], Float[Array, "K"], Bool[Array, "K"]]:
+    """Readings, ray-cast ranges and mask of every beam of every scan, flattened.
+
+    ``z*`` comes from ``model.expected_ranges`` (so the model's mounting ``laser_pose``,
+    ``max_range`` and ray caster apply) at each reference pose along that scan's beams,
+    ``batch_size`` scans per compiled call (:func:`jaxloc.batching.map_batched`). A beam
+    is kept where the scan's mask is set and ``z*`` is finite.
+
+    Args:
+        model: a :class:`~jaxloc.sensors.BeamModel`.
+        logs: ``(scans, poses [S_l, 3], world)`` per log, ``scans`` a
+            :class:`~jaxloc.sensors.LaserScan` ``[S_l, M]``.
+        batch_size: scans per ray-casting call.
+
+    Returns:
+        ``ranges [K]`` float32, ``expected [K]`` float32 and ``mask [K]`` bool,
+        ``K = sum_l S_l M``, in log, scan, beam order.
+    """
+    ranges, expected, masks = [], [], []
+    for scans, poses, world in logs:
+        z_star = batching.map_batched(
+            _expected_ranges,
+            np.asarray(poses, np.float32),
+            scans.beam_angles,
+            model,
+            world,
+            batch_size=batch_size,
+            method="loop",
+            in_axes=(0, 0, None, None),
+            to_host=True,
+        )
+        ranges.append(np.asarray(scans.ranges).reshape(-1))
+        expected.append(z_star.reshape(-1))
+        masks.append(np.asarray(scans.mask).reshape(-1))
+    expected = np.concatenate(expected)
+    mask = np.concatenate(masks) & np.isfinite(expected)
+    return (
+        jnp.asarray(np.concatenate(ranges), jnp.float32),
+        jnp.asarray(expected, jnp.float32),
+        jnp.asarray(mask),
+    )
+
+
+def pooled_measurement_nll(sensor: Any, logs: Sequence[tuple]) -> Float[Scalar, ""]:
+    """The scan-weighted mean of :func:`~jaxloc.calibration.measurement_nll` over logs,
+    ``sum_l (S_l / S) NLL_l`` with ``S_l`` the scans of log ``l`` and ``S = sum_l S_l``:
+    the NLL per scan of all the logs pooled (differentiable in ``sensor``).
+
+    Args:
+        sensor: the sensor model (scored without a cached table).
+        logs: ``(observations [S_l, ...], poses [S_l, 3], world)`` per log.
+
+    Example:
+        >>> result = fit(uncached(sensor), pooled_measurement_nll, logs, optax.adam(0.02), 300)
+    """
+    total = sum(int(poses.shape[0]) for _, poses, _ in logs)
+    loss = jnp.float32(0.0)
+    for observations, poses, world in logs:
+        weight = jnp.float32(poses.shape[0] / total)
+        loss = loss + weight * measurement_nll(sensor, observations, poses, world)
+    return loss

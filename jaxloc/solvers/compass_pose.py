@@ -1,0 +1,81 @@
+"""Receiver pose from compass azimuths to known beacons (the ``ble_uca_aoa`` conventions).
+
+Compass azimuths (0 along map ``+y``, increasing clockwise; :mod:`jaxloc.io.ble_uca`)
+are converted to the math convention of :func:`jaxloc.solvers.bearing_pose_fix`
+(counter-clockwise from ``+x``), which solves for the pose.
+
+Example:
+    >>> fix = solve_pose(measured_azimuths, beacon_xy)  # doctest: +SKIP
+    >>> fix["x"], fix["y"], fix["heading"], fix["rms_residual"]
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxloc.features.ble_snapshots import wrap
+from jaxloc.solvers.bearings import bearing_pose_fix
+
+__all__ = ["bearing", "compass_to_math", "math_to_compass", "solve_pose"]
+
+
+def bearing(origin, target) -> np.ndarray:
+    """Compass bearing (radians; 0 along map ``+y``, clockwise) from ``origin [..., 2]`` to
+    ``target [..., 2]``: ``atan2(dx, dy)``."""
+    delta = np.asarray(target, np.float64) - np.asarray(origin, np.float64)
+    return np.arctan2(delta[..., 0], delta[..., 1])
+
+
+def compass_to_math(angle):
+    """Compass (0 along ``+y``, clockwise) -> math (0 along ``+x``, counter-clockwise)."""
+    return wrap(np.pi / 2.0 - np.asarray(angle))
+
+
+def math_to_compass(angle):
+    """Math (0 along ``+x``, counter-clockwise) -> compass (0 along ``+y``, clockwise)."""
+    return wrap(np.pi / 2.0 - np.asarray(angle))
+
+
+def solve_pose(measured, beacon_xy, weights=None, min_beacons: int = 3) -> dict:
+    """Receiver ``(x, y, heading)`` from the compass azimuths ``measured [K]`` (radians,
+    device frame, clockwise from the receiver's 0-deg axis) of beacons at
+    ``beacon_xy [K, 2]``: :func:`jaxloc.solvers.bearing_pose_fix` (least squares over
+    the wrapped residuals ``wrap(measured + heading - bearing((x, y) -> beacon))``) after
+    converting to its math convention (device-frame azimuth ``-measured``, heading
+    ``pi/2 - heading``). ``heading`` is the compass angle of the receiver's 0-deg axis.
+    Beacons with a non-finite azimuth or a weight ``<= 0`` are left out; fewer than
+    ``min_beacons`` (>= 3) left: a ``ValueError``.
+
+    Returns ``{"x", "y", "heading", "rms_residual", "residuals" [K]}`` (residuals NaN
+    for beacons left out).
+    """
+    measured = np.asarray(measured, np.float64).ravel()
+    beacon_xy = np.asarray(beacon_xy, np.float64).reshape(-1, 2)
+    if measured.shape[0] != beacon_xy.shape[0]:
+        raise ValueError(
+            f"solve_pose: {measured.shape[0]} azimuths for {beacon_xy.shape[0]} beacons"
+        )
+    w = np.ones_like(measured) if weights is None else np.asarray(weights, np.float64).ravel()
+    ok = np.isfinite(measured) & np.isfinite(w) & (w > 0)
+    if int(ok.sum()) < max(3, min_beacons):
+        raise ValueError(
+            f"solve_pose: {int(ok.sum())} usable beacon azimuths, need at least "
+            f"{max(3, min_beacons)}"
+        )
+    m, b = measured[ok], beacon_xy[ok]
+    fix = bearing_pose_fix(jnp.asarray(-m, jnp.float32), jnp.asarray(b, jnp.float32))
+    if not bool(fix.valid):
+        raise ValueError("solve_pose: the beacons' bearings give no well-posed fix")
+    x, y, theta = (float(v) for v in np.asarray(fix.pose, np.float64))
+    heading = float(wrap(np.pi / 2 - theta))
+    residual = wrap(m + heading - bearing(np.array([x, y]), b))
+    full = np.full(measured.shape, np.nan)
+    full[ok] = residual
+    return {
+        "x": x,
+        "y": y,
+        "heading": heading,
+        "rms_residual": float(np.sqrt(np.mean(residual**2))),
+        "residuals": full,
+    }
