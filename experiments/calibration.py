@@ -135,6 +135,8 @@ _em = jax.jit(calibration.em_beam_intrinsics, static_argnames=("num_iterations",
 _nll = jax.jit(calibration.beam_nll)
 
 
+# The fits' data: the scans and controls are arguments; the fixed sensor or motion model,
+# the map and the true poses are a Constant (compile-time constants).
 def _evidence_loss(motion, data, key):
     """Negative log-evidence per step, averaged over ``batch`` filter runs."""
     controls, observations, (sensor, grid, truth), std, num_particles, batch = data
@@ -182,9 +184,10 @@ def _window(cfg, run: sim.LaserTour, part, sensor):
 
 def track_models(cfg, sensors, key, run: sim.LaserTour, num_particles, num_seeds=1):
     """Pose tracking with several parameter sets of one sensor model, paired seeds
-    (:func:`jaxloc.calibration.track_parameter_sets`). Returns, per model, the
-    position summary averaged over seeds (with the per-seed RMSEs) and the first
-    seed's estimates ``[M, T, 3]``."""
+    (:func:`jaxloc.calibration.track_parameter_sets`; the run and the motion model are
+    fixed, :class:`~experiments.common.Constant`, the sensors and seeds arguments).
+    Returns, per model, the position summary averaged over seeds (with the per-seed
+    RMSEs) and the first seed's estimates ``[M, T, 3]``."""
     motion = OdometryMotionModel.create(alphas=list(cfg.experiment.true_motion_alphas))
     scans = laser_observations(run.ranges, run.beam_angles, cfg, sensors[0])
     estimates = calibration.track_parameter_sets(

@@ -239,9 +239,12 @@ class Constant:
     It flattens to no leaves: the wrapped pytree sits in the tree structure, which jit
     hashes and compares by the arrays' bytes, and unflattening inside the trace gives
     back the pytree itself, so the traced function uses its arrays as constants (as if
-    it closed over them), while the jitted function is still built once. For the fixed
-    models of a study (the "true" models that generate the data): one program per set
-    of values, in which XLA folds their parameter transforms at compile time.
+    it closed over them) while the jitted function is still built once. Each new value
+    compiles a new program, so this is for inputs fixed for a whole study: the "true"
+    models that generate the data, the run a calibration is judged on. XLA folds and
+    simplifies around constants, so the numbers are those of a program that closes
+    over the values, which can differ in the last bits from one that takes them as
+    arguments.
 
     Example::
 
