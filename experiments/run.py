@@ -26,56 +26,15 @@ from experiments import (  # noqa: F401  (imported to register their experiments
     calibrate_carmen,
     calibration,
     kumar2014,
+    mcl,
     montecarlo,
     olszewski,
     schenderlein2007,
 )
-from experiments.common import (  # noqa: F401  (names of this module's public surface)
-    Outputs,
-    build_filter,
-    build_models,
-    carmen_controls,
-    data_root,
-    global_on_log,
-    global_summary,
-    laser_observations,
-    load_carmen,
-    prepare_sensor,
-    run_global,
-    run_tracking,
-    simulate_world,
-    summarise,
-    tracking_particles,
-)
-from experiments.config import (  # noqa: F401
-    EXPERIMENTS,
-    ConfigError,
-    bounded_number,
-    check_config,
-    config_error_message,
-    config_int,
-    config_list,
-    config_node,
-    config_number,
-    positive_int,
-    register_experiment,
-)
-from experiments.mcl import (  # noqa: F401
-    carmen_experiment,
-    carmen_global_experiment,
-    default_experiment,
-    wean_experiment,
-)
-
-# Experiments whose config section has no schema yet (an open mapping).
+from experiments.common import Outputs
+from experiments.config import EXPERIMENTS, ConfigError, check_config, config_error_message
 
 RUNNERS = {name: experiment.runner for name, experiment in EXPERIMENTS.items()}
-_load_carmen = load_carmen
-
-
-def check_top_level(cfg: DictConfig) -> None:
-    """:func:`experiments.config.check_config` (the name the tests and experiments use)."""
-    check_config(cfg)
 
 
 def print_summary(name: str, result: dict, run_dir: str) -> None:
