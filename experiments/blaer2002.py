@@ -31,6 +31,7 @@ from experiments.config import (
     ConfigError,
     ExperimentConfig,
     Rule,
+    config_errors,
     key_path,
     register_experiment,
     require,
@@ -167,39 +168,30 @@ class Blaer2002Experiment(ExperimentConfig):
 
 def _rig(camera) -> sim.OmniRig:
     """The omni camera: optics, superstructure bitmap and rendered elevations."""
-    try:
+    with config_errors("experiment.camera"):
         return sim.OmniRig.create(
             camera.image_size, camera.outer_radius, camera.body_radius,
             camera.panorama_height, camera.panorama_width, camera.elevation_max_deg,
             camera.elevation_min_deg, camera.superstructure_wedges,
         )  # fmt: skip
-    except ValueError as error:
-        raise ConfigError(f"experiment.camera: {error}") from None
 
 
 def _scene_and_poses(name: str, key_scene, key_refs, key_queries, world):
     """The world's scene and its reference and query poses (``[P, 3]``, with regions)."""
-    try:
+    with config_errors(f"experiment.{name}"):
         if name == "indoor":
             scene = sim.room_world(
-                key_scene,
-                num_rooms=world.num_regions,
-                rooms_per_row=world.regions_per_row,
-                num_hues=world.wall_hues,
-                uniform_decor=world.uniform_decor,
-            )
+                key_scene, num_rooms=world.num_regions, rooms_per_row=world.regions_per_row,
+                num_hues=world.wall_hues, uniform_decor=world.uniform_decor,
+            )  # fmt: skip
         else:
             scene = sim.building_world(
                 key_scene, num_regions=world.num_regions, regions_per_row=world.regions_per_row
             )
-    except ValueError as error:
-        raise ConfigError(f"experiment.{name}: {error}") from None
     per_region, clearance = world.references_per_region, world.clearance
-    try:
+    with config_errors(f"experiment.{name}.clearance"):
         references = sim.sample_region_poses(key_refs, scene, per_region, clearance)
         queries = sim.sample_region_poses(key_queries, scene, world.queries_per_region, clearance)
-    except ValueError as error:
-        raise ConfigError(f"experiment.{name}.clearance: {error}") from None
     return scene, references, queries
 
 
@@ -241,48 +233,16 @@ def _table(databases, query_features, truth, exp, condition: str, main: bool) ->
                 estimate.region, estimate.candidates, truth, database.num_regions,
                 per_region=main and label == "l1",
             )  # fmt: skip
-            if "per_region_success" in summary:
-                answers = np.asarray(summary["confusion"]).sum(axis=0)  # per answered region
-                summary |= {
-                    "worst_region_success": min(summary["per_region_success"]),
-                    "best_region_success": max(summary["per_region_success"]),
-                    "most_answered_region": int(np.argmax(answers)),
-                    "most_answered_count": int(answers.max()),
-                }
             rows.append({"condition": condition, "feature": feature, "distance": label, **summary})
     return rows
 
 
-_LISTS = ("per_region_success", "confusion", "candidate_set_size_counts")
-_PER_REGION = (
-    "worst_region_success",
-    "best_region_success",
-    "most_answered_region",
-    "most_answered_count",
-)
+_PER_REGION = ("per_region_success", "confusion", "worst_region_success",
+               "best_region_success", "most_answered_region", "most_answered_count")  # fmt: skip
 
 
-def _by_condition(tables: dict[str, list[dict]]) -> dict:
-    """The rows of every condition keyed ``[condition][feature][distance]`` (without the
-    per-region lists), for looking one number up by name."""
-    keyed: dict = {}
-    for condition, rows in tables.items():
-        for row in rows:
-            fields = {
-                key: value
-                for key, value in row.items()
-                if key not in ("condition", "feature", "distance", *_LISTS)
-            }
-            keyed.setdefault(condition, {}).setdefault(row["feature"], {})[row["distance"]] = fields
-    return keyed
-
-
-def _row(rows, feature: str, distance: str = "l1", condition: str | None = None) -> dict:
-    for row in rows:
-        if row["feature"] == feature and row["distance"] == distance:
-            if condition is None or row["condition"] == condition:
-                return row
-    raise KeyError((feature, distance, condition))
+def _row(rows, feature: str, **fields) -> dict:  # the L1 row of a feature, unless told
+    return metrics.find_row(rows, feature=feature, **({"distance": "l1"} | fields))
 
 
 def run_world(name: str, key, exp, rig, bar):
@@ -341,13 +301,16 @@ def run_world(name: str, key, exp, rig, bar):
         label: _table(databases, query_features[label], query_regions, exp, label, label == main)
         for label in conditions
     }
-    by_condition = _by_condition(tables)
+    by_condition = metrics.rows_by_key(
+        [row for rows in tables.values() for row in rows],
+        ("condition", "feature", "distance"),
+        drop=("per_region_success", "confusion", "candidate_set_size_counts"),
+    )
     table = tables.pop(main)
     ablation = [row for rows in tables.values() for row in rows]
     if ablation:  # the main condition's L1 rows too, without the per-region tables
-        per_region = ("per_region_success", "confusion", *_PER_REGION)
         ablation += [
-            {key: value for key, value in row.items() if key not in per_region}
+            {key: value for key, value in row.items() if key not in _PER_REGION}
             for row in table
             if row["distance"] == "l1"
         ]
@@ -379,13 +342,11 @@ def run_world(name: str, key, exp, rig, bar):
     reference, gap = sim.nearest_reference(
         reference_poses, reference_regions, query_poses[query], region
     )
-    images = [
-        (references[reference], f"{name} reference {reference}"),
-        (queries[query], f"query {query}, {gap:.1f} m away"),
-    ]
+    pair = (references[reference], queries[query])
+    titles = (f"{name} reference {reference}", f"query {query}, {gap:.1f} m away")
     images = [
         (panorama_to_omni_uint8(panorama, rig.camera), f"{title} (region {region}; grey = masked)")
-        for panorama, title in images
+        for panorama, title in zip(pair, titles, strict=True)
     ]
     pair_histograms = {
         feature: (
@@ -422,7 +383,7 @@ def _plot(path: str, result: dict, material: dict) -> None:
         if condition in present
     ]
     groups = {
-        label: {feature: _row(rows, feature, "l1", condition) for feature in FEATURES}
+        label: {feature: _row(rows, feature, condition=condition) for feature in FEATURES}
         for label, condition, rows in conditions
     }
     chance = ", ".join(f"{1 / result[n]['num_regions']:.0%} {n}" for n in WORLDS)
@@ -480,7 +441,7 @@ def blaer2002_experiment(cfg: DictConfig, out: Outputs) -> dict:
     )
     if "ablation" in worlds["outdoor"]:
         for feature in FEATURES:
-            row = _row(worlds["outdoor"]["ablation"], feature, "l1", "no_change")
+            row = _row(worlds["outdoor"]["ablation"], feature, condition="no_change")
             result[f"outdoor_no_change_{feature}_success"] = row["success"]
     _plot(out.path("blaer2002.png"), worlds, material)
     return result

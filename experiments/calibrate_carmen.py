@@ -42,7 +42,14 @@ from experiments.common import (
     run_tracking,
     summarise,
 )
-from experiments.config import ConfigError, ExperimentConfig, key_path, register_experiment, rule
+from experiments.config import (
+    ConfigError,
+    ExperimentConfig,
+    config_errors,
+    key_path,
+    register_experiment,
+    rule,
+)
 from jaxloc import calibration, metrics
 from jaxloc.motion import OdometryMotionModel
 from jaxloc.sensors import BeamModel, LikelihoodFieldModel
@@ -221,7 +228,7 @@ def filter_fit(cfg: DictConfig, set_name: str, logs: tuple, motion, lf_start):
     levels = tuple(levels) if OmegaConf.is_list(levels) else (float(levels),)
     if learn == "motion" and not isinstance(motion, OdometryMotionModel):
         raise ConfigError(f"motion must be the odometry model to learn {set_name}")
-    try:
+    with config_errors(f"experiment.filter_fit ({set_name})"):
         learned, result = calibration.fit_through_filter(
             logs,
             motion,
@@ -240,8 +247,6 @@ def filter_fit(cfg: DictConfig, set_name: str, logs: tuple, motion, lf_start):
             progress=bool(cfg.progress),
             description=f"{set_name} through the filter",
         )
-    except ValueError as error:
-        raise ConfigError(f"experiment.filter_fit ({set_name}): {error}") from None
     return learned, {
         "loss": objective,
         "start_loss": float(result.losses[0]),
@@ -312,13 +317,11 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
 
     exp = cfg.experiment
     sets = [s for s in SETS if exp.sets is None or s in _names(exp.sets)]
-    try:
+    with config_errors("experiment.start_beam", (TypeError, ValueError)):
         beam = OmegaConf.to_container(exp.start_beam, resolve=True)
         start_beam = BeamModel.create(
             **beam, max_range=exp.beam_max_range, temperature=exp.temperature
         )
-    except (TypeError, ValueError) as error:
-        raise ConfigError(f"experiment.start_beam: {error}") from None
     motion, lf_start = build_models(cfg)
     if not isinstance(lf_start, LikelihoodFieldModel):
         raise ConfigError(

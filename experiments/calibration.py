@@ -30,7 +30,14 @@ import optax
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from experiments.common import Constant, Outputs, laser_observations, simulate_world, summarise
-from experiments.config import ConfigError, ExperimentConfig, key_path, register_experiment, rule
+from experiments.config import (
+    ConfigError,
+    ExperimentConfig,
+    config_errors,
+    key_path,
+    register_experiment,
+    rule,
+)
 from jaxloc import calibration, maps, sim
 from jaxloc.calibration import beam_parameters, run_evidence_loss, run_tracking_loss
 from jaxloc.filters.differentiable import Soft
@@ -114,10 +121,8 @@ class CalibrateBeamExperiment(ExperimentConfig):
 
 
 def _beam(node, what: str) -> BeamModel:
-    try:
+    with config_errors(f"experiment.{what}", (ValueError, TypeError)):
         return BeamModel.create(**OmegaConf.to_container(node))
-    except (ValueError, TypeError) as error:
-        raise ConfigError(f"experiment.{what}: {error}") from None
 
 
 # A loss at several parameter sets on one fixed data set (a Constant): one program.
@@ -194,10 +199,8 @@ def _fit_motion(cfg, run: sim.LaserTour, key) -> dict:
     exp, part = cfg.experiment, cfg.experiment.motion_fit
     sensor = _likelihood_field(cfg, 0.1)
     _, controls, scans = _window(cfg, run, part, sensor)
-    try:
+    with config_errors("experiment.motion_fit.start_alphas"):
         start = OdometryMotionModel.create(alphas=list(part.start_alphas))
-    except ValueError as error:
-        raise ConfigError(f"experiment.motion_fit.start_alphas: {error}") from None
     std = tuple(float(s) for s in cfg.filter.init_std)
     # The fixed sensor, map and true poses are compile-time constants (Constant).
     fixed = Constant((sensor, run.grid, run.truth))
@@ -223,11 +226,9 @@ def _fit_motion(cfg, run: sim.LaserTour, key) -> dict:
 def _fit_end_to_end(cfg, run: sim.LaserTour, key) -> dict:
     """Likelihood-field weights and sigma by the tracking error through the filter."""
     part = cfg.experiment.end_to_end
-    try:
+    with config_errors("experiment.end_to_end"):
         start = _likelihood_field(cfg, float(part.start_sigma))
         Soft(float(part.alpha))
-    except ValueError as error:
-        raise ConfigError(f"experiment.end_to_end: {error}") from None
     motion = OdometryMotionModel.create(alphas=list(cfg.experiment.true_motion_alphas))
     horizon, controls, scans = _window(cfg, run, part, start)
     std = tuple(float(s) for s in cfg.filter.init_std)

@@ -47,6 +47,7 @@ from omegaconf.errors import (
 from experiments.rules import (  # noqa: F401  (the schemas' building blocks, used from here)
     ConfigError,
     Rule,
+    config_errors,
     key_path,
     require,
     require_at_most,

@@ -7,6 +7,7 @@
 ``experiment.num_seeds must be >= 1, got 0``.
 """
 
+import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,6 +17,20 @@ from omegaconf import MISSING, ListConfig, OmegaConf
 
 class ConfigError(ValueError):
     """A bad configuration value or input file, reported as one line."""
+
+
+@contextlib.contextmanager
+def config_errors(where: str, kinds: tuple[type[Exception], ...] = (ValueError,)):
+    """Report a model's or builder's own check, raised inside the block, as the config
+    error of ``where``: ``with config_errors("experiment.sensor"): Model.create(...)``
+    turns ``ValueError: k must be >= 1, got 0`` into ``experiment.sensor: k must be
+    >= 1, got 0``. A :class:`ConfigError` passes through unchanged."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except kinds as error:
+        raise ConfigError(f"{where}: {error}") from None
 
 
 # ------------------------------------------------------------------ range rules

@@ -19,7 +19,6 @@ trajectories of run 0.
 
 from __future__ import annotations
 
-import contextlib
 import enum
 import functools
 import math
@@ -34,9 +33,16 @@ import optax
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from experiments.common import Constant, Outputs
-from experiments.config import ConfigError, ExperimentConfig, key_path, register_experiment, rule
+from experiments.config import (
+    ConfigError,
+    ExperimentConfig,
+    config_errors,
+    key_path,
+    register_experiment,
+    rule,
+)
 from jaxloc import calibration, filters, geometry, io, metrics, sim
-from jaxloc.batching import progress_bar
+from jaxloc.batching import Stages, progress_bar
 from jaxloc.filters import Soft
 from jaxloc.motion import OdometryMotionModel
 from jaxloc.sensors import AppearanceModel, VisualMap, column_histograms, nearest_reference_headings
@@ -46,19 +52,12 @@ __all__ = ["Schenderlein2007Experiment", "schenderlein2007_experiment"]
 PAPER_GPS_ODOMETRY_ERROR_M = 2.54
 LOST_RUN_M = 5.0  # a run whose mean position error is above this has lost track
 _CHUNK = 100  # frames per call: one compiled shape for every batch size
-_LOSS_DESCRIPTIONS = {
-    "likelihood": "measurement likelihood at the known poses of the training drives, "
-    "normalised over candidate poses around them",
-    "tracking": "tracking loss through the filter (soft resampling) on the training drives",
-}
 
 
 # ------------------------------------------------------------------ schema
 
 
-class CalibrationLoss(enum.Enum):
-    likelihood = "likelihood"
-    tracking = "tracking"
+CalibrationLoss = enum.Enum("CalibrationLoss", {name: name for name in calibration.DRIVE_LOSSES})
 
 
 @dataclass
@@ -171,44 +170,34 @@ class Schenderlein2007Experiment(ExperimentConfig):
 
 
 def _motion(alphas, section: str) -> OdometryMotionModel:
-    try:
+    with config_errors(f"experiment.{section}.alphas"):
         return OdometryMotionModel.create(alphas=list(alphas))
-    except ValueError as error:
-        raise ConfigError(f"experiment.{section}.alphas: {error}") from None
 
 
 def _sensors(exp) -> dict:
     """The hand-set model (``k`` of ``segments``), all segments, and the interpolated one."""
     sensor, segments = exp.sensor, exp.features.segments
     every = sensor.temperature * segments / sensor.k
-    try:
+    with config_errors("experiment.sensor"):
         return {
             "paper": AppearanceModel.create(sensor.temperature, sensor.k, segments),
             "all": AppearanceModel.create(every, segments, segments),
             "interpolated": AppearanceModel.create(
-                sensor.temperature,
-                sensor.k,
-                segments,
-                interpolate=True,
-                bandwidth=sensor.bandwidth,
-                num_neighbours=sensor.num_neighbours,
+                sensor.temperature, sensor.k, segments, interpolate=True,
+                bandwidth=sensor.bandwidth, num_neighbours=sensor.num_neighbours,
             ),
-        }
-    except ValueError as error:
-        raise ConfigError(f"experiment.sensor: {error}") from None
+        }  # fmt: skip
 
 
 def _drives(cfg, key, lanes, num_runs: int, num_steps: int, stream: int):
     """True poses and drifting odometry increments ``[B, T, 3]`` of seeded lane drives."""
     exp = cfg.experiment
     motion, drift = _motion(exp.odometry.alphas, "odometry"), exp.odometry.heading_drift_deg_per_m
-    try:
+    with config_errors("experiment.tour"):
         return sim.lane_drives(
             key, (cfg.seed, stream), lanes, num_runs, num_steps, exp.speed, exp.dt,
             exp.tour.straight_probability, motion, exp.odometry.scale_error, math.radians(drift),
         )  # fmt: skip
-    except ValueError as error:
-        raise ConfigError(f"experiment.tour: {error}") from None
 
 
 def _render(world, poses, exp):
@@ -216,38 +205,6 @@ def _render(world, poses, exp):
     size = (exp.camera.height, exp.camera.width)
     panoramas = sim.render_views(world, poses.reshape(-1, 3), *size, batch_size=_CHUNK)
     return panoramas.reshape(poses.shape[:-1] + panoramas.shape[1:])
-
-
-def _table(occlusions, estimates, truth, odometry) -> dict:
-    """``{str(level): row}`` from estimates ``[L, B, T, 3]`` (means over runs and time)."""
-    odometry_position, odometry_heading = metrics.host_pose_errors(odometry, truth)
-    baseline = {
-        "odometry_position_error_m": float(odometry_position.mean()),
-        "odometry_heading_error_deg": float(odometry_heading.mean()),
-    }
-    table = {}
-    for level, estimate in zip(occlusions, estimates, strict=True):
-        stats = metrics.run_pose_statistics(estimate, truth)
-        per_run = np.asarray(stats["position_error_m_per_run"])
-        table[str(float(level))] = (
-            baseline
-            | {f"mcl_{k}": v for k, v in stats.items()}
-            | {
-                "mcl_median_run_position_error_m": float(np.median(per_run)),
-                "mcl_lost_runs": int(np.sum(per_run > LOST_RUN_M)),
-            }
-        )
-    return table
-
-
-def _runs_below(table: dict, reference: dict) -> dict:
-    """Per occlusion level, how many runs have a lower mean position error in ``table``
-    than in ``reference`` (paired: the same drives, people, noise and filter keys)."""
-    key = "mcl_position_error_m_per_run"
-    return {
-        level: int(np.sum(np.asarray(row[key]) < np.asarray(reference[level][key])))
-        for level, row in table.items()
-    }
 
 
 def _averaged(table: dict) -> dict:
@@ -263,16 +220,6 @@ def _rotation_errors(observations, truth, world):
     return jnp.degrees(jnp.abs(geometry.angle_difference(estimate, truth[:, 2])))
 
 
-@contextlib.contextmanager
-def _stage(bar, times: dict, name: str):
-    """Time the block as the stage ``name`` (``times[name]``, seconds); tick ``bar``."""
-    bar.set_postfix(stage=name)
-    start = time.perf_counter()
-    yield
-    times[name] = time.perf_counter() - start
-    bar.update(1)
-
-
 # ------------------------------------------------------------------ the experiment
 
 
@@ -284,23 +231,19 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
     motion = Constant(_motion(exp.filter.alphas, "filter"))
     pf = filters.particle_filter(motion, models["paper"], "systematic", exp.filter.ess_threshold)
     optional = (exp.interpolated, exp.calibration.enabled, exp.rotation_estimate)
-    bar, stage_times = progress_bar(6 + sum(optional), "schenderlein2007", bool(cfg.progress)), {}
-    stage = functools.partial(_stage, bar, stage_times)
+    bar = progress_bar(6 + sum(optional), "schenderlein2007", bool(cfg.progress))
+    stage = Stages(bar)
     key = jax.random.key(cfg.seed)
     key_world, key_map, key_test, key_train, key_light, key_observe, key_filter, key_fit = (
         jax.random.fold_in(key, i) for i in range(8)
     )
 
     with stage("world and map"):  # the campus and its visual map (the map day)
-        try:
+        with config_errors("experiment.world / map", (TypeError, ValueError)):
             scene = sim.building_world(key_world, **OmegaConf.to_container(exp.world))
             poses = sim.lattice_reference_poses(key_map, scene, exp.map.spacing, exp.map.clearance)
-        except (TypeError, ValueError) as error:
-            raise ConfigError(f"experiment.world / map: {error}") from None
         if poses.shape[0] < 2:
-            raise ConfigError(
-                "experiment.map: fewer than 2 free reference places; lower map.spacing"
-            )
+            raise ConfigError("experiment.map: fewer than 2 free reference places; lower spacing")
         panoramas = _render(scene.world, poses, exp)
         visual_map = VisualMap.create(poses, panoramas, exp.features.bins, exp.features.segments)
 
@@ -308,8 +251,9 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
         lanes = sim.lane_lattice(scene, exp.tour.spacing, exp.tour.clearance)
         truth, increments = _drives(cfg, key_test, lanes, runs, steps, stream=0)
         run_world = sim.turn_sun(scene.world, exp.lighting_change.sun_rotation_deg)
-        sample = functools.partial(sim.sample_lighting, strength=exp.lighting_change.strength)
-        sample = jax.vmap(sample)
+        sample = jax.vmap(
+            functools.partial(sim.sample_lighting, strength=exp.lighting_change.strength)
+        )
         conditions = {"on": sample(jax.random.split(key_light, runs))}
         conditions["off"] = sim.unchanged_lighting(runs)
         panoramas = {"on": _render(run_world, truth, exp), "off": _render(scene.world, truth, exp)}
@@ -334,19 +278,13 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
 
     def run_filter(model, observed):  # observed [C, B, T, W, bins] -> estimates [C, B, T, 3]
         tracked = filters.track_conditions(
-            pf.replace(sensor_model=model),
-            filter_keys,
-            truth[:, 0],
-            increments,
-            observed,
-            visual_map,
-            cfg.num_particles,
-            exp.filter.init_std,
-        )
+            pf.replace(sensor_model=model), filter_keys, truth[:, 0], increments, observed,
+            visual_map, cfg.num_particles, exp.filter.init_std,
+        )  # fmt: skip
         return np.asarray(tracked)
 
     def table(estimates):
-        return _table(occlusions, estimates, truth, odometry)
+        return metrics.pose_statistics_by_level(occlusions, estimates, truth, odometry, LOST_RUN_M)
 
     k_of = f"{exp.sensor.k} of {exp.features.segments}"
     with stage(f"visual MCL, {k_of}"):
@@ -361,15 +299,16 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "by_occlusion_all_segments": table(estimates["all"]),
         "lighting_change": {"on": by_occlusion, "off": table(estimates["off"])},
     }
+    below_rule = functools.partial(metrics.paired_runs_below, reference=by_occlusion)
     below = result["runs_below_paper_rule"] = {
-        "all_segments": _runs_below(result["by_occlusion_all_segments"], by_occlusion),
-        "same_light": _runs_below(result["lighting_change"]["off"], by_occlusion),
+        "all_segments": below_rule(result["by_occlusion_all_segments"]),
+        "same_light": below_rule(result["lighting_change"]["off"]),
     }
     if exp.interpolated:
         with stage("visual MCL, interpolated"):
             interpolated = run_filter(models["interpolated"], observations["on"])
             result["by_occlusion_interpolated"] = table(interpolated)
-            below["interpolated"] = _runs_below(result["by_occlusion_interpolated"], by_occlusion)
+            below["interpolated"] = below_rule(result["by_occlusion_interpolated"])
 
     if exp.calibration.enabled:
         with stage("calibration"):
@@ -388,43 +327,28 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
                 train_observations, drives[0],
             )  # fmt: skip
             calibrated = calibration.fit_on_drives(
-                models["paper"],
-                train,
-                settings.loss.value,
-                optax.adam(settings.learning_rate),
-                settings.iterations,
-                key_fit,
-                num_candidates=settings.candidates,
-                candidate_std=settings.candidate_std,
+                models["paper"], train, settings.loss.value, optax.adam(settings.learning_rate),
+                settings.iterations, key_fit, num_candidates=settings.candidates,
+                candidate_std=settings.candidate_std, progress=bool(cfg.progress),
                 trainable=("log_temperature", "segment_logits"),
-                progress=bool(cfg.progress),
                 description=f"schenderlein2007 calibration ({settings.loss.value})",
-            )
-            fitted, learned_model = calibrated.fit, calibrated.fit.params
+            )  # fmt: skip
+            learned_model = calibrated.fit.params
             estimates["learned"] = run_filter(learned_model, observations["on"])
             learned = table(estimates["learned"])
-            below["learned"] = _runs_below(learned, by_occlusion)
+            below["learned"] = below_rule(learned)
             result["calibration"] = {
                 "loss": settings.loss.value,
-                "loss_description": _LOSS_DESCRIPTIONS[settings.loss.value],
+                "loss_description": calibration.DRIVE_LOSSES[settings.loss.value],
                 "hand_set": {"by_occlusion": by_occlusion, **_averaged(by_occlusion)},
                 "learned": {"by_occlusion": learned, **_averaged(learned)},
                 "hand_set_temperature": float(models["paper"].temperature),
                 "learned_temperature": float(learned_model.temperature),
                 "hand_set_segment_weights": np.asarray(models["paper"].segment_weights).tolist(),
                 "learned_segment_weights": np.asarray(learned_model.segment_weights).tolist(),
-                "training_losses": {
-                    "hand_set": calibrated.losses["start"],
-                    "learned": calibrated.losses["learned"],
-                },
-                "loss_history": {
-                    "first_5_iterations_mean": float(np.mean(fitted.losses[:5])),
-                    "last_5_iterations_mean": float(np.mean(fitted.losses[-5:])),
-                },
-                "iterations": settings.iterations,
+                **calibrated.summary("hand_set"),
                 "training_runs": settings.runs,
                 "training_steps": settings.steps,
-                "skipped_steps": int(fitted.skipped),
                 "wall_time_s": time.perf_counter() - start,
             }
 
@@ -460,7 +384,7 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
         occlusions=occlusions,
         paper_gps_odometry_position_error_m=PAPER_GPS_ODOMETRY_ERROR_M,
         lost_run_threshold_m=LOST_RUN_M,
-        stage_wall_time_s=stage_times,
+        stage_wall_time_s=stage.times,
         wall_time_s=time.perf_counter() - began,
     )
     return result
@@ -474,22 +398,14 @@ def _plots(out, exp, scene, visual_map, truth, odometry, estimates: dict) -> Non
     times, occlusions = np.arange(exp.steps) * exp.dt, list(exp.occlusions)
     errors = {"odometry only": metrics.host_pose_errors(odometry, truth)[0].mean(0)[None]}
     errors |= {name: metrics.host_pose_errors(e, truth)[0].mean(1) for name, e in estimates.items()}
+    styles = dict(zip(errors, ("C1-", "C0-", "C2-", "C3-"), strict=False))
     panels = [
-        {
-            "x": times,
-            "series": {
-                name: (curve[min(index, len(curve) - 1)], style)
-                for (name, curve), style in zip(
-                    errors.items(), ("C1-", "C0-", "C2-", "C3-"), strict=False
-                )
-            },
-            "xlabel": f"time [s] ({100 * level:.0f} % occluded, lighting changed)",
-            "ylabel": "mean position error over runs [m]",
-            "log_y": True,
-            "hline": (PAPER_GPS_ODOMETRY_ERROR_M, "paper GPS/odometry mean"),
-        }
-        for index, level in enumerate(occlusions)
-    ]
+        {"x": times, "series": {n: (e[min(i, len(e) - 1)], styles[n]) for n, e in errors.items()},
+         "xlabel": f"time [s] ({100 * level:.0f} % occluded, lighting changed)",
+         "ylabel": "mean position error over runs [m]", "log_y": True,
+         "hline": (PAPER_GPS_ODOMETRY_ERROR_M, "paper GPS/odometry mean")}
+        for i, level in enumerate(occlusions)
+    ]  # fmt: skip
     plotting.plot_line_panels(out.path("errors_over_time.png"), panels)
     main = next(iter(estimates.values()))
     tracks = {f"visual MCL, {100 * occlusions[i]:.0f} % occluded": main[i, 0] for i in (0, -1)}

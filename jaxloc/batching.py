@@ -42,7 +42,9 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -52,6 +54,7 @@ import numpy as np
 
 __all__ = [
     "METHODS",
+    "Stages",
     "Static",
     "leading_size",
     "map_batched",
@@ -244,6 +247,34 @@ def progress_bar(total: int, description: str = "", enabled: bool = True, unit: 
     except ImportError:
         return _NoBar()
     return tqdm(total=total, desc=description, unit=unit, leave=False)
+
+
+class Stages:
+    """Named, timed stages of a long run, shown on a progress bar.
+
+    ``with stages("render"): ...`` shows ``stage=render`` on ``bar``, times the block
+    into ``stages.times["render"]`` (seconds, wall clock) and ticks ``bar`` by
+    ``ticks`` when the block ends. A stage that raises is neither timed nor ticked.
+
+    Example:
+        >>> stages = Stages(progress_bar(2, "study", enabled=False))
+        >>> with stages("simulate"):
+        ...     pass
+        >>> list(stages.times)
+        ['simulate']
+    """
+
+    def __init__(self, bar=None):
+        self.bar = _NoBar() if bar is None else bar
+        self.times: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str, ticks: int = 1):
+        self.bar.set_postfix(stage=name)
+        start = time.perf_counter()
+        yield
+        self.times[name] = time.perf_counter() - start
+        self.bar.update(ticks)
 
 
 # ------------------------------------------------------------------ map_batched

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections.abc import Sequence
 
 import jax.numpy as jnp
 import numpy as np
@@ -518,24 +519,71 @@ def region_recognition_summary(
 ) -> dict:
     """One table row of a topological (region-level) localizer: the
     :func:`region_success_summary` of ``Q`` queries among ``R`` regions and, with
-    ``per_region``, ``per_region_success`` (:func:`per_class_success`, ``R`` floats) and
-    ``confusion`` (:func:`confusion_matrix` as nested lists, rows the true regions).
-    Host side (NumPy).
+    ``per_region``, ``per_region_success`` (:func:`per_class_success`, ``R`` floats),
+    ``confusion`` (:func:`confusion_matrix` as nested lists, rows the true regions),
+    ``worst_region_success`` and ``best_region_success`` (their extremes), and the
+    region answered most often (``most_answered_region``, lowest index on ties) with
+    its count (``most_answered_count``). Host side (NumPy).
 
     Example:
         >>> row = region_recognition_summary([0, 1, 1], [[1, 0], [0, 1], [1, 1]], [0, 1, 0], 2)
         >>> row["success"], row["per_region_success"], row["confusion"]
         (0.666..., [0.5, 1.0], [[1, 1], [0, 1]])
+        >>> row["most_answered_region"], row["most_answered_count"]
+        (1, 2)
     """
     predicted = np.asarray(predicted)
     row = region_success_summary(predicted, candidates, truth, num_regions, confidence)
     if per_region:
+        confusion = confusion_matrix(truth, predicted, num_regions)
+        answers = confusion.sum(axis=0)  # per answered region
         row["per_region_success"] = per_class_success(truth, predicted, num_regions)
-        row["confusion"] = confusion_matrix(truth, predicted, num_regions).tolist()
+        row["confusion"] = confusion.tolist()
+        row |= {
+            "worst_region_success": min(row["per_region_success"]),
+            "best_region_success": max(row["per_region_success"]),
+            "most_answered_region": int(np.argmax(answers)),
+            "most_answered_count": int(answers.max()),
+        }
     return row
 
 
-__all__ += ["region_recognition_summary"]
+def find_row(rows: Sequence[dict], **fields) -> dict:
+    """The first row of a table (a list of dicts) whose entries equal ``fields``.
+
+    Example:
+        >>> find_row([{"feature": "raw", "success": 0.3}, {"feature": "hue", "success": 0.6}],
+        ...          feature="hue")["success"]
+        0.6
+
+    Raises:
+        KeyError: no row matches (the error names ``fields``).
+    """
+    for row in rows:
+        if all(row.get(name) == value for name, value in fields.items()):
+            return row
+    raise KeyError(f"no row with {fields}")
+
+
+def rows_by_key(rows: Sequence[dict], keys: Sequence[str], drop: Sequence[str] = ()) -> dict:
+    """A table's rows as nested dicts ``[row[keys[0]]][row[keys[1]]]...``, each holding
+    the row without its key fields and without the fields in ``drop``, so one number
+    can be looked up by name (``table["full"]["raw"]["l1"]["success"]``).
+
+    Example:
+        >>> rows_by_key([{"world": "in", "feature": "raw", "success": 0.5}], ["world", "feature"])
+        {'in': {'raw': {'success': 0.5}}}
+    """
+    keyed: dict = {}
+    for row in rows:
+        node = keyed
+        for name in keys[:-1]:
+            node = node.setdefault(row[name], {})
+        node[row[keys[-1]]] = {k: v for k, v in row.items() if k not in (*keys, *drop)}
+    return keyed
+
+
+__all__ += ["region_recognition_summary", "find_row", "rows_by_key"]
 
 
 def distance_travelled(poses: Float[Array, "T 3"]) -> np.ndarray:
@@ -556,12 +604,18 @@ def distance_travelled(poses: Float[Array, "T 3"]) -> np.ndarray:
 __all__ += ["distance_travelled"]
 
 
-def run_pose_statistics(estimate: Float[Array, "B T 3"], reference: Float[Array, "B T 3"]) -> dict:
+def run_pose_statistics(
+    estimate: Float[Array, "B T 3"],
+    reference: Float[Array, "B T 3"],
+    lost_above: float | None = None,
+) -> dict:
     """Pose-error statistics of ``B`` independent runs of ``T`` steps (host side, float64):
     the :func:`run_error_statistics` of the position errors of :func:`host_pose_errors`
     as ``position_error_m`` (mean over runs and steps), ``final_position_error_m``,
-    ``position_error_p95_m``, ``position_error_m_sem`` and ``position_error_m_per_run``,
-    and ``heading_error_deg``, the mean absolute wrapped heading error.
+    ``position_error_p95_m``, ``position_error_m_sem`` and ``position_error_m_per_run``;
+    ``median_run_position_error_m``, the median of the run means; ``heading_error_deg``,
+    the mean absolute wrapped heading error; and with ``lost_above`` (m), ``lost_runs``,
+    the number of runs whose mean position error is above it.
 
     Example:
         >>> stats = run_pose_statistics(estimates, truth)          # [B, T, 3] each
@@ -569,14 +623,74 @@ def run_pose_statistics(estimate: Float[Array, "B T 3"], reference: Float[Array,
     """
     position, heading = host_pose_errors(estimate, reference)
     stats = run_error_statistics(position)
-    return {
+    summary = {
         "position_error_m": stats["mean"],
         "heading_error_deg": float(heading.mean()),
         "final_position_error_m": stats["final_mean"],
         "position_error_p95_m": stats["p95"],
         "position_error_m_sem": stats["sem"],
         "position_error_m_per_run": stats["per_run"],
+        "median_run_position_error_m": float(np.median(stats["per_run"])),
+    }
+    if lost_above is not None:
+        summary["lost_runs"] = int(np.sum(np.asarray(stats["per_run"]) > lost_above))
+    return summary
+
+
+def pose_statistics_by_level(
+    levels: Sequence[float],
+    estimates: Float[Array, "L B T 3"],
+    reference: Float[Array, "B T 3"],
+    baseline: Float[Array, "B T 3"],
+    lost_above: float | None = None,
+    names: tuple[str, str] = ("mcl", "odometry"),
+) -> dict:
+    """A filter's :func:`run_pose_statistics` at each level of a condition (occlusion,
+    noise, ...) beside a baseline that does not depend on it (dead reckoning).
+
+    ``estimates[l]`` are the filter's runs at ``levels[l]``. Returns ``{str(level):
+    row}``; a row holds the baseline's mean position and heading errors
+    (``{names[1]}_position_error_m``, ``{names[1]}_heading_error_deg``) and the filter's
+    statistics, each key prefixed ``{names[0]}_``.
+
+    Example:
+        >>> table = pose_statistics_by_level([0.0, 0.5], estimates, truth, odometry)
+        >>> table["0.5"]["mcl_position_error_m"], table["0.5"]["odometry_position_error_m"]
+    """
+    if len(levels) != len(estimates):
+        raise ValueError(
+            f"estimates must have one entry per level ({len(levels)}), got {len(estimates)}"
+        )
+    position, heading = host_pose_errors(baseline, reference)
+    row = {
+        f"{names[1]}_position_error_m": float(position.mean()),
+        f"{names[1]}_heading_error_deg": float(heading.mean()),
+    }
+    return {
+        str(float(level)): row
+        | {
+            f"{names[0]}_{key}": value
+            for key, value in run_pose_statistics(estimate, reference, lost_above).items()
+        }
+        for level, estimate in zip(levels, estimates, strict=True)
     }
 
 
-__all__ += ["run_pose_statistics"]
+def paired_runs_below(
+    table: dict, reference: dict, key: str = "mcl_position_error_m_per_run"
+) -> dict[str, int]:
+    """Per level of two :func:`pose_statistics_by_level` tables of paired runs (the same
+    drives, noise and filter keys), how many runs have a lower per-run error ``key`` in
+    ``table`` than in ``reference``.
+
+    Example:
+        >>> paired_runs_below({"0.0": {"e": [1.0, 3.0]}}, {"0.0": {"e": [2.0, 2.0]}}, "e")
+        {'0.0': 1}
+    """
+    return {
+        level: int(np.sum(np.asarray(row[key]) < np.asarray(reference[level][key])))
+        for level, row in table.items()
+    }
+
+
+__all__ += ["run_pose_statistics", "pose_statistics_by_level", "paired_runs_below"]

@@ -123,6 +123,15 @@ def test_fit_on_drives_lowers_the_likelihood_loss_and_scores_both_models():
     frames = calibration.CandidateFrames(None, data.observations.reshape(-1, 2), poses, candidates)
     expected = calibration.evaluate_loss(calibration.frames_candidate_nll, start, frames)
     assert result.losses["start"]["likelihood_nll"] == expected
+    summary = result.summary("hand_set", window=3)
+    history = np.asarray(result.fit.losses)
+    assert summary["loss_history"] == {
+        "first_3_iterations_mean": pytest.approx(history[:3].mean()),
+        "last_3_iterations_mean": pytest.approx(history[57:].mean()),
+    }
+    assert summary["iterations"] == 60 and summary["skipped_steps"] == 0
+    assert summary["training_losses"] == {"hand_set": result.losses["start"],
+                                          "learned": result.losses["learned"]}  # fmt: skip
 
 
 @pytest.mark.parametrize(

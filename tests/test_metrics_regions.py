@@ -61,3 +61,20 @@ def test_run_error_statistics_by_hand():
     assert stats["sem"] == pytest.approx(math.sqrt(2.0) / math.sqrt(2.0))  # std 1.414 / sqrt 2
     assert stats["p95"] == pytest.approx(np.percentile([1, 2, 3, 3, 4, 5], 95))
     assert metrics.run_error_statistics([[1.0, 2.0]])["sem"] == 0.0
+
+
+def test_find_row_and_rows_by_key_by_hand():
+    rows = [
+        {"condition": "full", "feature": "raw", "distance": "l1", "success": 0.3, "confusion": [1]},
+        {"condition": "full", "feature": "raw", "distance": "jeffrey", "success": 0.4},
+        {"condition": "sun", "feature": "raw", "distance": "l1", "success": 0.7},
+    ]
+    assert metrics.find_row(rows, feature="raw", distance="l1") is rows[0]
+    assert metrics.find_row(rows, distance="l1", condition="sun") is rows[2]
+    with pytest.raises(KeyError, match="no row with"):
+        metrics.find_row(rows, feature="hue")
+    keyed = metrics.rows_by_key(rows, ["condition", "feature", "distance"], drop=["confusion"])
+    assert keyed == {
+        "full": {"raw": {"l1": {"success": 0.3}, "jeffrey": {"success": 0.4}}},
+        "sun": {"raw": {"l1": {"success": 0.7}}},
+    }

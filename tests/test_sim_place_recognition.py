@@ -183,6 +183,10 @@ def test_region_recognition_summary_adds_the_per_region_tables():
         **metrics.region_success_summary(predicted, candidates, truth, 3),
         "per_region_success": [0.5, 0.5, 1.0],
         "confusion": [[1, 1, 0], [0, 1, 1], [0, 0, 1]],
+        "worst_region_success": 0.5,
+        "best_region_success": 1.0,
+        "most_answered_region": 1,  # answered twice, as is region 2: the lower index
+        "most_answered_count": 2,
     }
     short = metrics.region_recognition_summary(predicted, candidates, truth, 3, per_region=False)
     assert short == metrics.region_success_summary(predicted, candidates, truth, 3)

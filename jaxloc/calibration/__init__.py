@@ -129,6 +129,7 @@ __all__ += ["fit_through_filter"]
 
 # Learning a sensor model on drives with known poses: two losses, a fit, held-out scores.
 from jaxloc.calibration.drives import (  # noqa: E402
+    DRIVE_LOSSES,
     CandidateFrames,
     DriveFit,
     TrackingDrives,
@@ -141,6 +142,7 @@ from jaxloc.calibration.drives import (  # noqa: E402
 )
 
 __all__ += [
+    "DRIVE_LOSSES",
     "CandidateFrames",
     "DriveFit",
     "TrackingDrives",

@@ -60,7 +60,12 @@ __all__ = [
     "sample_candidate_poses",
 ]
 
-DRIVE_LOSSES = ("likelihood", "tracking")
+#: The losses :func:`fit_on_drives` learns by, with what each measures.
+DRIVE_LOSSES = {
+    "likelihood": "measurement likelihood at the known poses of the training drives, "
+    "normalised over candidate poses around them",
+    "tracking": "tracking loss through the filter (soft resampling) on the training drives",
+}
 
 
 def sample_candidate_poses(
@@ -180,6 +185,26 @@ class DriveFit(NamedTuple):
 
     fit: FitResult
     losses: dict[str, dict[str, float]]
+
+    def summary(self, start_label: str = "start", window: int = 5) -> dict:
+        """The fit's record for a report: ``training_losses`` (``losses``, with
+        ``"start"`` renamed ``start_label``), the mean
+        training loss over the first and last ``window`` iterations (``loss_history``),
+        ``iterations`` and ``skipped_steps`` (updates skipped for a non-finite loss or
+        gradient)."""
+        history = np.asarray(self.fit.losses)
+        return {
+            "training_losses": {
+                start_label: self.losses["start"],
+                "learned": self.losses["learned"],
+            },
+            "loss_history": {
+                f"first_{window}_iterations_mean": float(np.mean(history[:window])),
+                f"last_{window}_iterations_mean": float(np.mean(history[-window:])),
+            },
+            "iterations": int(history.size),
+            "skipped_steps": int(self.fit.skipped),
+        }
 
 
 def fit_on_drives(
