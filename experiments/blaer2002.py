@@ -19,7 +19,6 @@ sizes, the perturbations drawn and wall times. Plot ``blaer2002.png``.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import jax
@@ -38,7 +37,7 @@ from experiments.config import (
     rule,
 )
 from jaxloc import features, metrics, sensors, sim
-from jaxloc.batching import progress_bar
+from jaxloc.batching import Stages, progress_bar
 from jaxloc.vision import panorama_to_omni_uint8
 
 __all__ = ["Blaer2002Experiment", "blaer2002_experiment", "omni_features"]
@@ -202,7 +201,9 @@ def _query_views(name: str, key, scene, poses, exp, rig):
     world = exp[name]
     if name == "indoor":
         images = rig.render(scene.world, poses, exp.render_batch_size)
-        images = sim.noisy_views(key, images, world.noise_std, exp.render_batch_size)
+        images = jax.block_until_ready(
+            sim.noisy_views(key, images, world.noise_std, exp.render_batch_size)
+        )
         yield "stable", images, {"noise_std": world.noise_std}, np.zeros(poses.shape[0])
         return
     full = sim.RevisitChange(world.sun_shift_deg, world.lighting_strength, True, world.people_rate)
@@ -214,7 +215,7 @@ def _query_views(name: str, key, scene, poses, exp, rig):
         drawn = sim.revisit_record(
             changes[label], views, world.people_fraction, world.noise_std, world.num_shadows
         )
-        yield label, views.image, drawn, np.asarray(views.hidden_fraction)
+        yield label, jax.block_until_ready(views.image), drawn, np.asarray(views.hidden_fraction)
 
 
 def _table(databases, query_features, truth, exp, condition: str, main: bool) -> list[dict]:
@@ -247,14 +248,12 @@ def _row(rows, feature: str, **fields) -> dict:  # the L1 row of a feature, unle
 
 def run_world(name: str, key, exp, rig, bar):
     """Build one world, render and perturb its images, match: its metrics and plot material."""
-    world, timings = exp[name], {"features_s": 0.0}
-    start = time.perf_counter()
+    world, timed = exp[name], Stages(bar)
     key_scene, key_refs, key_queries, key_ref_noise, key_changes = jax.random.split(key, 5)
-    scene, (reference_poses, reference_regions), (query_poses, query_regions) = _scene_and_poses(
-        name, key_scene, key_refs, key_queries, world
-    )
-    timings["world_s"] = time.perf_counter() - start
-    bar.update()
+    with timed("world_s"):
+        scene, (reference_poses, reference_regions), (query_poses, query_regions) = (
+            _scene_and_poses(name, key_scene, key_refs, key_queries, world)
+        )
 
     inner_radius = rig.inner_radius(world.inner_mask_elevation_deg)
     mask = rig.mask(world.inner_mask_elevation_deg)
@@ -262,60 +261,53 @@ def run_world(name: str, key, exp, rig, bar):
         raise ConfigError("experiment.camera: the mask leaves no pixel to histogram")
 
     def histograms(images):  # raw and chromaticity, [P, 3, bins] each
-        start = time.perf_counter()
-        found = omni_features(images, rig.camera, mask, exp.bins, exp.feature_batch_size)
-        jax.block_until_ready(found)
-        timings["features_s"] += time.perf_counter() - start
-        return found
+        with timed("features_s", ticks=0):
+            found = omni_features(images, rig.camera, mask, exp.bins, exp.feature_batch_size)
+            return jax.block_until_ready(found)
 
-    start = time.perf_counter()
-    references = rig.render(scene.world, reference_poses, exp.render_batch_size)
-    references = sim.noisy_views(key_ref_noise, references, world.noise_std, exp.render_batch_size)
-    jax.block_until_ready(references)
-    timings["render_s"] = time.perf_counter() - start
+    with timed("render_s", ticks=0):
+        batch = exp.render_batch_size
+        references = rig.render(scene.world, reference_poses, batch)
+        references = sim.noisy_views(key_ref_noise, references, world.noise_std, batch)
+        jax.block_until_ready(references)
     reference_features = histograms(references)
     # Query images are histogrammed condition by condition; only the main condition's
     # images are kept (for the plot).
     main = "stable" if name == "indoor" else "full"
     query_features, conditions = {}, {}
-    start = time.perf_counter()
-    for label, images, drawn, hidden in _query_views(
-        name, key_changes, scene, query_poses, exp, rig
-    ):
-        jax.block_until_ready(images)
-        timings["render_s"] += time.perf_counter() - start
+    views = _query_views(name, key_changes, scene, query_poses, exp, rig)
+    for label, images, drawn, hidden in timed.iterate("render_s", views):
         conditions[label], query_features[label] = drawn, histograms(images)
         if label == main:
             queries, main_hidden = images, hidden
-        start = time.perf_counter()
     bar.update(2)
 
-    start = time.perf_counter()
-    databases = {
-        feature: sensors.ReferenceDatabase.create(
-            reference_features[index], reference_regions, reference_poses, world.num_regions
+    with timed("match_s"):
+        databases = {
+            feature: sensors.ReferenceDatabase.create(
+                reference_features[index], reference_regions, reference_poses, world.num_regions
+            )
+            for index, feature in enumerate(FEATURES)
+        }
+        tables = {
+            label: _table(
+                databases, query_features[label], query_regions, exp, label, label == main
+            )
+            for label in conditions
+        }
+        by_condition = metrics.rows_by_key(
+            [row for rows in tables.values() for row in rows],
+            ("condition", "feature", "distance"),
+            drop=("per_region_success", "confusion", "candidate_set_size_counts"),
         )
-        for index, feature in enumerate(FEATURES)
-    }
-    tables = {
-        label: _table(databases, query_features[label], query_regions, exp, label, label == main)
-        for label in conditions
-    }
-    by_condition = metrics.rows_by_key(
-        [row for rows in tables.values() for row in rows],
-        ("condition", "feature", "distance"),
-        drop=("per_region_success", "confusion", "candidate_set_size_counts"),
-    )
-    table = tables.pop(main)
-    ablation = [row for rows in tables.values() for row in rows]
-    if ablation:  # the main condition's L1 rows too, without the per-region tables
-        ablation += [
-            {key: value for key, value in row.items() if key not in _PER_REGION}
-            for row in table
-            if row["distance"] == "l1"
-        ]
-    timings["match_s"] = time.perf_counter() - start
-    bar.update()
+        table = tables.pop(main)
+        ablation = [row for rows in tables.values() for row in rows]
+        if ablation:  # the main condition's L1 rows too, without the per-region tables
+            ablation += [
+                {key: value for key, value in row.items() if key not in _PER_REGION}
+                for row in table
+                if row["distance"] == "l1"
+            ]
 
     result = {
         "num_regions": world.num_regions,
@@ -330,7 +322,7 @@ def run_world(name: str, key, exp, rig, bar):
         "perturbation": conditions[main],
         "table": table,
         "by_condition": by_condition,
-        "wall_time_s": timings,
+        "wall_time_s": timed.times,
     }
     if ablation:
         result["ablation"] = ablation

@@ -252,9 +252,12 @@ def progress_bar(total: int, description: str = "", enabled: bool = True, unit: 
 class Stages:
     """Named, timed stages of a long run, shown on a progress bar.
 
-    ``with stages("render"): ...`` shows ``stage=render`` on ``bar``, times the block
-    into ``stages.times["render"]`` (seconds, wall clock) and ticks ``bar`` by
-    ``ticks`` when the block ends. A stage that raises is neither timed nor ticked.
+    ``with stages("render"): ...`` shows ``stage=render`` on ``bar``, adds the block's
+    wall time (seconds) to ``stages.times["render"]`` (a stage entered again adds up)
+    and ticks ``bar`` by ``ticks`` when the block ends; :meth:`iterate` times the
+    advances of an iterator (a generator doing the work as it yields) the same way. A
+    stage that raises is neither timed nor ticked. Block on asynchronous JAX results
+    inside the block (``jax.block_until_ready``) to time the work, not its dispatch.
 
     Example:
         >>> stages = Stages(progress_bar(2, "study", enabled=False))
@@ -273,8 +276,18 @@ class Stages:
         self.bar.set_postfix(stage=name)
         start = time.perf_counter()
         yield
-        self.times[name] = time.perf_counter() - start
+        self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - start
         self.bar.update(ticks)
+
+    def iterate(self, name: str, items):
+        """Yield ``items``' elements, timing each advance as stage ``name`` (no tick)."""
+        iterator, end = iter(items), object()
+        while True:
+            with self(name, ticks=0):
+                item = next(iterator, end)
+            if item is end:
+                return
+            yield item
 
 
 # ------------------------------------------------------------------ map_batched

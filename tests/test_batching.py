@@ -166,3 +166,35 @@ def test_map_batched_rejects_mismatched_or_empty_batches():
         batching.map_batched(lambda a, b: a + b, jnp.zeros(3), jnp.zeros(4), batch_size=2)
     with pytest.raises(ValueError, match="empty"):
         batching.map_batched(lambda a: a, jnp.zeros((0, 2)), batch_size=2)
+
+
+class _RecordingBar:
+    def __init__(self):
+        self.calls = []
+
+    def update(self, n=1):
+        self.calls.append(("update", n))
+
+    def set_postfix(self, **values):
+        self.calls.append(("postfix", values["stage"]))
+
+
+def test_stages_add_up_wall_time_and_tick_the_bar(monkeypatch):
+    clock = iter([0.0, 2.0, 10.0, 10.5, 20.0, 21.0, 30.0, 34.0, 40.0, 41.0, 50.0, 51.0])
+    monkeypatch.setattr(batching.time, "perf_counter", lambda: next(clock))
+    bar = _RecordingBar()
+    stages = batching.Stages(bar)
+    with stages("render"):  # 2 s
+        pass
+    with stages("render", ticks=3):  # 0.5 s more
+        pass
+    assert list(stages.iterate("load", "ab")) == ["a", "b"]  # advances of 1, 4 and 1 s
+    assert stages.times == {"render": 2.5, "load": 6.0}
+    assert bar.calls == [
+        ("postfix", "render"), ("update", 1), ("postfix", "render"), ("update", 3),
+        ("postfix", "load"), ("update", 0), ("postfix", "load"), ("update", 0),
+        ("postfix", "load"), ("update", 0),
+    ]  # fmt: skip
+    with pytest.raises(KeyError), stages("fails"):
+        raise KeyError("a failing stage")
+    assert "fails" not in stages.times

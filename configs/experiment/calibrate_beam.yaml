@@ -41,7 +41,7 @@ experiment:
   em:
     iterations: 500
     tol: 1.0e-7
-  # Recovery criterion of the issue: 5 % relative, 0.01 absolute for mixture weights.
+  # Recovery criterion: within 5 % relative, or 0.01 absolute for the mixture weights.
   tolerance:
     relative: 0.05
     weight_absolute: 0.01
