@@ -8,10 +8,12 @@ Experiment modules import from here and from :mod:`experiments.config`; the entr
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
+import warnings
 
 import hydra
 import jax
@@ -150,10 +152,18 @@ def global_summary(estimates, reference) -> dict:
 
 
 class Outputs:
-    """Stage files in a temporary folder; :meth:`commit` moves them into the run folder."""
+    """Stage files in a temporary folder; :meth:`commit` moves them into the run folder.
+
+    Files written at :meth:`path` appear in ``run_dir`` only on :meth:`commit` (with
+    ``metrics.json`` last), so a failed run leaves none of them; :meth:`discard` drops
+    them. :attr:`warnings` holds the messages of the user warnings (``UserWarning`` and
+    its subclasses) raised inside :meth:`recording_warnings`, e.g. a TUM file written
+    with index timestamps; a staged file is named by its name in the run folder.
+    """
 
     def __init__(self, run_dir: str):
         self.run_dir = run_dir
+        self.warnings: list[str] = []
         os.makedirs(run_dir, exist_ok=True)
         self.staging = tempfile.mkdtemp(prefix=".staging-", dir=run_dir)
 
@@ -163,6 +173,27 @@ class Outputs:
     def write_json(self, name: str, payload: dict) -> None:
         with open(self.path(name), "w") as handle:
             json.dump(payload, handle, indent=2, sort_keys=True)
+
+    @contextlib.contextmanager
+    def recording_warnings(self):
+        """Keep the user warnings shown inside the block in :attr:`warnings` (once each,
+        in order). They are still shown as usual, with a staged file's path given as
+        its path in the run folder."""
+        show = warnings.showwarning
+        staging = os.path.join(self.staging, "")
+
+        def record(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, UserWarning):
+                text = str(message)
+                if text.replace(staging, "") not in self.warnings:
+                    self.warnings.append(text.replace(staging, ""))
+                if staging in text:
+                    message = category(text.replace(staging, os.path.join(self.run_dir, "")))
+            show(message, category, filename, lineno, file, line)
+
+        with warnings.catch_warnings():
+            warnings.showwarning = record
+            yield self.warnings
 
     def commit(self) -> None:
         names = sorted(os.listdir(self.staging), key=lambda n: n == "metrics.json")

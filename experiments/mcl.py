@@ -138,7 +138,7 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
 
     # Kidnapping: the filter believes the robot starts where it really is half-way
     # through the tour; augmented MCL must notice and re-localize it.
-    kidnap = {}
+    kidnap, kidnap_runs = {}, {}
     wrong_start = truth[num_steps // 2]
     for label, use_recovery in (("with_recovery", True), ("without_recovery", False)):
         kidnap_cfg = OmegaConf.merge(cfg, {"recovery": {"enabled": use_recovery}})
@@ -156,6 +156,11 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
         )
         step = int(metrics.convergence_step(kidnapped.infos.mean, truth))
         kidnap[label] = {"recovered": step >= 0, "steps_to_recover": step if step >= 0 else None}
+        kidnap_runs[label.replace("_", " ")] = (
+            np.asarray(kidnapped.infos.mean),
+            np.asarray(kidnapped.infos.num_injected) if use_recovery else None,
+            step,
+        )
     kidnap["start_error_m"] = float(jnp.linalg.norm(wrong_start[:2] - truth[0, :2]))
     result["kidnap"] = kidnap
 
@@ -171,12 +176,14 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
         snapshots=tracked.snapshots,
         title=f"simulated world, tracking: RMSE {result['position_rmse_m']:.3f} m",
     )
+    seeds = [f"seed {i}" for i in range(len(global_estimates))]
     plotting.plot_trajectories(
         grid,
         out.path("global.png"),
         truth=np.asarray(truth),
         estimates=global_estimates,
         title=f"global localization: success {result['success_rate']:.2f}",
+        labels=seeds,
     )
     errors = np.asarray(
         jax.vmap(metrics.position_errors, in_axes=(0, None))(global_estimates, truth)
@@ -185,7 +192,26 @@ def default_experiment(cfg: DictConfig, out: Outputs) -> dict:
         np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(global_estimates, truth))
     )
     plotting.plot_errors(
-        errors, headings, out.path("global_errors.png"), "global localization errors"
+        errors,
+        headings,
+        out.path("global_errors.png"),
+        "global localization errors",
+        labels=seeds,
+        position_threshold=metrics.DIVERGED_THRESHOLD_M,
+        heading_threshold=metrics.CONVERGED_HEADING_DEG,
+        threshold_label="success within",
+    )
+    plotting.plot_kidnapping(
+        grid,
+        out.path("kidnapping.png"),
+        np.asarray(truth),
+        kidnap_runs,
+        np.asarray(wrong_start),
+        threshold=metrics.DIVERGED_THRESHOLD_M,
+        title=(
+            f"kidnapped robot: the filters start {kidnap['start_error_m']:.1f} m from the "
+            "true start (with and without augmented MCL)"
+        ),
     )
     return result
 
@@ -273,13 +299,21 @@ def carmen_global_experiment(cfg: DictConfig, out: Outputs) -> dict:
         truth=log.poses,
         estimates=estimates,
         title=f"{cfg.dataset} global: success {result['success_rate']:.2f}",
+        labels=[f"seed {i}" for i in range(num_seeds)],
     )
     errors = np.asarray(jax.vmap(metrics.position_errors, in_axes=(0, None))(estimates, log.poses))
     headings = np.degrees(
         np.asarray(jax.vmap(metrics.heading_errors, in_axes=(0, None))(estimates, log.poses))
     )
     plotting.plot_errors(
-        errors, headings, out.path("errors.png"), f"{cfg.dataset} global localization"
+        errors,
+        headings,
+        out.path("errors.png"),
+        f"{cfg.dataset} global localization",
+        labels=[f"seed {i}" for i in range(num_seeds)],
+        position_threshold=metrics.DIVERGED_THRESHOLD_M,
+        heading_threshold=metrics.CONVERGED_HEADING_DEG,
+        threshold_label="success within",
     )
     return result
 
@@ -335,7 +369,11 @@ def wean_experiment(cfg: DictConfig, out: Outputs) -> dict:
     }
     io.write_tum(out.path("trajectory_estimate.tum"), log.timestamps, estimates[0])
     plotting.plot_trajectories(
-        grid, out.path("trajectories.png"), estimates=estimates, title=f"Wean {exp.log}"
+        grid,
+        out.path("trajectories.png"),
+        estimates=estimates,
+        title=f"Wean {exp.log}",
+        labels=[f"seed {i}" for i in range(num_seeds)],
     )
     return result
 

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_trajectories", "plot_errors", "save_figure"]
+__all__ = ["plot_trajectories", "plot_errors", "plot_kidnapping", "save_figure"]
 
 
 def save_figure(fig, path: str) -> None:
@@ -30,58 +30,294 @@ def _show_map(ax, grid):
     ax.imshow(image, origin="lower", extent=(x0, x1, y0, y1), cmap="gray", vmin=0, vmax=1)
 
 
+_LINE_STYLES = ("-", "--", "-.", ":")
+
+
+def _run_styles(count: int) -> list[dict]:
+    """Distinct line styles for ``count`` runs: a colour each (tab10), the dash cycling
+    as well, so runs stay apart in grey print and past ten colours."""
+    colours = plt.cm.tab10(np.arange(count) % 10)
+    return [
+        {"color": colours[i], "ls": _LINE_STYLES[(i + i // 10) % len(_LINE_STYLES)]}
+        for i in range(count)
+    ]
+
+
+def _chosen_snapshots(snapshots, count: int) -> list:
+    """At most ``count`` snapshots, evenly spread, the first and last included."""
+    snapshots = list(snapshots)
+    if len(snapshots) <= count:
+        return snapshots
+    picks = np.unique(np.round(np.linspace(0, len(snapshots) - 1, count)).astype(int))
+    return [snapshots[i] for i in picks]
+
+
+def _live_particles(particles, log_weights, most: int = 2000):
+    """The particles with finite log-weight, thinned to at most ``most``."""
+    particles = np.asarray(particles)
+    live = particles[np.isfinite(np.asarray(log_weights))]
+    return live[:: max(1, len(live) // most)]
+
+
 def plot_trajectories(
-    grid, path, truth=None, estimates=None, odometry=None, snapshots=(), title=""
+    grid,
+    path,
+    truth=None,
+    estimates=None,
+    odometry=None,
+    snapshots=(),
+    title="",
+    labels=None,
+    zoom_snapshots: int = 4,
 ):
-    """Map with reference, estimate and odometry tracks and particle snapshots."""
-    fig, ax = plt.subplots(figsize=(8, 8))
+    """Map with the reference, estimate(s) and odometry tracks, and particle snapshots.
+
+    Args:
+        grid: the :class:`~jaxloc.maps.OccupancyGrid` drawn underneath.
+        path: the PNG to write.
+        truth, odometry: ``[T, 3]`` tracks (optional).
+        estimates: ``[T, 3]`` or ``[B, T, 3]`` (several runs, e.g. seeds).
+        snapshots: ``(step, particles [N, 3], log_weights [N])`` tuples (those of
+            :func:`jaxloc.filters.run_chunked`): each cloud is drawn on the map in its
+            own colour, and up to ``zoom_snapshots`` of them (evenly spread) get a
+            zoomed panel under the map, where a tracking cloud of a few centimetres is
+            visible, with the true pose at that step (``truth[step - 1]``).
+        title: the map's title.
+        labels: one legend label per estimate; given, each estimate gets its own
+            colour and dash (:func:`_run_styles`) and a dot at its start. ``None``:
+            all estimates in one style, labelled ``estimate``.
+        zoom_snapshots: most zoomed panels (0: none).
+
+    Example:
+        >>> plot_trajectories(grid, "global.png", truth=truth, estimates=per_seed,
+        ...                   labels=[f"seed {i}" for i in range(len(per_seed))])
+    """
+    zoomed = _chosen_snapshots(snapshots, zoom_snapshots) if zoom_snapshots else []
+    if zoomed:
+        fig = plt.figure(figsize=(9, 11.5))
+        layout = fig.add_gridspec(2, len(zoomed), height_ratios=(4, 1.3), hspace=0.25)
+        ax = fig.add_subplot(layout[0, :])
+        zoom_axes = [fig.add_subplot(layout[1, i]) for i in range(len(zoomed))]
+    else:
+        fig, ax = plt.subplots(figsize=(9, 8))
+        zoom_axes = []
     _show_map(ax, grid)
-    colours = plt.cm.viridis(np.linspace(0, 1, max(len(snapshots), 1)))
-    for (step, particles, log_weights), colour in zip(snapshots, colours, strict=False):
-        particles = np.asarray(particles)
-        live = np.isfinite(np.asarray(log_weights))
-        shown = particles[live][:: max(1, live.sum() // 500)]
+    colour_of = {}
+    for index, (step, particles, log_weights) in enumerate(snapshots):
+        shown = _live_particles(particles, log_weights)
+        colour = colour_of[step] = _SNAPSHOT_COLOURS[index % len(_SNAPSHOT_COLOURS)]
         ax.scatter(
-            shown[:, 0], shown[:, 1], s=1, color=colour, alpha=0.5, label=f"particles t={step}"
-        )
+            shown[:, 0], shown[:, 1], s=4, color=colour, alpha=0.6, lw=0,
+            label=f"particles t={step}", zorder=3,
+        )  # fmt: skip
     if odometry is not None:
         ax.plot(odometry[:, 0], odometry[:, 1], color="tab:orange", lw=0.8, label="odometry")
     if truth is not None:
-        ax.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=1.2, label="reference")
+        ax.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=1.4, label="reference")
     if estimates is not None:
         estimates = np.asarray(estimates)
         if estimates.ndim == 2:
             estimates = estimates[None]
-        for i, est in enumerate(estimates):
-            ax.plot(
-                est[:, 0],
-                est[:, 1],
-                color="tab:red",
-                lw=0.8,
-                ls="--",
-                label="estimate" if i == 0 else None,
-            )
+        if labels is None:
+            for i, est in enumerate(estimates):
+                label = "estimate" if i == 0 else None
+                ax.plot(est[:, 0], est[:, 1], color="tab:red", lw=0.8, ls="--", label=label)
+        else:
+            if len(labels) != len(estimates):
+                raise ValueError(
+                    f"labels must have one entry per estimate ({len(estimates)}), got {len(labels)}"
+                )
+            for est, label, style in zip(
+                estimates, labels, _run_styles(len(estimates)), strict=True
+            ):
+                ax.plot(est[:, 0], est[:, 1], lw=1.0, label=label, **style)
+                ax.plot(est[0, 0], est[0, 1], "o", ms=4, color=style["color"])
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
-    ax.legend(loc="upper right", fontsize=7, markerscale=5)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, markerscale=3)
+    for zoom, (step, particles, log_weights) in zip(zoom_axes, zoomed, strict=True):
+        _zoom_on_cloud(zoom, grid, step, particles, log_weights, colour_of[step], ax.lines)
+        if truth is not None and 0 < step <= len(truth):
+            pose = np.asarray(truth)[step - 1]
+            zoom.plot(pose[0], pose[1], "+", color="tab:green", ms=12, mew=2, zorder=4)
+    if zoom_axes:
+        zoom_axes[0].set_ylabel("zoomed; + true pose", fontsize=8)
     save_figure(fig, path)
 
 
-def plot_errors(position_errors, heading_errors_deg, path, title=""):
-    """Position and heading error against the step, one line per run."""
-    position_errors = np.atleast_2d(position_errors)
-    heading_errors_deg = np.atleast_2d(heading_errors_deg)
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for p, h in zip(position_errors, heading_errors_deg, strict=True):
-        axes[0].plot(p, lw=0.8)
-        axes[1].plot(h, lw=0.8)
-    axes[0].axhline(0.5, color="k", ls=":", lw=0.8)
+_SNAPSHOT_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:pink", "tab:cyan", "tab:olive")
+
+
+def _zoom_on_cloud(ax, grid, step, particles, log_weights, colour, lines) -> None:
+    """One particle snapshot, zoomed on the cloud (a window of at least 0.5 m), over the
+    map and the tracks ``lines`` of the main panel."""
+    shown = _live_particles(particles, log_weights)
+    centre = np.median(shown[:, :2], axis=0)
+    spread = np.sqrt(np.mean(np.sum((shown[:, :2] - centre) ** 2, axis=1)))
+    half = max(0.25, 4.0 * float(spread))
+    _show_map(ax, grid)
+    for line in lines:
+        x, y = line.get_data()
+        ax.plot(
+            x,
+            y,
+            color=line.get_color(),
+            ls=line.get_linestyle(),
+            lw=line.get_linewidth(),
+            marker=line.get_marker(),
+        )
+    ax.scatter(shown[:, 0], shown[:, 1], s=6, color=colour, alpha=0.6, lw=0, zorder=3)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+    ax.set_title(f"t={step}: spread {100 * spread:.0f} cm", fontsize=8)
+
+
+def plot_errors(
+    position_errors,
+    heading_errors_deg,
+    path,
+    title="",
+    labels=None,
+    position_threshold: float | None = 0.5,
+    heading_threshold: float | None = None,
+    threshold_label: str = "",
+):
+    """Position and heading error against the step, one line per run.
+
+    The position error is on a log axis (errors below 1 mm are drawn at 1 mm), the
+    absolute heading error on a linear one from 0 (degrees, to 180 when it passes 90).
+
+    Args:
+        position_errors: ``[T]`` or ``[B, T]`` metres.
+        heading_errors_deg: the same shape, degrees.
+        path: the PNG to write.
+        title: the figure's title.
+        labels: one legend label per run (e.g. ``seed 0``); each run gets its own
+            colour and dash. ``None``: no run legend.
+        position_threshold, heading_threshold: dotted lines at these errors (``None``:
+            none), labelled ``"{threshold_label} 0.5 m"`` and the like (e.g.
+            ``threshold_label="success:"``).
+
+    Example:
+        >>> plot_errors(errors, headings, "global_errors.png", labels=["seed 0", "seed 1"],
+        ...             position_threshold=0.5, heading_threshold=10.0,
+        ...             threshold_label="success within")
+    """
+    position_errors = np.atleast_2d(np.asarray(position_errors, np.float64))
+    heading_errors_deg = np.atleast_2d(np.asarray(heading_errors_deg, np.float64))
+    if labels is not None and len(labels) != len(position_errors):
+        raise ValueError(
+            f"labels must have one entry per run ({len(position_errors)}), got {len(labels)}"
+        )
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    styles = _run_styles(len(position_errors)) if labels is not None else None
+    for i, (p, h) in enumerate(zip(position_errors, heading_errors_deg, strict=True)):
+        style = {} if styles is None else styles[i]
+        label = None if labels is None else labels[i]
+        axes[0].plot(np.maximum(p, 1e-3), lw=0.9, label=label, **style)
+        axes[1].plot(np.abs(h), lw=0.9, **style)
+    lead = f"{threshold_label} " if threshold_label else ""
+    if position_threshold is not None:
+        axes[0].axhline(
+            position_threshold, color="k", ls=":", lw=1.0, label=f"{lead}{position_threshold:g} m"
+        )
+    if heading_threshold is not None:
+        axes[1].axhline(
+            heading_threshold, color="k", ls=":", lw=1.0, label=f"{lead}{heading_threshold:g} deg"
+        )
+        axes[1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    axes[0].set_yscale("log")
     axes[0].set_ylabel("position error [m]")
-    axes[0].set_yscale("symlog", linthresh=0.1)
+    axes[0].grid(True, which="major", alpha=0.3)
+    if labels is not None or position_threshold is not None:
+        axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    if np.nanmax(np.abs(heading_errors_deg), initial=0.0) > 90:
+        axes[1].set_ylim(0, 185)
+        axes[1].set_yticks([0, 45, 90, 135, 180])
+    else:
+        axes[1].set_ylim(bottom=0)
     axes[1].set_ylabel("heading error [deg]")
+    axes[1].grid(True, alpha=0.3)
     axes[1].set_xlabel("step")
     axes[0].set_title(title)
+    save_figure(fig, path)
+
+
+def plot_kidnapping(
+    grid,
+    path,
+    truth,
+    runs: dict,
+    start,
+    threshold: float,
+    title: str = "",
+) -> None:
+    """A kidnapped robot: filters started at a wrong pose, with and without recovery.
+
+    Left, the map: the true track, each run's estimate, the true start and the wrong
+    pose the filters were told. Right, per run: the position error against the step
+    (log axis), a dotted line at ``threshold`` and a vertical one at the step from which
+    the run stays recovered (e.g. :func:`jaxloc.metrics.convergence_step`); below, the
+    particles injected per step (augmented MCL, :class:`jaxloc.filters.AugmentedMCL`).
+
+    Args:
+        grid: the map.
+        path: the PNG to write.
+        truth: ``[T, 3]`` true poses.
+        runs: ``{label: (estimates [T, 3], injected [T] or None, recovered_step)}``,
+            ``recovered_step`` ``None`` (or negative) when the run never recovers.
+        start: ``[3]`` the wrong starting pose.
+        threshold: the position error (m) a recovered run stays within.
+        title: the figure's title.
+
+    Example:
+        >>> plot_kidnapping(grid, "kidnap.png", truth, {"with recovery": (est, inj, 42)},
+        ...                 truth[len(truth) // 2], threshold=0.5)
+    """
+    truth = np.asarray(truth)
+    start = np.asarray(start)
+    fig = plt.figure(figsize=(14, 6.5))
+    layout = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.3), height_ratios=(2, 1), wspace=0.25)
+    ax_map = fig.add_subplot(layout[:, 0])
+    ax_error = fig.add_subplot(layout[0, 1])
+    ax_injected = fig.add_subplot(layout[1, 1], sharex=ax_error)
+    _show_map(ax_map, grid)
+    ax_map.plot(truth[:, 0], truth[:, 1], color="tab:green", lw=1.4, label="reference")
+    styles = _run_styles(len(runs))
+    steps = np.arange(len(truth))
+    for (label, (estimate, injected, recovered)), style in zip(runs.items(), styles, strict=True):
+        estimate = np.asarray(estimate)
+        ax_map.plot(estimate[:, 0], estimate[:, 1], lw=1.0, label=label, **style)
+        error = np.hypot(*(estimate[:, :2] - truth[:, :2]).T)
+        shown = (
+            f"{label}: recovered at step {recovered}"
+            if recovered is not None and recovered >= 0
+            else f"{label}: not recovered"
+        )
+        ax_error.plot(steps, np.maximum(error, 1e-3), lw=1.0, label=shown, **style)
+        if recovered is not None and recovered >= 0:
+            ax_error.axvline(recovered, color=style["color"], lw=0.8, alpha=0.7)
+        if injected is not None:
+            ax_injected.plot(steps, np.asarray(injected), lw=1.0, label=label, **style)
+    ax_map.plot(*truth[0, :2], "o", color="tab:green", ms=7, label="true start")
+    ax_map.plot(*start[:2], "X", color="k", ms=9, label="start the filters were told")
+    ax_map.set_xlabel("x [m]")
+    ax_map.set_ylabel("y [m]")
+    ax_map.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8)
+    ax_error.axhline(threshold, color="k", ls=":", lw=1.0, label=f"{threshold:g} m")
+    ax_error.set_yscale("log")
+    ax_error.set_ylabel("position error [m]")
+    ax_error.grid(True, alpha=0.3)
+    ax_error.legend(loc="lower left", fontsize=8)
+    ax_injected.set_ylabel("particles injected")
+    ax_injected.set_xlabel("step")
+    ax_injected.grid(True, alpha=0.3)
+    if ax_injected.lines:
+        ax_injected.legend(loc="upper left", fontsize=8)
+    fig.suptitle(title)
     save_figure(fig, path)
 
 

@@ -102,6 +102,9 @@ def test_default_experiment_writes_all_outputs(tmp_path):
         "trajectory_estimate.tum",
         "trajectory_truth.tum",
         "tracking.png",
+        "global.png",
+        "global_errors.png",
+        "kidnapping.png",
     } <= files
     assert not [f for f in files if f.startswith(".staging")]
     metrics = json.load(open(tmp_path / "metrics.json"))

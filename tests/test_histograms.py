@@ -139,6 +139,60 @@ def test_color_histogram_full_size_equals_opencv():
     np.testing.assert_array_equal(np.asarray(got), opencv_histograms(image, keep, 256))
 
 
+@pytest.mark.parametrize("bins", [256, 16])
+def test_color_histogram_float_equals_opencv_except_at_one(rng, mask, bins):
+    image = rng.random((H, W, 3)).astype(np.float32)
+    edges = np.arange(bins, dtype=np.float32) / np.float32(bins)
+    flat = image.reshape(-1, 3)  # a view: bin edges and their float32 neighbours
+    flat[:bins, 0], flat[:bins, 1] = edges, np.nextafter(edges, np.float32(1))
+    flat[1:bins, 2] = np.nextafter(edges[1:], np.float32(0))
+    cv_mask = mask.astype(np.uint8)
+
+    def opencv(image):
+        return np.stack(
+            [cv2.calcHist([image], [c], cv_mask, [bins], [0, 1]).ravel() for c in range(3)]
+        )
+
+    np.testing.assert_array_equal(np.asarray(color_histogram(image, mask, bins)), opencv(image))
+    # 1.0 is counted in the last bin; OpenCV's range [0, 1) drops it.
+    image[0, 0] = 1.0
+    got, ref = np.asarray(color_histogram(image, mask, bins)), opencv(image)
+    np.testing.assert_array_equal(got[:, :-1], ref[:, :-1])
+    np.testing.assert_array_equal(got[:, -1], ref[:, -1] + 1)
+
+
+def test_color_histogram_refuses_concrete_float_images_out_of_range(rng):
+    image = rng.random((H, W, 3)).astype(np.float32)
+    image[0, 0, :2] = 0.0, 1.0  # the range is exactly [0, 1]
+    with pytest.raises(ValueError, match=r"values in \[0, 255\]; float images must be in \[0, 1\]"):
+        color_histogram(image * 255)
+    with pytest.raises(ValueError, match=r"values in \[-0.5, 0.5\]"):
+        color_histogram(image - np.float32(0.5))
+    for bad in (np.nan, np.inf):
+        broken = image.copy()
+        broken[3, 4, 1] = bad
+        for normalize in (False, True):
+            with pytest.raises(ValueError, match="holds 1 NaN or infinite values"):
+                color_histogram(jnp.asarray(broken), normalize=normalize)
+    # Chromaticity is a ratio: any non-negative gain is fine.
+    color_histogram(image * 255, normalize=True)
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_color_histogram_under_jit_leaves_out_non_finite_pixels(rng, mask, normalize):
+    image = rng.random((H, W, 3)).astype(np.float32)
+    broken = image.copy()
+    broken[0, 0, 0], broken[0, 1, 2], broken[5, 5] = np.nan, np.inf, -np.inf
+    cleared = mask.copy()
+    cleared[0, 0] = cleared[0, 1] = cleared[5, 5] = False
+    histogram = jax.jit(color_histogram, static_argnames=("bins", "normalize"))
+    got = np.asarray(histogram(broken, mask, bins=16, normalize=normalize))
+    expected = np.asarray(color_histogram(image, cleared, bins=16, normalize=normalize))
+    np.testing.assert_array_equal(got, expected)
+    left_out = int(mask[0, 0]) + int(mask[0, 1]) + int(mask[5, 5])
+    np.testing.assert_array_equal(mask.sum() - got.sum(-1), [left_out] * 3)
+
+
 def test_chromaticity_and_gain_invariance(rng, uint8_image, mask):
     image = rng.random((H, W, 3)).astype(np.float32)
     image[1, 1] = 0.0  # a black pixel

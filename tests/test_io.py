@@ -11,6 +11,8 @@ from __future__ import annotations
 import gzip
 import math
 import os
+import stat
+import warnings
 
 import numpy as np
 import pytest
@@ -593,7 +595,11 @@ def test_write_tum_uses_index_for_bad_timestamps(tmp_path, timestamps):
     poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.1], [2.0, 0.0, 0.2], [3.0, 0.0, 0.3]])
     path = tmp_path / "odometry.tum"
     path.write_text("old content\n")  # replaced, not appended to
-    assert io.write_tum(path, timestamps, poses) is False
+    with pytest.warns(io.TimestampWarning) as caught:
+        assert io.write_tum(path, timestamps, poses) is False
+    assert len(caught) == 1
+    assert str(caught[0].message).startswith(f"{path}: the ")
+    assert str(caught[0].message).endswith("; wrote the pose index 0..3 instead")
     stamps, read_poses = io.read_tum(path)
     np.testing.assert_array_equal(stamps, [0.0, 1.0, 2.0, 3.0])
     np.testing.assert_allclose(read_poses, poses, atol=1e-12)
@@ -607,7 +613,53 @@ def test_write_tum_carmen_odometry(tmp_path, carmen_logs):
     np.testing.assert_array_equal(stamps, log.timestamps)
     np.testing.assert_allclose(poses, log.odometry, atol=1e-6)
     intel = carmen_logs["intel"]
-    assert io.write_tum(tmp_path / "intel.tum", intel.timestamps, intel.odometry) is False
+    with pytest.warns(io.TimestampWarning, match="intel.tum: the timestamps are not strictly"):
+        assert io.write_tum(tmp_path / "intel.tum", intel.timestamps, intel.odometry) is False
+
+
+@pytest.mark.parametrize(
+    ("timestamps", "message"),
+    [
+        (np.zeros(3), "the 3 timestamps are all zero; wrote the pose index 0..2 instead"),
+        (
+            np.array([5.0, 6.0, 6.0]),
+            "the timestamps are not strictly increasing (1 of 2 steps do not increase, the "
+            "first at pose 2: 6.0 after 6.0); wrote the pose index 0..2 instead",
+        ),
+        (
+            np.array([5.0, 4.5, 4.0]),
+            "the timestamps are not strictly increasing (2 of 2 steps do not increase, the "
+            "first at pose 1: 4.5 after 5.0); wrote the pose index 0..2 instead",
+        ),
+    ],
+    ids=["all-zero", "repeated", "decreasing"],
+)
+def test_write_tum_warning_names_the_file_and_the_problem(tmp_path, timestamps, message):
+    path = tmp_path / "estimate.tum"
+    with pytest.warns(io.TimestampWarning) as caught:
+        io.write_tum(path, timestamps, np.zeros((3, 3)))
+    assert [str(w.message) for w in caught] == [f"{path}: {message}"]
+    assert caught[0].filename == __file__  # attributed to the caller
+
+
+def test_write_tum_good_stamps_do_not_warn(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert io.write_tum(tmp_path / "a.tum", np.array([0.0, 0.1, 0.2]), np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_write_tum_files_get_the_permissions_of_new_files(tmp_path, umask):
+    previous = os.umask(umask)
+    try:
+        io.write_tum(tmp_path / "a.tum", np.array([0.0, 0.1]), np.zeros((2, 3)))
+        with open(tmp_path / "plain.txt", "w") as handle:
+            handle.write("x")
+    finally:
+        os.umask(previous)
+    mode = stat.S_IMODE(os.stat(tmp_path / "a.tum").st_mode)
+    assert mode == 0o666 & ~umask == stat.S_IMODE(os.stat(tmp_path / "plain.txt").st_mode)
+    assert sorted(os.listdir(tmp_path)) == ["a.tum", "plain.txt"]  # no temporary file left
 
 
 def test_write_tum_rejects_bad_shapes(tmp_path):

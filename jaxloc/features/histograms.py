@@ -19,8 +19,10 @@ distance is NaN-free at empty bins (``0 / 0 = 0``, ``0 log 0 = 0``).
 **Binning conventions.**
 
 - Float images are in ``[0, 1]``; value ``v`` goes to bin ``min(floor(v * bins), bins - 1)``
-  (values outside ``[0, 1]`` are clipped into the first or last bin). These are the bins
-  of ``numpy.histogram(v, bins, range=(0, 1))`` (its last bin is closed).
+  (values outside ``[0, 1]`` are clipped into the first or last bin; :func:`color_histogram`
+  refuses them where the image is concrete). These are the bins of
+  ``numpy.histogram(v, bins, range=(0, 1))`` (its last bin is closed, so ``v = 1`` is
+  counted, where ``cv2.calcHist`` with ranges ``[0, 1]`` drops it).
 - ``uint8`` images hold the exact integer levels ``k`` (meaning ``k / 255``); level ``k``
   goes to bin ``(k * bins) // 256``, in integer arithmetic. This is exactly
   ``cv2.calcHist([image], [c], mask, [bins], [0, 256])`` for every ``bins``, and, with 256
@@ -130,6 +132,26 @@ def _check_rgb(name: str, image) -> Array:
         raise ValueError(f"{name} is empty: shape {tuple(image.shape)}")
     _check_image_dtype(name, image)
     return image
+
+
+def _check_float_values(name: str, image, unit_range: bool) -> None:
+    """A concrete float image must be finite and non-negative, and in ``[0, 1]`` when
+    ``unit_range`` (its values are binned as they are, not as ratios)."""
+    values = concrete(image)
+    if values is None:
+        return
+    finite = np.isfinite(values)
+    if not finite.all():
+        raise ValueError(
+            f"{name} holds {int(np.count_nonzero(~finite))} NaN or infinite values; "
+            "expected finite values in [0, 1]"
+        )
+    low, high = float(values.min()), float(values.max())
+    if low < 0.0 or (unit_range and high > 1.0):
+        raise ValueError(
+            f"{name} is a float image with values in [{low:g}, {high:g}]; float images must "
+            "be in [0, 1] (pass uint8 levels 0..255, or divide by 255)"
+        )
 
 
 def _check_mask(name: str, mask, shape: tuple[int, int]) -> Array | None:
@@ -261,20 +283,53 @@ def color_histogram(
     ``h[c, b] = #{pixels p in mask : bin(image[p, c]) = b}`` with the binning rules of
     the module docstring: float images in ``[0, 1]`` use ``min(floor(v bins), bins - 1)``;
     ``uint8`` images use ``(k bins) // 256``, equal to ``cv2.calcHist`` with ranges
-    ``[0, 256]``. ``normalize=True`` first maps each pixel to its chromaticity
-    (:func:`chromaticity`; black pixels ``1/3`` each), then bins it as a float value.
-    Counts are exact (accumulated in int32). For histograms that sum to 1 use
-    :func:`normalize_counts`. Not differentiable: see :func:`soft_color_histogram`.
+    ``[0, 256]``. Counts are exact (accumulated in int32). For histograms that sum to 1
+    use :func:`normalize_counts`. Not differentiable: see :func:`soft_color_histogram`.
+
+    ``normalize=True`` means chromaticity: each pixel is first mapped to
+    ``(R, G, B) / (R + G + B)`` (:func:`chromaticity`; black pixels ``1/3`` each), which
+    removes a global gain, and that ratio is binned as a float value. It does not make
+    the counts sum to 1 (that is :func:`normalize_counts`).
+
+    A float value of exactly ``1.0`` goes to the last bin, as in ``numpy.histogram``
+    with ``range=(0, 1)``; ``cv2.calcHist([image], [c], mask, [bins], [0, 1])`` treats
+    the upper bound as open and drops it. Every other value in ``[0, 1)`` lands in the
+    same bin as OpenCV's (for ``bins`` a power of two, where ``v bins`` is exact).
+
+    Float images are checked where their values are known (a concrete array, not under
+    ``jit`` or ``vmap``): a NaN, infinite or negative value raises ``ValueError``, and
+    so does a value above 1 when ``normalize=False`` (an image in ``[0, 255]`` would
+    fill the last bin; pass ``uint8`` levels or divide by 255). Under ``jit`` or
+    ``vmap`` the values cannot be inspected: values outside ``[0, 1]`` are clipped into
+    the first or last bin, and a pixel with a NaN or infinite channel is left out of all
+    three bands, like a masked-out pixel, so ``mask.sum() - h.sum(-1)`` counts the
+    pixels left out.
 
     Args:
         image: ``[H, W, 3]`` RGB, float in ``[0, 1]`` or ``uint8``.
         mask: optional ``[H, W]`` bool (or integer, nonzero = keep).
         bins: number of bins per band (static).
         normalize: bin chromaticity instead of the raw values (static).
+
+    Raises:
+        ValueError: a wrong shape or dtype, an empty concrete mask, or a concrete float
+            image with non-finite or negative values (or, with ``normalize=False``,
+            values above 1).
+
+    Example:
+        >>> image = np.array([[[0.0, 0.5, 1.0], [0.25, 0.25, 0.5]]], np.float32)  # [1, 2, 3]
+        >>> color_histogram(image, bins=4)
+        Array([[1., 1., 0., 0.],
+               [0., 1., 1., 0.],
+               [0., 0., 1., 1.]], dtype=float32)
+        >>> color_histogram(image, bins=4, normalize=True).sum(-1)  # 2 pixels per band
+        Array([2., 2., 2.], dtype=float32)
     """
     image = _check_rgb("color_histogram image", image)
     bins = static_int("color_histogram bins", bins)
     keep = _check_mask("color_histogram", mask, image.shape[:2])
+    if image.dtype != jnp.uint8:
+        _check_float_values("color_histogram image", image, unit_range=not normalize)
     if keep is None:
         keep = jnp.ones(image.shape[:2], bool)
     # Under vmap the whole per-image computation is looped, so that the index math
@@ -290,6 +345,11 @@ def _hard_color_counts(image, keep, *, bins: int, normalize: bool) -> Float[Arra
         index = (image.astype(jnp.int32) * bins) // 256
     else:
         values = chromaticity(image) if normalize else _as_float(image)
+        if image.dtype != jnp.uint8:
+            # A pixel with a NaN or infinite channel is left out, like a masked-out pixel.
+            finite = jnp.all(jnp.isfinite(image), axis=-1)
+            keep = keep & finite
+            values = jnp.where(finite[:, :, None], values, 0.0)
         index = jnp.clip(jnp.floor(values * bins), 0, bins - 1).astype(jnp.int32)
     index = index + (bins * jnp.arange(3, dtype=jnp.int32))[None, None, :]
     votes = jnp.broadcast_to(keep[:, :, None], index.shape).astype(jnp.int32)

@@ -24,7 +24,13 @@ from jaxloc.io.carmen import (
     load_carmen,
     relative_poses,
 )
-from jaxloc.io.tum import quaternion_to_yaw, read_tum, write_tum, yaw_to_quaternion
+from jaxloc.io.tum import (
+    TimestampWarning,
+    quaternion_to_yaw,
+    read_tum,
+    write_tum,
+    yaw_to_quaternion,
+)
 from jaxloc.io.wean import (
     WEAN_NO_RETURN_CM,
     WeanLog,
@@ -47,6 +53,7 @@ __all__ = [
     "load_carmen",
     "relative_poses",
     "read_tum",
+    "TimestampWarning",
     "write_tum",
     "yaw_to_quaternion",
     "quaternion_to_yaw",

@@ -15,13 +15,18 @@ Example:
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
+import warnings
 
 import numpy as np
 
-__all__ = ["write_tum", "read_tum", "yaw_to_quaternion", "quaternion_to_yaw"]
+__all__ = ["TimestampWarning", "write_tum", "read_tum", "yaw_to_quaternion", "quaternion_to_yaw"]
 
 _TUM_FORMAT = "timestamp tx ty tz qx qy qz qw"
+
+
+class TimestampWarning(UserWarning):
+    """:func:`write_tum` could not use the given timestamps and wrote the pose index."""
 
 
 def yaw_to_quaternion(yaw: np.ndarray) -> np.ndarray:
@@ -49,12 +54,22 @@ def write_tum(path: str | os.PathLike, timestamps: np.ndarray, poses: np.ndarray
     evo needs strictly increasing stamps. If the timestamps are all zero or not strictly
     increasing (orebro and freiburg-campus log zeros, csail repeats low-precision stamps,
     infinite-corridor wraps), the index ``0, 1, ..., T - 1`` is written as the timestamp
-    instead, and the function returns ``False``; it returns ``True`` when the given stamps
-    were written. The file is written to a temporary file in the same folder and moved into
-    place with ``os.replace``, so a reader never sees a partial file.
+    instead, a :class:`TimestampWarning` naming the file says so, and the function
+    returns ``False``; it returns ``True`` when the given stamps were written. The file is
+    written to a temporary file in the same folder and moved into place with
+    ``os.replace``, so a reader never sees a partial file; it gets the permissions of any
+    new file (``0o666`` less the umask).
 
     Raises:
         ValueError: shapes other than ``[T]`` and ``[T, 3]``, or non-finite values.
+
+    Example:
+        >>> import warnings
+        >>> with warnings.catch_warnings(record=True) as caught:  # doctest: +SKIP
+        ...     write_tum("odometry.tum", np.zeros(3), np.zeros((3, 3)))
+        False
+        >>> str(caught[0].message)  # doctest: +SKIP
+        'odometry.tum: the 3 timestamps are all zero; wrote the pose index 0..2 instead'
     """
     path = os.fspath(path)
     timestamps = np.asarray(timestamps, dtype=np.float64)
@@ -70,18 +85,24 @@ def write_tum(path: str | os.PathLike, timestamps: np.ndarray, poses: np.ndarray
         raise ValueError("poses hold NaN or infinite values; cannot write a TUM file")
     if not np.isfinite(timestamps).all():
         raise ValueError("timestamps hold NaN or infinite values; cannot write a TUM file")
-    stamps_ok = bool(np.any(timestamps != 0.0) and np.all(np.diff(timestamps) > 0.0))
-    if not stamps_ok:
-        timestamps = np.arange(poses.shape[0], dtype=np.float64)
+    problem = _timestamp_problem(timestamps)
+    if problem is not None:
+        count = poses.shape[0]
+        warnings.warn(
+            f"{path}: {problem}; wrote the pose index 0..{count - 1} instead",
+            TimestampWarning,
+            stacklevel=2,
+        )
+        timestamps = np.arange(count, dtype=np.float64)
 
     quaternions = yaw_to_quaternion(poses[:, 2])
     table = np.column_stack(
         [timestamps, poses[:, 0], poses[:, 1], np.zeros(poses.shape[0]), quaternions]
     )
-    folder = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(
-        prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder
-    )
+    folder, name = os.path.split(os.path.abspath(path))
+    temporary = os.path.join(folder, f".{name}.{secrets.token_hex(6)}.tmp")
+    # os.open applies the umask to 0o666, as open() does (tempfile.mkstemp would give 0o600).
+    handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(handle, "w") as stream:
             stream.write(f"# {_TUM_FORMAT}\n")
@@ -92,7 +113,24 @@ def write_tum(path: str | os.PathLike, timestamps: np.ndarray, poses: np.ndarray
         if os.path.exists(temporary):
             os.remove(temporary)
         raise
-    return stamps_ok
+    return problem is None
+
+
+def _timestamp_problem(timestamps: np.ndarray) -> str | None:
+    """Why ``timestamps`` cannot be written as TUM stamps, or ``None`` when they can."""
+    count = timestamps.shape[0]
+    if not np.any(timestamps != 0.0):
+        return f"the {count} timestamps are all zero"
+    steps = np.diff(timestamps)
+    stalls = np.flatnonzero(steps <= 0.0)
+    if stalls.size == 0:
+        return None
+    first = int(stalls[0]) + 1
+    return (
+        f"the timestamps are not strictly increasing ({stalls.size} of {count - 1} steps "
+        f"do not increase, the first at pose {first}: {float(timestamps[first])!r} after "
+        f"{float(timestamps[first - 1])!r})"
+    )
 
 
 def read_tum(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
