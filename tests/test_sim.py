@@ -87,3 +87,18 @@ def test_corridor_grid_frees_the_rectangle():
     assert occupied[:, :2].all() and occupied[:, 32:].all()
     with pytest.raises(ValueError, match="corridor_grid"):
         sim.corridor_grid(3.0, 0.0, 0.1)
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"rooms_per_side": 0}, "rooms_per_side must be an integer >= 1, got 0"),
+        ({"resolution": 0.0}, "resolution must be a positive number, got 0.0"),
+        ({"wall_thickness": -0.1}, "wall_thickness must be a non-negative number, got -0.1"),
+        ({"neighbour_door_probability": 1.5}, r"neighbour_door_probability must be a number in \[0, 1\], got 1.5"),
+        ({"room_width": 1.5}, "room_width must be > door_width \\+ 0.6 = 1.6 m"),
+    ],
+)
+def test_indoor_world_rejects_bad_sizes(options, message):
+    with pytest.raises(ValueError, match=message):
+        sim.indoor_world(jax.random.key(0), **options)

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from jaxloc._validation import static_number
 from jaxloc.maps import OccupancyGrid
 
 __all__ = ["IndoorWorld", "corridor_grid", "indoor_world"]
@@ -58,7 +59,24 @@ def indoor_world(
 
     Returns:
         ``IndoorWorld(grid, waypoints [5 * 2 * rooms_per_side + 1, 2])``.
+
+    Raises:
+        ValueError: a size or count out of range, or a door that does not fit its
+            wall (every room side must exceed ``door_width + 0.6`` m).
     """
+    static_number("rooms_per_side", rooms_per_side, low=1, integer=True)
+    for name, value in (("room_width", room_width), ("room_depth", room_depth),
+                        ("corridor_width", corridor_width), ("door_width", door_width),
+                        ("resolution", resolution), ("max_distance", max_distance)):  # fmt: skip
+        static_number(name, value, low=0, low_open=True)
+    static_number("wall_thickness", wall_thickness, low=0)
+    static_number("neighbour_door_probability", neighbour_door_probability, low=0, high=1)
+    for name, value in (("room_width", room_width), ("room_depth", room_depth)):
+        if value <= door_width + 0.6:
+            raise ValueError(
+                f"{name} must be > door_width + 0.6 = {door_width + 0.6:g} m (a door and "
+                f"0.3 m of wall either side), got {value!r}"
+            )
     n = rooms_per_side
     width = n * room_width
     height = 2 * room_depth + corridor_width
