@@ -24,7 +24,15 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-__all__ = ["concrete", "is_traced", "scalar", "static_int", "static_number"]
+__all__ = [
+    "check_key",
+    "check_shape",
+    "concrete",
+    "is_traced",
+    "scalar",
+    "static_int",
+    "static_number",
+]
 
 
 def is_traced(*values) -> bool:
@@ -148,3 +156,145 @@ def scalar(name: str, value, *, low=None, high=None, low_open: bool = False) -> 
         number = float(known)
         _check_range(name, number, repr(number), low, high, low_open, False, False)
     return array
+
+
+_DTYPE_KINDS = {
+    "float": ("floating-point", lambda dtype: jnp.issubdtype(dtype, jnp.floating)),
+    "bool": ("boolean", lambda dtype: dtype == jnp.bool_),
+    "int": ("an integer array", lambda dtype: jnp.issubdtype(dtype, jnp.integer)),
+    "real": (
+        "real numbers (integer or floating-point)",
+        lambda dtype: jnp.issubdtype(dtype, jnp.integer) or jnp.issubdtype(dtype, jnp.floating),
+    ),
+}
+
+
+def _pattern_text(tokens: list[str]) -> str:
+    return "[" + ", ".join(tokens) + "]"
+
+
+def check_shape(
+    name: str,
+    x,
+    shape: str,
+    *,
+    dtype: str | None = "float",
+    sizes: dict | None = None,
+    note: str = "",
+) -> tuple[int, ...]:
+    """Check an array argument's shape and dtype; return its shape.
+
+    Only the shape and dtype are read (never the values), so the check costs nothing
+    inside ``jit``: it runs once, when the function is traced, and under ``vmap`` it
+    sees the shape of one example.
+
+    Args:
+        name: the argument, as the user knows it (it starts the error message).
+        x: an array, a tracer, or anything ``np.asarray`` takes (a list, a number).
+        shape: the axes, space-separated: a number is that size, a name (``N``) any
+            size, and a leading ``...`` any number of leading axes, e.g. ``"N 3"``,
+            ``"... 2"``, ``""`` (a scalar).
+        dtype: ``"float"``, ``"bool"``, ``"int"``, ``"real"`` (integer or float, not
+            bool) or ``None`` (any).
+        sizes: shared by the checks of one call, so that a name has one size across
+            arguments: ``{name: (size, source)}``, filled here (``source``, the
+            argument that fixed the size, is quoted in the error); pre-seed it for a
+            size the model fixes, e.g. ``{"D": (2, "the model's state dimension")}``.
+        note: words shown after the shape, e.g. ``"(x, y, theta)"``.
+
+    Raises:
+        ValueError: one line naming ``name``, what it got and what is allowed, e.g.
+            ``poses must have shape [N, 3] (x, y, theta), got (100, 2)``.
+
+    >>> check_shape("poses", np.zeros((100, 3)), "N 3")
+    (100, 3)
+    >>> check_shape("poses", np.zeros((100, 2)), "N 3", note="(x, y, theta)")
+    Traceback (most recent call last):
+    ValueError: poses must have shape [N, 3] (x, y, theta), got (100, 2)
+    >>> sizes = {}
+    >>> check_shape("ranges", np.zeros(8), "M", sizes=sizes)
+    (8,)
+    >>> check_shape("beam_angles", np.zeros(7), "M", sizes=sizes)
+    Traceback (most recent call last):
+    ValueError: beam_angles must have shape [M] with M = 8 (as ranges), got (7,)
+    """
+    tokens = shape.split()
+    ellipsis = bool(tokens) and tokens[0] == "..."
+    axes = tokens[1:] if ellipsis else tokens
+    expected = _pattern_text(tokens)
+    suffix = f" {note}" if note else ""
+    if hasattr(x, "shape") and hasattr(x, "dtype"):
+        got_shape, got_dtype = tuple(x.shape), x.dtype
+    else:
+        try:
+            array = np.asarray(x)
+        except (TypeError, ValueError):
+            array = None
+        if array is None:
+            # A list holding traced values: its shape, without adding to the trace.
+            try:
+                array = jax.eval_shape(jnp.asarray, x)
+            except (TypeError, ValueError):
+                array = None
+        if array is None or array.dtype == object:
+            raise ValueError(
+                f"{name} must be an array of shape {expected}{suffix}, got {type(x).__name__}"
+            )
+        got_shape, got_dtype = array.shape, array.dtype
+    rank_ok = len(got_shape) >= len(axes) if ellipsis else len(got_shape) == len(axes)
+    if not rank_ok:
+        raise ValueError(f"{name} must have shape {expected}{suffix}, got {got_shape}")
+    tail = got_shape[len(got_shape) - len(axes) :]
+    sizes = {} if sizes is None else sizes
+    for token, size in zip(axes, tail, strict=True):
+        if token.isdigit():
+            if size != int(token):
+                raise ValueError(f"{name} must have shape {expected}{suffix}, got {got_shape}")
+        elif token in sizes:
+            want, source = sizes[token]
+            if size != want:
+                raise ValueError(
+                    f"{name} must have shape {expected} with {token} = {want} (as {source})"
+                    f"{suffix}, got {got_shape}"
+                )
+        else:
+            sizes[token] = (size, name)
+    if dtype is not None:
+        words, accepts = _DTYPE_KINDS[dtype]
+        if not accepts(got_dtype):
+            raise ValueError(f"{name} must be {words}, got dtype {got_dtype}")
+    return got_shape
+
+
+def check_key(name: str, key, batch: tuple[int, ...] = ()) -> None:
+    """Check that ``key`` is a PRNG key (or a batch of keys of shape ``batch``).
+
+    Accepted: a typed key array (``jax.random.key(0)``, shape ``batch``) or a legacy
+    ``uint32`` key (``jax.random.PRNGKey(0)``, shape ``batch + (2,)``, or ``(4,)`` for
+    the ``rbg`` implementations). Only the shape and dtype are read, so this costs
+    nothing inside ``jit``; under ``vmap`` it sees one example's key.
+
+    Raises:
+        ValueError: one line naming ``name``, e.g.
+            ``key must be a PRNG key (jax.random.key(0)), got float32 array of shape (3,)``.
+
+    >>> check_key("key", jax.random.key(0))
+    >>> check_key("keys", jax.random.split(jax.random.key(0), 5), batch=(5,))
+    >>> check_key("key", 0)
+    Traceback (most recent call last):
+    ValueError: key must be a PRNG key (jax.random.key(0)), got int
+    """
+    batch = tuple(batch)
+    wanted = "a PRNG key" if not batch else f"PRNG keys of shape {batch}"
+    if not (hasattr(key, "shape") and hasattr(key, "dtype")):
+        raise ValueError(f"{name} must be {wanted} (jax.random.key(0)), got {type(key).__name__}")
+    shape, dtype = tuple(key.shape), key.dtype
+    if jnp.issubdtype(dtype, jax.dtypes.prng_key):
+        if shape == batch:
+            return
+    elif dtype == jnp.uint32 and len(shape) == len(batch) + 1 and shape[:-1] == batch:
+        if shape[-1] in (2, 4):
+            return
+    raise ValueError(
+        f"{name} must be {wanted} (jax.random.key(0)), got {dtype} array of shape {shape}"
+    )

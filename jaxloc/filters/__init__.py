@@ -11,6 +11,7 @@ from jaxloc.filters.differentiable import (
     as_resampler,
 )
 from jaxloc.filters.estimates import (
+    heaviest_cluster_estimator,
     heaviest_cluster_mean,
     weighted_covariance,
     weighted_mean,
@@ -53,6 +54,7 @@ __all__ = [
     "RecoveryState",
     "batch_filter",
     "gaussian_pose_particles",
+    "heaviest_cluster_estimator",
     "heaviest_cluster_mean",
     "kld_sample_size",
     "particle_filter",

@@ -39,6 +39,18 @@ lineages' score terms, which makes the gradient of the evidence estimate
 ``Z_hat`` unbiased (Scibior & Wood, "Differentiable particle filtering without
 modifying the forward pass", 2021).
 
+Log-weights that are not finite numbers mean the same in every scheme (see
+:func:`jaxloc.filters.resampling.sanitize_log_weights`): ``NaN`` is zero weight,
+``K`` entries at ``+inf`` share all the weight, and with no valid entry (all
+``-inf`` or ``NaN``) the weights are taken as uniform. The output then holds no
+``NaN``: for example ``Soft(0.5)`` with one ``NaN`` log-weight treats it as
+``-inf`` (a copy of that particle, drawn from the uniform part of the proposal, gets
+zero weight) and the other weights stay finite. Finite log-weights are used unchanged.
+
+Every ``resample`` checks at trace time that ``particles`` is ``[N, D]``,
+``log_weights`` is ``[N]`` with the same ``N`` and ``key`` is a PRNG key, and raises a
+``ValueError`` naming the argument otherwise.
+
 Angles: particles whose dimensions listed in ``angle_dims`` are headings are
 mixed with a circular mean (``atan2`` of the weighted sines and cosines) by the
 relaxed schemes, so a relaxed SE(2) particle stays a valid pose.
@@ -53,7 +65,12 @@ from jaxtyping import Array, Float, Int32
 
 from jaxloc.filters import resampling as resampling_lib
 from jaxloc.filters.optimal_transport import OptimalTransport
-from jaxloc.filters.resampler_protocol import ParticleResampler, Resampled, check_angle_dims
+from jaxloc.filters.resampler_protocol import (
+    ParticleResampler,
+    Resampled,
+    check_angle_dims,
+    check_resample_arguments,
+)
 
 __all__ = [
     "GumbelSoftmax",
@@ -83,7 +100,9 @@ def convex_combination(
 
     Example:
         >>> x = jnp.array([[0.0, 3.0], [2.0, -3.0]])           # heading in dim 1, near +-pi
-        >>> convex_combination(jnp.array([[0.5, 0.5]]), x, angle_dims=(1,))[0, 1]  # pi, not 0
+        >>> mixed = convex_combination(jnp.array([[0.5, 0.5]]), x, angle_dims=(1,))
+        >>> [round(float(v), 4) for v in mixed[0]]              # heading pi, not 0
+        [1.0, 3.1416]
     """
     mixed = mixing @ particles
     if not angle_dims:
@@ -136,10 +155,18 @@ class Plain:
         """``values[ancestors]``; see :func:`_take_ancestors`."""
         return _take_ancestors(values, ancestors, self._sorted)
 
-    def resample(self, key, particles, log_weights, num_samples):
+    def _resample(self, key, particles, log_weights, num_samples):
+        """The resampled set and the sanitized log-weights it was drawn from."""
+        particles, log_weights, num_samples = check_resample_arguments(
+            key, particles, log_weights, num_samples
+        )
+        log_weights, _ = resampling_lib.sanitize_log_weights(log_weights)
         ancestors = self._index(key, log_weights, num_samples).astype(jnp.int32)
         uniform = jnp.full((num_samples,), -jnp.log(num_samples), log_weights.dtype)
-        return Resampled(self._take(particles, ancestors), uniform, ancestors)
+        return Resampled(self._take(particles, ancestors), uniform, ancestors), log_weights
+
+    def resample(self, key, particles, log_weights, num_samples):
+        return self._resample(key, particles, log_weights, num_samples)[0]
 
     def __repr__(self):
         return f"{type(self).__name__}(scheme={self.scheme!r})"
@@ -151,7 +178,7 @@ class StopGradient(Plain):
     ``log w_a - stop_gradient(log w_a) - log M`` that carry the score term."""
 
     def resample(self, key, particles, log_weights, num_samples):
-        out = super().resample(key, particles, log_weights, num_samples)
+        out, log_weights = self._resample(key, particles, log_weights, num_samples)
         chosen = self._take(log_weights, out.ancestors)
         return out._replace(log_weights=out.log_weights + (chosen - lax.stop_gradient(chosen)))
 
@@ -176,6 +203,10 @@ class Soft:
         self._index = _index_function(scheme)
 
     def resample(self, key, particles, log_weights, num_samples):
+        particles, log_weights, num_samples = check_resample_arguments(
+            key, particles, log_weights, num_samples
+        )
+        log_weights, _ = resampling_lib.sanitize_log_weights(log_weights)
         n = log_weights.shape[0]
         if self.alpha == 0.0:
             log_q = jnp.full_like(log_weights, -jnp.log(n))
@@ -214,9 +245,13 @@ class GumbelSoftmax:
         self.angle_dims = check_angle_dims(angle_dims)
 
     def resample(self, key, particles, log_weights, num_samples):
+        particles, log_weights, num_samples = check_resample_arguments(
+            key, particles, log_weights, num_samples
+        )
         n, dim = particles.shape
         if any(d >= dim for d in self.angle_dims):
             raise ValueError(f"angle_dims {self.angle_dims} out of range for {dim}-D particles")
+        log_weights, _ = resampling_lib.sanitize_log_weights(log_weights)
         gumbel = jax.random.gumbel(key, (num_samples, n), log_weights.dtype)
         logits = (log_weights[None, :] + gumbel) / self.temperature
         mixing = jax.nn.softmax(logits, axis=1)

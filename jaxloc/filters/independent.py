@@ -15,10 +15,27 @@ only the ``fields`` of :class:`~jaxloc.filters.ParticleFilterInfo` asked for are
 (``ancestors`` alone would be ``[B, T, N]``).
 
 Example:
-    >>> states = jax.vmap(pf.init)(keys, particles)                # [B] runs
-    >>> result = run_independent(pf, keys, states, controls, scans, grid, chunk_size=25,
-    ...                          fields=("mean", "num_injected"))
-    >>> result.infos["mean"].shape                                 # NumPy [B, T, 3]
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3], each step
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> ranges = maps.raycast(grid, truth, angles, 8.0)              # [T, 19], noise-free
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (6, 1))                          # odometry [T, 3]
+    >>> from jaxloc.filters import particle_filter
+    >>> pf = particle_filter(OdometryMotionModel.create(),
+    ...                      LikelihoodFieldModel.create(max_range=8.0))
+    >>> keys = jax.random.split(jax.random.key(0), 3)                     # B = 3 runs
+    >>> noise = 0.1 * jax.random.normal(jax.random.key(1), (3, 200, 3))
+    >>> states = jax.vmap(pf.init)(keys, start[None, None] + noise)       # [B] states
+    >>> batch = lambda tree: jax.tree_util.tree_map(lambda x: jnp.stack([x] * 3), tree)
+    >>> result = run_independent(pf, keys, states, batch(increments), batch(scans), grid,
+    ...                          chunk_size=4, fields=("mean", "num_injected"))
+    >>> result.infos["mean"].shape                                        # NumPy [B, T, 3]
+    (3, 6, 3)
 """
 
 from __future__ import annotations

@@ -39,8 +39,10 @@ def gaussian_pose_particles(
         ``[num, 3]`` particles (float32).
 
     Example:
-        >>> particles = gaussian_pose_particles(key, truth[0], 500, (0.1, 0.1, 0.05))
-        >>> state = pf.init(key, particles)
+        >>> start = jnp.array([1.0, 2.0, 0.0])
+        >>> particles = gaussian_pose_particles(jax.random.key(0), start, 500, (0.1, 0.1, 0.05))
+        >>> particles.shape, [round(float(s), 2) for s in particles.std(axis=0)]
+        ((500, 3), [0.1, 0.1, 0.05])
     """
     noise = jax.random.normal(key, (num, 3)) * jnp.asarray(std, jnp.float32)[None, :]
     return geometry.compose(jnp.asarray(pose, jnp.float32)[None, :], noise)

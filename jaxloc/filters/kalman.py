@@ -28,8 +28,18 @@ computed with a Cholesky factor of ``S`` (``S = L L^T``):
 (``jax.grad`` of the log-evidence w.r.t. any parameter).
 
 Example:
-    >>> means, covs, log_z = kalman_filter(A, None, Q, H, R, m0, P0, zs)   # zs [T, K]
-    >>> means, covs, log_z = kalman_filter_from_models(motion, sensor, m0, P0, zs)
+    >>> zs = jnp.array([[0.5], [0.3], [-0.2]])                      # [T, K], T = 3, K = 1
+    >>> A, Q, H, R = jnp.array([[0.9]]), jnp.array([[0.25]]), jnp.eye(1), jnp.array([[0.49]])
+    >>> means, covs, log_z = kalman_filter(A, None, Q, H, R, jnp.zeros(1), jnp.eye(1), zs)
+    >>> means.shape, covs.shape, round(float(log_z), 4)
+    ((3, 1), (3, 1, 1), -3.1524)
+    >>> from jaxloc.motion.linear import LinearGaussianMotionModel
+    >>> from jaxloc.sensors.linear import LinearGaussianSensor
+    >>> motion = LinearGaussianMotionModel.create(A, noise_std=0.5)     # Q = 0.5^2
+    >>> sensor = LinearGaussianSensor.create(H, noise_std=0.7)          # R = 0.7^2
+    >>> _, _, log_z = kalman_filter_from_models(motion, sensor, jnp.zeros(1), jnp.eye(1), zs)
+    >>> round(float(log_z), 4)
+    -3.1524
 """
 
 from __future__ import annotations

@@ -24,6 +24,8 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Float, Int
 
+from jaxloc._validation import check_shape
+
 __all__ = ["KLDSampling", "kld_sample_size", "distinct_prefix_counts"]
 
 
@@ -74,6 +76,8 @@ class KLDSampling:
         return NormalDist().inv_cdf(1.0 - self.delta)
 
     def bin_keys(self, particles: Float[Array, "N 3"]) -> Int[Array, "N"]:
+        """One integer per particle naming its ``bin_size`` histogram cell, ``[N]``."""
+        check_shape("particles", particles, "N 3", note="(x, y, theta)")
         bins = jnp.floor(particles / jnp.asarray(self.bin_size, particles.dtype)[None, :]).astype(
             jnp.int32
         )

@@ -51,9 +51,11 @@ divided by the root of the total variance of that embedding. Mean and spread
 are taken under the mixture ``(a + b) / 2`` of the source and the target, so
 both clouds are O(1) wide; they are held under ``stop_gradient`` (the scale
 is a conditioning choice, not part of the model), so the gradient is that of
-the map at a fixed metric. Particles with ``-inf`` log-weight get exactly zero
-source mass; as targets they are moved to the weighted mean before the cost is
-formed (their values are never used, so NaN there is harmless).
+the map at a fixed metric. Particles with ``-inf`` or ``NaN`` log-weight get
+exactly zero source mass; as targets they are moved to the weighted mean before the
+cost is formed (their values are never used, so NaN there is harmless). Entries at
+``+inf`` share all the source mass, and with no valid entry the masses are uniform
+(:func:`jaxloc.filters.resampling.sanitize_log_weights`).
 
 Gradients: reverse mode through the unrolled, fixed-count iterations
 (``lax.fori_loop`` with a static trip count) and the single ``exp``. The
@@ -90,7 +92,12 @@ from jax import lax
 from jaxtyping import Array, Float, Int32, PRNGKeyArray
 
 from jaxloc._validation import static_number
-from jaxloc.filters.resampler_protocol import Resampled, check_angle_dims
+from jaxloc.filters import resampling as resampling_lib
+from jaxloc.filters.resampler_protocol import (
+    Resampled,
+    check_angle_dims,
+    check_resample_arguments,
+)
 
 __all__ = ["OptimalTransport", "TransportPlan"]
 
@@ -177,9 +184,14 @@ class OptimalTransport:
         ValueError: a bad argument (the message names it).
 
     Example:
+        >>> rng = np.random.default_rng(0)
+        >>> particles = jnp.asarray(rng.normal(size=(64, 3)), jnp.float32)      # [N, 3]
+        >>> log_weights = jax.nn.log_softmax(jnp.asarray(rng.normal(size=64), jnp.float32))
         >>> ot = OptimalTransport(epsilon=0.1)
-        >>> out = ot.resample(key, particles, log_weights, particles.shape[0])
-        >>> out.particles.shape, out.log_weights        # [N, 3], all -log N
+        >>> resample = jax.jit(ot.resample, static_argnums=3)
+        >>> out = resample(jax.random.key(0), particles, log_weights, 64)
+        >>> out.particles.shape, bool(jnp.allclose(out.log_weights, -jnp.log(64.0)))  # uniform
+        ((64, 3), True)
     """
 
     uniform_weights = True
@@ -265,11 +277,15 @@ class OptimalTransport:
     def _solve(
         self, particles: Float[Array, "N D"], log_weights: Float[Array, "N"]
     ) -> tuple[Float[Array, "N D"], TransportPlan]:
+        particles, log_weights, _ = check_resample_arguments(
+            None, particles, log_weights, 1, needs_key=False
+        )
         n, dim = particles.shape
         if any(d >= dim for d in self.angle_dims):
             raise ValueError(f"angle_dims {self.angle_dims} out of range for {dim}-D particles")
         dtype = particles.dtype
-        a, log_a, live = _source_weights(log_weights.astype(dtype))
+        log_weights, _ = resampling_lib.sanitize_log_weights(log_weights.astype(dtype))
+        a, log_a, live = _source_weights(log_weights)
         centre = lax.stop_gradient(a @ jnp.where(live[:, None], particles, 0.0))
         x = jnp.where(live[:, None], particles, centre[None, :])
         b = jnp.full((n,), 1.0 / n, dtype)
@@ -346,6 +362,9 @@ class OptimalTransport:
         Raises:
             ValueError: ``num_samples != N`` or ``angle_dims`` out of range (at trace time).
         """
+        particles, log_weights, num_samples = check_resample_arguments(
+            key, particles, log_weights, num_samples, needs_key=False
+        )
         del key
         n, dim = particles.shape
         if num_samples != n:

@@ -4,10 +4,8 @@ Every resampler has the signature ``resampler(key, log_weights, num_samples) ->
 ancestors``: ``log_weights`` is ``[N]`` (unnormalised, entries may be ``-inf``),
 ``num_samples`` (``M``) is a static Python int, and ``ancestors`` is ``int32
 [M]`` with values in ``[0, N)``, in non-decreasing order (residual: the
-deterministic copies, then the residual draws). A particle
-whose log-weight is ``-inf`` is never chosen; if every entry is ``-inf`` the
-weights are taken as uniform. All four schemes are unbiased, ``E[count_i] = M
-w_i``, and differ in the variance of the offspring counts (Douc & Cappe,
+deterministic copies, then the residual draws). All four schemes are unbiased,
+``E[count_i] = M w_i``, and differ in the variance of the offspring counts (Douc & Cappe,
 "Comparison of resampling schemes for particle filtering", ISPA 2005; Hol,
 Schon & Gustafsson, NSSPW 2006):
 
@@ -20,6 +18,27 @@ systematic    ``(j + U) / M``, one ``U``          ``floor(M w_i)`` or ``ceil(M w
 residual      ``floor(M w_i)`` copies, then       at least ``floor(M w_i)``
               multinomial on the remainder
 ============  ==================================  ====================================
+
+Log-weights that are not finite numbers have one meaning in every resampler of
+jaxloc (these schemes, and the particle resamplers of
+:mod:`jaxloc.filters.differentiable` and :mod:`jaxloc.filters.optimal_transport`),
+given by :func:`sanitize_log_weights`:
+
+============================  ==================================================
+log-weights                   taken as
+============================  ==================================================
+``-inf`` at some entries      zero weight: that particle is never chosen
+``NaN`` at some entries       zero weight, like ``-inf``
+``+inf`` at ``K`` entries     all the weight on those: each has ``1 / K``, the
+                              finite entries get zero weight
+no valid entry (all ``-inf``  uniform weights ``1 / N``; ``sanitize_log_weights``
+or ``NaN``)                   returns the flag ``valid = False``
+============================  ==================================================
+
+Finite log-weights pass through this unchanged, bit for bit. The particle filter
+reports a step with no valid weight as ``info.degenerate`` (and a step whose
+observation gave no usable likelihood as ``info.invalid_observation``; see
+:mod:`jaxloc.filters.particle_filter`).
 
 Ancestor ``j`` is the particle whose cumulative-weight interval holds the
 point: ``a_j = #{i : C_i <= u_j}`` with ``C_i = w_0 + ... + w_i``, i.e.
@@ -53,7 +72,8 @@ so every resampler works under ``jit`` and ``vmap``. Ancestors are integers and
 carry no gradient (differentiable resamplers live elsewhere).
 
 Limits, checked when tracing: ``N <= 2^26`` and ``M <= 2^23`` (the integer
-arithmetic stays exact within int32).
+arithmetic stays exact within int32); ``log_weights`` must be a floating-point
+``[N]`` array and ``key`` a PRNG key.
 
 Example:
     >>> import jax, jax.numpy as jnp
@@ -70,7 +90,9 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 from jax import lax
-from jaxtyping import Array, Float, Int32, PRNGKeyArray, Scalar
+from jaxtyping import Array, Bool, Float, Int32, PRNGKeyArray, Scalar
+
+from jaxloc._validation import check_key, check_shape
 
 __all__ = [
     "RESAMPLERS",
@@ -81,6 +103,7 @@ __all__ = [
     "normalize_log_weights",
     "offspring_counts",
     "residual",
+    "sanitize_log_weights",
     "stratified",
     "systematic",
 ]
@@ -97,30 +120,78 @@ _MAX_SAMPLES = 2**23
 # --------------------------------------------------------------------------- weights
 
 
+def _log_weights_array(log_weights) -> Array:
+    """``log_weights`` as an array, checked to be a floating-point ``[N]`` vector."""
+    log_weights = jnp.asarray(log_weights)
+    check_shape("log_weights", log_weights, "N", note="(vmap for batches)")
+    return log_weights
+
+
+def sanitize_log_weights(
+    log_weights: Float[Array, "N"],
+) -> tuple[Float[Array, "N"], Bool[Array, ""]]:
+    """The log-weights a resampler uses, and whether any entry carried weight.
+
+    ``NaN`` is zero weight (``-inf``); if ``K >= 1`` entries are ``+inf`` they share
+    all the weight (``-log K`` each, ``-inf`` elsewhere); if no entry is valid (all
+    ``-inf`` or ``NaN``) the weights are uniform, ``-log N``, and ``valid`` is
+    ``False``. Otherwise the log-weights are returned unchanged (values and
+    gradients), and they need not be normalised.
+
+    Args:
+        log_weights: ``[N]`` unnormalised log-weights.
+
+    Returns:
+        ``(log_weights [N], valid [])``: no ``NaN`` and no ``+inf``, at least one
+        finite entry; ``valid`` is ``False`` when no entry had weight.
+
+    Example:
+        >>> clean, valid = sanitize_log_weights(jnp.array([0.0, jnp.nan, jnp.inf, jnp.inf]))
+        >>> clean.tolist(), bool(valid)  # the two +inf entries share the weight
+        ([-inf, -inf, -0.6931471824645996, -0.6931471824645996], True)
+        >>> clean, valid = sanitize_log_weights(jnp.array([-jnp.inf, jnp.nan]))
+        >>> clean.tolist(), bool(valid)  # nothing valid: uniform, flagged
+        ([-0.6931471824645996, -0.6931471824645996], False)
+    """
+    log_weights = _log_weights_array(log_weights)
+    dtype = log_weights.dtype
+    log_weights = jnp.where(jnp.isnan(log_weights), -jnp.inf, log_weights)
+    infinite = log_weights == jnp.inf
+    num_infinite = jnp.sum(infinite)
+    valid = jnp.any(log_weights > -jnp.inf)
+    share = -jnp.log(jnp.maximum(num_infinite, 1).astype(dtype))
+    log_weights = jnp.where(num_infinite > 0, jnp.where(infinite, share, -jnp.inf), log_weights)
+    uniform = jnp.full_like(log_weights, -jnp.log(log_weights.shape[0]))
+    return jnp.where(valid, log_weights, uniform), valid
+
+
 def normalize_log_weights(
     log_weights: Float[Array, "N"],
 ) -> tuple[Float[Array, "N"], Float[Scalar, ""]]:
     """Normalise log-weights: ``log w_i - logsumexp(log w)`` and the normaliser.
 
     Args:
-        log_weights: ``[N]`` unnormalised log-weights; entries may be ``-inf``.
+        log_weights: ``[N]`` unnormalised log-weights; entries may be ``-inf``;
+            ``NaN`` and ``+inf`` are read as :func:`sanitize_log_weights` reads them.
 
     Returns:
-        ``(normalized_log_weights [N], log_normalizer [])``. If every entry is
-        ``-inf`` (a degenerate step) the weights are reset to uniform, ``-log N``,
-        and ``log_normalizer`` is ``-inf``; no NaN in values or gradients.
+        ``(normalized_log_weights [N], log_normalizer [])``. If no entry carries
+        weight (every one ``-inf`` or ``NaN``: a degenerate step) the weights are
+        reset to uniform, ``-log N``, and ``log_normalizer`` is ``-inf``; no NaN in
+        values or gradients. With ``+inf`` entries the weight is shared among them
+        and ``log_normalizer`` is ``+inf``.
 
     Example:
         >>> normalize_log_weights(jnp.log(jnp.array([1.0, 3.0])))[0]  # log [0.25, 0.75]
         Array([-1.3862944 , -0.28768206], dtype=float32)
     """
-    log_weights = jnp.asarray(log_weights)
-    degenerate = jnp.all(log_weights == -jnp.inf)
-    # All -inf becomes all 0 *before* logsumexp, so neither the values nor the
-    # gradients of the discarded branch are NaN; 0 - log N is the uniform reset.
-    safe_inputs = jnp.where(degenerate, jnp.zeros_like(log_weights), log_weights)
-    safe_normalizer = jax.nn.logsumexp(safe_inputs)
-    return safe_inputs - safe_normalizer, jnp.where(degenerate, -jnp.inf, safe_normalizer)
+    raw = _log_weights_array(log_weights)
+    # The degenerate reset happens *before* logsumexp, so neither the values nor the
+    # gradients of the discarded branch are NaN.
+    log_weights, valid = sanitize_log_weights(raw)
+    safe_normalizer = jax.nn.logsumexp(log_weights)
+    log_normalizer = jnp.where(jnp.any(raw == jnp.inf), jnp.inf, safe_normalizer)
+    return log_weights - safe_normalizer, jnp.where(valid, log_normalizer, -jnp.inf)
 
 
 def effective_sample_size(log_weights: Float[Array, "N"]) -> Float[Scalar, ""]:
@@ -128,19 +199,17 @@ def effective_sample_size(log_weights: Float[Array, "N"]) -> Float[Scalar, ""]:
 
     Computed in log space as ``exp(2 logsumexp(log w) - logsumexp(2 log w))``, so
     unnormalised log-weights of any magnitude work. Ranges over ``[1, N]``; returns
-    ``0`` when every log-weight is ``-inf`` (no particle carries weight).
+    ``0`` when no log-weight carries weight (every one ``-inf`` or ``NaN``); ``K``
+    entries at ``+inf`` give ``K`` (see :func:`sanitize_log_weights`).
 
     Example:
         >>> round(float(effective_sample_size(jnp.zeros(100))), 3)  # uniform weights
         100.0
     """
-    log_weights = jnp.asarray(log_weights)
-    top = jnp.max(log_weights)
-    degenerate = ~jnp.isfinite(top)
-    shifted = log_weights - jnp.where(degenerate, 0.0, top)
-    safe = jnp.where(degenerate, jnp.zeros_like(shifted), shifted)
-    log_ess = 2.0 * jax.nn.logsumexp(safe) - jax.nn.logsumexp(2.0 * safe)
-    return jnp.where(degenerate, 0.0, jnp.exp(log_ess))
+    log_weights, valid = sanitize_log_weights(log_weights)
+    shifted = log_weights - jnp.max(log_weights)  # the maximum is finite after sanitizing
+    log_ess = 2.0 * jax.nn.logsumexp(shifted) - jax.nn.logsumexp(2.0 * shifted)
+    return jnp.where(valid, jnp.exp(log_ess), 0.0)
 
 
 def offspring_counts(ancestors: Int32[Array, "M"], num_particles: int) -> Int32[Array, "N"]:
@@ -156,8 +225,11 @@ def offspring_counts(ancestors: Int32[Array, "M"], num_particles: int) -> Int32[
 # --------------------------------------------------------------------------- helpers
 
 
-def _check_sizes(log_weights: Array, num_samples: int) -> int:
-    """Validate the static sizes at trace time; return ``num_samples`` as an int."""
+def _check_sizes(log_weights: Array, num_samples: int, key=None) -> int:
+    """Validate the static sizes, the dtype and the key at trace time; return
+    ``num_samples`` as an int."""
+    if key is not None:
+        check_key("key", key)
     try:
         num_samples = operator.index(num_samples)
     except TypeError as error:
@@ -175,6 +247,7 @@ def _check_sizes(log_weights: Array, num_samples: int) -> int:
         raise ValueError(
             f"log_weights must hold 1 to {_MAX_PARTICLES} particles, got {log_weights.shape[0]}"
         )
+    check_shape("log_weights", log_weights, "N")
     return num_samples
 
 
@@ -220,16 +293,15 @@ def _units_from_nonnegative(values: Float[Array, "N"]) -> Int32[Array, "N"]:
 
 
 def _fixed_point_weights(log_weights: Float[Array, "N"]) -> Int32[Array, "N"]:
-    """Units ``q_i = round(2^29 w_i)`` of the normalised weights; ``-inf`` gives 0.
+    """Units ``q_i = round(2^29 w_i)`` of the normalised weights; ``-inf`` and ``NaN``
+    give 0, ``+inf`` and no valid entry as :func:`sanitize_log_weights`.
 
     The heaviest particle always gets ``>= 2^29 / N >= 8`` units, so the total is
-    positive; an all ``-inf`` input gives uniform units.
+    positive; an input with no valid entry gives uniform units.
     """
-    log_weights = lax.stop_gradient(jnp.asarray(log_weights))
-    top = jnp.max(log_weights)
-    degenerate = ~jnp.isfinite(top)
-    shifted = jnp.where(degenerate, jnp.zeros_like(log_weights), log_weights - top)
-    return _units_from_nonnegative(jnp.exp(shifted))
+    log_weights, _ = sanitize_log_weights(lax.stop_gradient(jnp.asarray(log_weights)))
+    # After sanitizing, the maximum is finite.
+    return _units_from_nonnegative(jnp.exp(log_weights - jnp.max(log_weights)))
 
 
 def _scaled_divmod(
@@ -440,7 +512,7 @@ def multinomial(
         ((8,), dtype('int32'))
     """
     log_weights = jnp.asarray(log_weights)
-    num_samples = _check_sizes(log_weights, num_samples)
+    num_samples = _check_sizes(log_weights, num_samples, key)
     return _multinomial_from_sorted_uniforms(
         _sorted_uniforms(key, num_samples), log_weights, num_samples
     )
@@ -465,7 +537,7 @@ def stratified(
         [0, 0, 1, 1]
     """
     log_weights = jnp.asarray(log_weights)
-    num_samples = _check_sizes(log_weights, num_samples)
+    num_samples = _check_sizes(log_weights, num_samples, key)
     return _stratified_from_uniform(_uniforms(key, num_samples), log_weights, num_samples)
 
 
@@ -486,7 +558,7 @@ def systematic(
         [0, 1, 1, 1]
     """
     log_weights = jnp.asarray(log_weights)
-    num_samples = _check_sizes(log_weights, num_samples)
+    num_samples = _check_sizes(log_weights, num_samples, key)
     uniform = jax.random.uniform(key, (), jnp.float32)
     return _systematic_from_uniform(uniform, log_weights, num_samples)
 
@@ -512,7 +584,7 @@ def residual(
         [0, 1, 2, 3, 1, 3]
     """
     log_weights = jnp.asarray(log_weights)
-    num_samples = _check_sizes(log_weights, num_samples)
+    num_samples = _check_sizes(log_weights, num_samples, key)
     units = _fixed_point_weights(log_weights)
     total = jnp.sum(units)
     copies, remainder = _scaled_divmod(units, num_samples, total)

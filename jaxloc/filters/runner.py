@@ -17,9 +17,27 @@ with a filter of the same structure and the same shapes (for example
 ``pf.replace(sensor_model=fitted)``) does not compile again.
 
 Example:
-    >>> result = run_chunked(pf, key, pf.init(key, particles), increments, scans, grid,
-    ...                      chunk_size=200, progress=True)
-    >>> result.infos.mean.shape, result.wall_time_s     # NumPy [T, 3], seconds
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3], each step
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> ranges = maps.raycast(grid, truth, angles, 8.0)              # [T, 19], noise-free
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (6, 1))                          # odometry [T, 3]
+    >>> from jaxloc.filters import particle_filter
+    >>> pf = particle_filter(OdometryMotionModel.create(),
+    ...                      LikelihoodFieldModel.create(max_range=8.0))
+    >>> particles = start[None] + 0.1 * jax.random.normal(jax.random.key(0), (200, 3))
+    >>> state = pf.init(jax.random.key(0), particles)
+    >>> result = run_chunked(pf, jax.random.key(1), state, increments, scans, grid,
+    ...                      chunk_size=4, progress=False, snapshot_every=4)
+    >>> type(result.infos.mean).__name__, result.infos.mean.shape   # NumPy [T, 3]
+    ('ndarray', (6, 3))
+    >>> [step for step, particles, log_weights in result.snapshots]  # after steps 4 and 6
+    [4, 6]
 """
 
 from __future__ import annotations
@@ -33,7 +51,13 @@ import numpy as np
 from jaxtyping import PRNGKeyArray
 
 from jaxloc import batching
-from jaxloc.filters.particle_filter import ParticleFilterInfo, ParticleFilterState, run_with_keys
+from jaxloc._validation import check_key
+from jaxloc.filters.particle_filter import (
+    ParticleFilterInfo,
+    ParticleFilterState,
+    _num_steps,
+    run_with_keys,
+)
 
 __all__ = ["ChunkedRun", "run_chunked"]
 
@@ -104,9 +128,13 @@ def run_chunked(
         ``run(pf, key, state, controls, observations, world)[:2]``.
 
     Raises:
-        ValueError: ``chunk_size`` below 1.
+        ValueError: ``chunk_size`` below 1, ``key`` not a PRNG key, or the arrays of
+            ``controls`` and ``observations`` without one common leading axis ``T``
+            (checked before the time axis is padded); the filter's own checks as in
+            :func:`~jaxloc.filters.run`.
     """
-    num_steps = jax.tree_util.tree_leaves(controls)[0].shape[0]
+    num_steps = _num_steps(controls, observations)
+    check_key("key", key)
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     chunk_size = min(int(chunk_size), num_steps)

@@ -22,12 +22,35 @@ occlusion level, a lighting change) with the same keys, starts and controls, so 
 conditions are compared on the same filter randomness.
 
 Example:
-    >>> pf = particle_filter(motion, sensor, "systematic", ess_threshold=0.5)
-    >>> means = mean_trajectory(pf, key, particles, controls, observations, world)  # [T, 3]
-    >>> means = track_from_starts(pf, jax.random.split(key, B), truth[:, 0], increments,
-    ...                           observations, visual_map, 1000, (0.5, 0.5, 0.1))   # [B, T, 3]
-    >>> paired = track_conditions(pf, jax.random.split(key, B), truth[:, 0], increments,
-    ...                           by_level, visual_map, 1000, (0.5, 0.5, 0.1))   # [C, B, T, 3]
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3], each step
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> ranges = maps.raycast(grid, truth, angles, 8.0)              # [T, 19], noise-free
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (6, 1))                          # odometry [T, 3]
+    >>> from jaxloc.filters import particle_filter
+    >>> pf = particle_filter(OdometryMotionModel.create(),
+    ...                      LikelihoodFieldModel.create(max_range=8.0))
+    >>> particles = start[None] + 0.1 * jax.random.normal(jax.random.key(0), (200, 3))
+    >>> mean_trajectory(pf, jax.random.key(1), particles, increments, scans, grid).shape
+    (6, 3)
+    >>> batch = lambda tree: jax.tree_util.tree_map(lambda x: jnp.stack([x] * 2), tree)
+    >>> keys, starts = jax.random.split(jax.random.key(2), 2), jnp.stack([start] * 2)  # B = 2
+    >>> means = track_from_starts(pf, keys, starts, batch(increments), batch(scans), grid,
+    ...                           200, (0.1, 0.1, 0.05))
+    >>> means.shape                                                     # [B, T, 3]
+    (2, 6, 3)
+    >>> left_half = scans.replace(mask=scans.mask & (angles < 0)[None])   # a second condition
+    >>> by_condition = jax.tree_util.tree_map(lambda *x: jnp.stack(x), batch(scans),
+    ...                                       batch(left_half))          # [C, B, T, ...]
+    >>> paired = track_conditions(pf, keys, starts, batch(increments), by_condition, grid,
+    ...                           200, (0.1, 0.1, 0.05))
+    >>> paired.shape, bool(jnp.all(paired[0] == means))   # condition 0: the same runs
+    ((2, 2, 6, 3), True)
 """
 
 from __future__ import annotations
