@@ -21,6 +21,7 @@ from jaxloc.filters.independent import IndependentRuns, run_independent
 from jaxloc.filters.initialization import gaussian_pose_particles
 from jaxloc.filters.kalman import kalman_filter, kalman_filter_from_models
 from jaxloc.filters.kld import KLDSampling, kld_sample_size
+from jaxloc.filters.optimal_transport import OptimalTransport
 from jaxloc.filters.particle_filter import (
     BatchedParticleFilter,
     ParticleFilter,
@@ -36,6 +37,7 @@ from jaxloc.filters.runner import ChunkedRun, run_chunked
 
 __all__ = [
     "GumbelSoftmax",
+    "OptimalTransport",
     "Plain",
     "Soft",
     "StopGradient",

@@ -39,8 +39,9 @@ class RecoveryState(NamedTuple):
     log_w_fast: Float[Array, ""]
 
     @classmethod
-    def initial(cls) -> RecoveryState:
-        return cls(jnp.asarray(-jnp.inf, jnp.float32), jnp.asarray(-jnp.inf, jnp.float32))
+    def initial(cls, dtype=jnp.float32) -> RecoveryState:
+        """No average yet (``-inf``), in ``dtype`` (the particles' float type)."""
+        return cls(jnp.asarray(-jnp.inf, dtype), jnp.asarray(-jnp.inf, dtype))
 
 
 def _log_average(log_old, log_new, rate: float):
