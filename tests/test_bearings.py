@@ -202,7 +202,9 @@ def test_aoa_model_bad_inputs():
         model.log_likelihood(jnp.zeros(5), jnp.zeros((3, 3)))
     with pytest.raises(ValueError, match="shape \\[K=5, P\\]"):
         model.log_likelihood(jnp.zeros(4), jnp.zeros((3, 3)), ANCHORS)
-    with pytest.raises(ValueError, match="particles must be"):
+    with pytest.raises(
+        ValueError, match=r"particles must have shape \[N, 3\] \(x, y, theta\), got \(3, 2\)"
+    ):
         model.log_likelihood(jnp.zeros(5), jnp.zeros((3, 2)), ANCHORS)
     bad = AoAPeaks(jnp.zeros((5, 2)), -jnp.ones((5, 2)), jnp.ones((5, 2), bool))
     with pytest.raises(ValueError, match="non-negative"):

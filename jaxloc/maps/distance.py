@@ -30,6 +30,8 @@ import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
+from jaxloc._validation import check_shape
+
 __all__ = ["distance_field"]
 
 
@@ -53,7 +55,8 @@ def distance_field(
     elsewhere, including everywhere on a map without occupied cells.
 
     Args:
-        occupied: boolean mask, ``True`` on occupied cells.
+        occupied: ``[H, W]`` boolean mask, ``True`` on occupied cells (for a grid's ROS
+            values: ``data == 100``).
         resolution: cell size in metres (static).
         max_distance: cap in metres (static; ``inf`` for no cap).
 
@@ -62,6 +65,7 @@ def distance_field(
         >>> distance_field(occupied, 0.1, 1.0)[2, 4]
         Array(0.2, dtype=float32)
     """
+    check_shape("distance_field occupied", occupied, "H W", dtype="bool")
     for name, value in (("resolution", resolution), ("max_distance", max_distance)):
         if isinstance(value, jax.core.Tracer) or not float(value) > 0:
             raise ValueError(

@@ -16,9 +16,15 @@ Conventions (those of ROS ``nav_msgs/OccupancyGrid``):
   ``(j + 0.5, i + 0.5)``.
 
 Example:
-    >>> grid = OccupancyGrid.from_ros_yaml("intel.yaml")
-    >>> poses = sample_free_poses(jax.random.key(0), grid, 1000)   # [1000, 3]
-    >>> lookup_distance(grid, poses[:, :2], interpolation="bilinear")  # [1000] metres
+    >>> from jaxloc import sim
+    >>> sim.corridor_grid(10.0, 4.0, 0.1).to_ros_yaml("room.yaml")   # a 10 x 4 m room
+    >>> grid = OccupancyGrid.from_ros_yaml("room.yaml")
+    >>> poses = sample_free_poses(jax.random.key(0), grid, 1000)     # [1000, 3]
+    >>> bool(jnp.all(is_free(grid, poses[:, :2])))
+    True
+    >>> distance = lookup_distance(grid, poses[:, :2], interpolation="bilinear")  # metres
+    >>> distance.shape, float(distance.max())                        # at most 2 m to a wall
+    ((1000,), 2.0)
 """
 
 from __future__ import annotations
@@ -36,13 +42,14 @@ import yaml
 from flax import struct
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, Int8, PRNGKeyArray
 
-from jaxloc._validation import is_traced, static_number
+from jaxloc._validation import check_shape, is_traced, static_number
 from jaxloc.geometry import transform_points
 from jaxloc.maps.distance import distance_field
 
 __all__ = [
     "OccupancyGrid",
     "DEFAULT_MAX_DISTANCE",
+    "check_grid",
     "OCCUPIED",
     "FREE",
     "UNKNOWN",
@@ -93,8 +100,10 @@ class OccupancyGrid:
         max_distance: cap of ``distance`` in metres (static, default 4 m).
 
     Example:
-        >>> data = np.zeros((100, 200), np.int8); data[0, :] = 100
+        >>> data = np.zeros((100, 200), np.int8); data[0, :] = 100   # a wall along row 0
         >>> grid = OccupancyGrid.create(data, resolution=0.05, origin=(-5.0, -2.5, 0.0))
+        >>> grid.shape, grid.extent.tolist()                          # (x0, x1, y0, y1) m
+        ((100, 200), [-5.0, 5.0, -2.5, 2.5])
     """
 
     data: Int8[Array, "H W"]
@@ -319,6 +328,32 @@ class OccupancyGrid:
 
 
 # ---------------------------------------------------------------------- functions
+
+
+def check_grid(grid, name: str = "grid") -> None:
+    """Check that ``grid`` is an :class:`OccupancyGrid` of one 2-D map (at trace time).
+
+    Raises:
+        ValueError: naming ``name``: not an ``OccupancyGrid`` (e.g. a bare array), or
+            ``data`` and ``distance`` not both ``[H, W]`` (e.g. a stack of maps, which
+            is mapped over with ``jax.vmap``).
+    """
+    if not isinstance(grid, OccupancyGrid):
+        raise ValueError(
+            f"{name} must be an OccupancyGrid (OccupancyGrid.create or from_ros_yaml), "
+            f"got {type(grid).__name__}"
+        )
+    sizes = {}
+    check_shape(f"{name}.data", grid.data, "H W", dtype="int", sizes=sizes)
+    check_shape(f"{name}.distance", grid.distance, "H W", sizes=sizes)
+    check_shape(f"{name}.origin", grid.origin, "3", note="(x, y, yaw)")
+
+
+def _check_points(grid, points, name: str = "points") -> None:
+    check_grid(grid)
+    check_shape(name, points, "... 2", dtype="real", note="(x, y)")
+
+
 # The public functions are jitted (with their static arguments) so that eager calls
 # compile once per shape instead of dispatching each primitive; jit of jit is free.
 
@@ -327,6 +362,7 @@ class OccupancyGrid:
 def world_to_grid(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
     """Continuous ``(col, row)`` cell coordinates of world points (cell centres at
     ``j + 0.5, i + 0.5``); the origin's yaw is honoured."""
+    _check_points(grid, points)
     points = jnp.asarray(points)
     # R(-yaw) (p - origin): subtracting first keeps float32 precision far from (0, 0).
     cos, sin = jnp.cos(grid.origin[2]), jnp.sin(grid.origin[2])
@@ -339,6 +375,7 @@ def world_to_grid(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Float[A
 def grid_to_world(grid: OccupancyGrid, cells: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
     """World points of continuous ``(col, row)`` cell coordinates; inverse of
     :func:`world_to_grid`."""
+    _check_points(grid, cells, "cells")
     cells = jnp.asarray(cells)
     flat = cells.reshape(-1, 2) * grid.resolution
     return transform_points(grid.origin, flat).reshape(cells.shape)
@@ -351,6 +388,7 @@ def cell_indices(
     """Integer ``(row, col)`` of the cell containing each world point, and whether it
     lies inside the grid (indices are clipped into the grid, so they are always
     safe to gather with)."""
+    _check_points(grid, points)
     cells = jnp.floor(world_to_grid(grid, points))
     height, width = grid.shape
     col, row = cells[..., 0], cells[..., 1]
@@ -363,6 +401,7 @@ def cell_indices(
 @jax.jit
 def is_free(grid: OccupancyGrid, points: Float[Array, "... 2"]) -> Bool[Array, "..."]:
     """Whether each world point lies in a free cell (outside the grid: ``False``)."""
+    _check_points(grid, points)
     row, col, inside = cell_indices(grid, points)
     return inside & (grid.data[row, col] == FREE)
 
@@ -380,6 +419,7 @@ def lookup_distance(
     """
     if interpolation not in ("nearest", "bilinear"):
         raise ValueError(f"interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
+    _check_points(grid, points)
     return _lookup_distance(grid, points, interpolation=interpolation)
 
 
@@ -412,8 +452,10 @@ def sample_free_poses(key: PRNGKeyArray, grid: OccupancyGrid, num: int) -> Float
     """``num`` poses uniform over the free cells: a free cell uniformly (binary search
     in ``free_cumsum``, O(num log HW)), a position uniform inside it (but for a
     1e-3-cell margin), a heading uniform in ``[-pi, pi)``. All NaN if the grid has
-    no free cell."""
-    return _sample_free_poses(key, grid, num=int(num))
+    no free cell. ``num`` is a static count (``>= 0``)."""
+    check_grid(grid)
+    num = static_number("sample_free_poses num", num, low=0, integer=True)
+    return _sample_free_poses(key, grid, num=num)
 
 
 # Jitted inside, so that eager calls compile once (searchsorted loops otherwise recompile).

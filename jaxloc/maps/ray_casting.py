@@ -34,7 +34,8 @@ import jax.numpy as jnp
 from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
-from jaxloc.maps.grid import OccupancyGrid, lookup_distance, world_to_grid
+from jaxloc._validation import check_shape
+from jaxloc.maps.grid import OccupancyGrid, check_grid, lookup_distance, world_to_grid
 
 __all__ = ["raycast", "raycast_differentiable"]
 
@@ -46,6 +47,12 @@ def _check_max_range(max_range) -> float:
     if not math.isfinite(max_range) or max_range <= 0:
         raise ValueError(f"raycast max_range must be a positive finite number, got {max_range}")
     return max_range
+
+
+def _check_rays(grid, poses, beam_angles) -> None:
+    check_grid(grid)
+    check_shape("poses", poses, "N 3", note="(x, y, theta)")
+    check_shape("beam_angles", beam_angles, "B")
 
 
 def _beam_world_angles(
@@ -210,8 +217,14 @@ def raycast(
     the longest one.
 
     Example:
+        >>> from jaxloc import sim
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                   # a 10 x 4 m room
+        >>> particles = jnp.array([[5.0, 2.0, 0.0], [5.0, 1.0, 0.0]])   # [N, 3]
         >>> ranges = raycast(grid, particles, jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 181), 30.0)
+        >>> ranges.shape, ranges[:, 0].tolist(), ranges[:, 90].tolist()  # right, ahead
+        ((2, 181), [2.0, 1.0], [5.0, 5.0])
     """
+    _check_rays(grid, poses, beam_angles)
     return _raycast(grid, poses, beam_angles, max_range=_check_max_range(max_range))
 
 
@@ -300,6 +313,7 @@ def raycast_differentiable(
     Agrees with :func:`raycast` to within about a cell except at grazing
     incidence and on convex corners; its gradients are finite everywhere.
     """
+    _check_rays(grid, poses, beam_angles)
     max_range = _check_max_range(max_range)
     if isinstance(num_iterations, jax.core.Tracer) or int(num_iterations) < 1:
         raise ValueError(f"num_iterations must be a positive Python int, got {num_iterations!r}")

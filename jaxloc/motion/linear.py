@@ -28,6 +28,7 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import random as jl_random
+from jaxloc._validation import check_shape
 
 __all__ = ["LinearGaussianMotionModel", "check_noise_std", "check_matrix"]
 
@@ -131,14 +132,19 @@ class LinearGaussianMotionModel:
             )
         return self.control_matrix @ control
 
+    def _check(self, name: str, particles) -> None:
+        check_shape(name, particles, f"N {self.dim}", note=f"(the state dimension is {self.dim})")
+
     def mean(self, particles: Float[Array, "N D"], control=None) -> Float[Array, "N D"]:
         """``A x_i + b(u)`` for every particle."""
+        self._check("particles", particles)
         return particles @ self.transition.T + self.offset(control)[None, :]
 
     def sample(
         self, key: PRNGKeyArray, particles: Float[Array, "N D"], control=None
     ) -> Float[Array, "N D"]:
         """Reparameterised draw ``x'_i = A x_i + b(u) + s * eps_i``, ``eps_i ~ N(0, I_D)``."""
+        self._check("particles", particles)
         # The numbers of jax.random.normal(key, (N, D)), bit for bit, drawn by
         # jaxloc.random.normal (the hash unrolled: about 2x faster on the CPU).
         eps = jl_random.normal(key, particles.shape, dtype=particles.dtype)
@@ -149,6 +155,7 @@ class LinearGaussianMotionModel:
     ) -> Float[Array, "N"]:
         """``log N(x'_i; A x_i + b(u), Q) = -1/2 sum_d (r_d / s_d)^2 - sum_d log s_d
         - D/2 log 2 pi``, ``[N]``."""
+        self._check("new_particles", new_particles)
         residual = (new_particles - self.mean(particles, control)) / self.noise_std[None, :]
         return (
             -0.5 * jnp.sum(residual * residual, axis=-1)

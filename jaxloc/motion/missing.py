@@ -24,8 +24,26 @@ from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
 from jaxloc import geometry
+from jaxloc._validation import check_shape
+from jaxloc.motion.odometry import check_move, check_poses
 
 __all__ = ["MissingOdometryMotionModel"]
+
+
+def _check_control(control) -> None:
+    if not isinstance(control, tuple | list) or len(control) != 2:
+        if isinstance(control, tuple | list):
+            got = f"a {type(control).__name__} of {len(control)}"
+        elif hasattr(control, "shape"):
+            got = f"an array of shape {tuple(control.shape)}"
+        else:
+            got = type(control).__name__
+        raise ValueError(
+            f"control must be a pair (increment [3], missing []) for the missing-odometry "
+            f"model, got {got}"
+        )
+    check_shape("control increment", control[0], "3", note="(dx, dy, dtheta)")
+    check_shape("control missing", control[1], "", dtype="bool", note="(one flag per step)")
 
 
 @struct.dataclass
@@ -33,8 +51,15 @@ class MissingOdometryMotionModel:
     """``base`` motion model plus a random walk for steps without odometry.
 
     Example:
+        >>> from jaxloc.motion import OdometryMotionModel
         >>> model = MissingOdometryMotionModel.create(OdometryMotionModel.create())
-        >>> model.sample(key, particles, (increment, jnp.bool_(True)))   # random walk
+        >>> poses, increment = jnp.zeros((500, 3)), jnp.array([0.5, 0.0, 0.0])
+        >>> read = model.sample(jax.random.key(0), poses, (increment, jnp.bool_(False)))
+        >>> walk = model.sample(jax.random.key(0), poses, (increment, jnp.bool_(True)))
+        >>> round(float(read[:, 0].mean()), 1)                  # odometry read: moved 0.5 m
+        0.5
+        >>> [round(float(s), 1) for s in walk.std(axis=0)]      # missing: the random walk
+        [0.5, 0.5, 0.6]
     """
 
     base: Any
@@ -59,6 +84,14 @@ class MissingOdometryMotionModel:
         poses: Float[Array, "N 3"],
         control: tuple[Float[Array, "3"], Bool[Array, ""]],
     ) -> Float[Array, "N 3"]:
+        """``x' ~ base`` where odometry was read, the random walk where ``missing``.
+
+        Raises:
+            ValueError: at trace time, ``poses`` not ``[N, 3]`` floats or ``control``
+                not ``(increment [3] floats, missing [] bool)``.
+        """
+        check_poses(poses)
+        _check_control(control)
         increment, missing = control
         key_base, key_walk = jax.random.split(key)
         moved = self.base.sample(key_base, poses, increment)
@@ -73,6 +106,9 @@ class MissingOdometryMotionModel:
         poses: Float[Array, "N 3"],
         control: tuple[Float[Array, "3"], Bool[Array, ""]],
     ) -> Float[Array, "N"]:
+        """``log p(x' | x, u)`` of the random walk where ``missing``, else the base model's."""
+        check_move(new_poses, poses)
+        _check_control(control)
         increment, missing = control
         guessed = geometry.compose(poses, jnp.broadcast_to(increment, poses.shape))
         step = geometry.relative_pose(guessed, new_poses) / self.walk_std[None, :]

@@ -30,6 +30,7 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import geometry
+from jaxloc._validation import check_shape
 from jaxloc.random import normal
 
 __all__ = ["OdometryMotionModel", "decompose_odometry"]
@@ -41,6 +42,7 @@ def decompose_odometry(
     increment: Float[Array, "... 3"], min_translation: float = 0.01
 ) -> tuple[Float[Array, "..."], Float[Array, "..."], Float[Array, "..."]]:
     """Split an increment ``(dx, dy, dtheta)`` into ``(rot1, trans, rot2)``."""
+    check_shape("increment", increment, "... 3", note="(dx, dy, dtheta)")
     increment = jnp.asarray(increment)
     dx, dy, dtheta = increment[..., 0], increment[..., 1], increment[..., 2]
     trans_sq = dx * dx + dy * dy
@@ -64,6 +66,23 @@ def _flat_normal(key: PRNGKeyArray, rows: int, columns: int, dtype) -> Float[Arr
     """``jax.random.normal(key, (rows, columns))``, bit for bit, drawn as ``[rows * columns]``
     by :func:`jaxloc.random.normal` (the hash unrolled and the normals stored once)."""
     return normal(key, (rows * columns,), dtype=dtype).reshape(rows, columns)
+
+
+def check_poses(poses, name: str = "poses") -> None:
+    """``poses`` must be a particle set ``[N, 3]`` of floats (at trace time)."""
+    check_shape(name, poses, "N 3", note="(x, y, theta)")
+
+
+def check_move(new_poses, poses) -> None:
+    """``new_poses [N, 3]`` and ``poses`` ``[N, 3]`` (or ``[1, 3]``: one start pose for
+    all), as ``log_prob`` takes them."""
+    shape = check_shape("new_poses", new_poses, "N 3", note="(x, y, theta)")
+    start = check_shape("poses", poses, "N 3", note="(x, y, theta)")
+    if start not in (shape, (1, 3)):
+        raise ValueError(
+            f"poses must have shape [N, 3] with N = {shape[0]} (as new_poses), or [1, 3] for "
+            f"one start pose, got {start}"
+        )
 
 
 def softplus_inverse(x: Float[Array, "..."]) -> Float[Array, "..."]:
@@ -131,7 +150,14 @@ class OdometryMotionModel:
     def sample(
         self, key: PRNGKeyArray, poses: Float[Array, "N 3"], control: Float[Array, "3"]
     ) -> Float[Array, "N 3"]:
-        """Draw ``x' ~ p(x' | x, u)`` for every particle (table 5.6)."""
+        """Draw ``x' ~ p(x' | x, u)`` for every particle (table 5.6).
+
+        Raises:
+            ValueError: at trace time, ``poses`` not ``[N, 3]`` floats or ``control``
+                not ``[3]`` floats.
+        """
+        check_poses(poses)
+        check_shape("control", control, "3", note="(dx, dy, dtheta)")
         rot1, trans, rot2 = decompose_odometry(control, self.min_translation)
         s_rot1, s_trans, s_rot2 = self.noise_std(rot1, trans, rot2)
         # Drawn flat and reshaped: the same numbers as a [N, 3] draw (JAX hashes the flat
@@ -164,6 +190,8 @@ class OdometryMotionModel:
         The noise scales are those of the commanded increment ``u``, so this is
         exactly the density :meth:`sample` draws from, in those coordinates.
         """
+        check_move(new_poses, poses)
+        check_shape("control", control, "3", note="(dx, dy, dtheta)")
         rot1, trans, rot2 = decompose_odometry(control, self.min_translation)
         s_rot1, s_trans, s_rot2 = self.noise_std(rot1, trans, rot2)
         # Decompose the hypothesised move with the same rot1 convention as the control:

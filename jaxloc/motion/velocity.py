@@ -31,7 +31,8 @@ from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import geometry
-from jaxloc.motion.odometry import softplus_inverse
+from jaxloc._validation import check_shape
+from jaxloc.motion.odometry import check_move, check_poses, softplus_inverse
 
 __all__ = ["VelocityMotionModel"]
 
@@ -81,7 +82,14 @@ class VelocityMotionModel:
     def sample(
         self, key: PRNGKeyArray, poses: Float[Array, "N 3"], control: Float[Array, "3"]
     ) -> Float[Array, "N 3"]:
-        """Draw ``x' ~ p(x' | x, u)`` for each particle (table 5.3); ``control = (v, w, dt)``."""
+        """Draw ``x' ~ p(x' | x, u)`` for each particle (table 5.3); ``control = (v, w, dt)``.
+
+        Raises:
+            ValueError: at trace time, ``poses`` not ``[N, 3]`` floats or ``control``
+                not ``[3]`` floats.
+        """
+        check_poses(poses)
+        check_shape("control", control, "3", note="(v, omega, dt)")
         v, w, dt = control[0], control[1], control[2]
         s_v, s_w, s_g = self.noise_std(v, w)
         noise = jax.random.normal(key, (poses.shape[0], 3), dtype=poses.dtype)
@@ -107,6 +115,8 @@ class VelocityMotionModel:
         control: Float[Array, "3"],
     ) -> Float[Array, "N"]:
         """``log p(x' | x, u)``: Gaussian density of the (v^, w^, g^) that produce the move."""
+        check_move(new_poses, poses)
+        check_shape("control", control, "3", note="(v, omega, dt)")
         v, w, dt = control[0], control[1], control[2]
         s_v, s_w, s_g = self.noise_std(v, w)
         move = geometry.relative_pose(poses, new_poses)

@@ -19,9 +19,14 @@ score. ``sigma`` and ``z_out`` are learnable (stored unconstrained: ``log sigma`
 ``logit z_out``).
 
 Example:
+    >>> from jaxloc.solvers import bearings_from_pose
+    >>> anchors = jnp.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0]])      # [K, 2]
+    >>> azimuths = bearings_from_pose(jnp.array([3.0, 2.0, 0.4]), anchors)   # seen from there
+    >>> peaks = AoAPeaks.single(azimuths)                                # one peak per anchor
     >>> model = AoAModel.create(angle_std=0.1, outlier_weight=0.1)
-    >>> peaks = AoAPeaks.single(jnp.array([0.3, -1.2, 2.0]))      # one peak per anchor
-    >>> model.log_likelihood(peaks, particles, anchors)            # [N]
+    >>> particles = jnp.array([[3.0, 2.0, 0.4], [3.5, 2.0, 0.4], [3.0, 2.0, 0.6]])
+    >>> [round(float(v), 2) for v in model.log_likelihood(peaks, particles, anchors)]  # [N]
+    [3.84, 3.52, -2.05]
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
-from jaxloc._validation import concrete, static_number
+from jaxloc._validation import check_shape, concrete, static_number
 from jaxloc.geometry import bearings_from_pose, wrap_angle
 
 __all__ = ["AoAModel", "AoAPeaks", "von_mises_log_density"]
@@ -156,6 +161,7 @@ class AoAModel:
             particles: ``[N, 3]`` poses ``(x, y, theta)``.
             world: anchors ``[K, 2]``; ``None`` uses the model's ``anchors``.
         """
+        check_shape("particles", particles, "N 3", note="(x, y, theta)")
         if not isinstance(observation, AoAPeaks):
             observation = AoAPeaks.single(jnp.asarray(observation, particles.dtype))
         anchors = self._anchors(world).astype(particles.dtype)
@@ -204,6 +210,7 @@ class AoAModel:
         """One azimuth per anchor: the truth plus wrapped normal noise of std ``sigma``
         (the von Mises with ``kappa = 1 / sigma^2`` to second order), or uniform with
         probability ``outlier_weight``. ``[K]``."""
+        check_shape("state", state, "... 3", dtype="real", note="(x, y, theta)")
         anchors = self._anchors(anchors)
         state = jnp.asarray(state, anchors.dtype)
         truth = bearings_from_pose(state, anchors)

@@ -62,12 +62,22 @@ interpolating) for the features and distances: it depends neither on the number 
 references ``R`` nor on the panorama's height or the image pipeline.
 
 Example:
-    >>> columns = jax.vmap(column_histograms)(reference_panoramas)        # [R, W, 16]
-    >>> world = VisualMap.create(reference_poses, columns, segments=6)
+    >>> from jaxloc.vision.camera import rotate_panorama
+    >>> rng = np.random.default_rng(0)
+    >>> panoramas = jnp.asarray(rng.uniform(size=(4, 8, 48, 3)), jnp.float32)  # [R, H, W, 3]
+    >>> poses = jnp.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [2.0, 2.0, 0.0]])
+    >>> histograms = jax.jit(jax.vmap(column_histograms))
+    >>> columns = histograms(panoramas)                                     # [R, W, 16]
+    >>> world = VisualMap.create(poses, columns, segments=6)
     >>> model = AppearanceModel.create(temperature=0.05, k=3, segments=6)
-    >>> query = column_histograms(panorama)                               # [W, 16]
-    >>> log_lik = model.log_likelihood(query, particles, world)           # [N]
-    >>> turn = estimate_rotation(query, world.column_histograms[0])       # radians
+    >>> turned = rotate_panorama(panoramas[3], jnp.pi / 2)   # at reference 3, turned left
+    >>> query = histograms(turned[None])[0]                                 # [W, 16]
+    >>> particles = jnp.array([[2.0, 2.0, jnp.pi / 2], [2.0, 2.0, 0.0], [0.0, 0.0, jnp.pi / 2]])
+    >>> log_lik = jax.jit(model.log_likelihood)(query, particles, world)    # [N]
+    >>> [round(float(v), 1) for v in log_lik - log_lik.max()]    # the right place and heading
+    [0.0, -14.9, -17.2]
+    >>> round(float(estimate_rotation(query, world.column_histograms[3])), 4)   # pi / 2
+    1.5708
 """
 
 from __future__ import annotations
@@ -80,7 +90,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float, Int
 
-from jaxloc._validation import concrete, static_int, static_number
+from jaxloc._validation import check_shape, concrete, static_int, static_number
 from jaxloc.features.histograms import chi_square_distance, gradient_orientation_histogram
 from jaxloc.geometry import circular_mean, wrap_angle
 
@@ -450,8 +460,14 @@ class AppearanceModel:
         k, segments, interpolate, num_neighbours, normalize: static configuration.
 
     Example:
+        >>> columns = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 48, 16)), jnp.float32)
+        >>> visual_map = VisualMap.create(jnp.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]]),
+        ...                               columns, segments=6)     # [R, 3] poses, [R, W, bins]
         >>> model = AppearanceModel.create(temperature=0.05, k=3, segments=6)
-        >>> model.log_likelihood(column_histograms(panorama), particles, visual_map)  # [N]
+        >>> particles = jnp.array([[3.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+        >>> log_lik = model.log_likelihood(columns[1], particles, visual_map)  # query [W, bins]
+        >>> [round(float(v), 1) for v in log_lik - log_lik.max()]    # [N]: at reference 1 best
+        [0.0, -1.7]
     """
 
     log_temperature: Float[Array, ""]
@@ -569,10 +585,8 @@ class AppearanceModel:
                 f"[W, bins] = {list(expected)} (column_histograms(panorama)), got "
                 f"{list(observation.shape)}"
             )
-        poses = jnp.asarray(poses)
-        if poses.ndim != 2 or poses.shape[1] != 3:
-            raise ValueError(f"poses must have shape [N, 3], got {tuple(poses.shape)}")
-        return observation, poses
+        check_shape("poses", poses, "N 3", note="(x, y, theta)")
+        return observation, jnp.asarray(poses)
 
     def _combine(self, segment_distances: Float[Array, "... S"]) -> Float[Array, "..."]:
         """Rank-weighted sum of the ``k`` smallest segment distances."""
@@ -736,5 +750,11 @@ def histogram_log_likelihood(
 
     The temperature is stored as its log so an optax step keeps ``tau > 0``; the
     normalising constant is left out (it cancels in particle weights).
+
+    Raises:
+        ValueError: at trace time, ``log_temperature`` not a scalar or either argument
+            not real numbers.
     """
+    check_shape("distance", distance, "...", dtype="real")
+    check_shape("log_temperature", log_temperature, "", dtype="real")
     return -jnp.asarray(distance) * jnp.exp(-jnp.asarray(log_temperature))

@@ -29,9 +29,10 @@ from jax.scipy.special import ndtr
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import maps
-from jaxloc._validation import static_number
+from jaxloc._validation import check_shape, static_number
+from jaxloc.maps.grid import check_grid
 from jaxloc.sensors._common import check_laser_pose, laser_poses, mixture_logits
-from jaxloc.sensors.laser import LaserScan
+from jaxloc.sensors.laser import LaserScan, check_scan
 
 __all__ = ["BeamModel"]
 
@@ -39,13 +40,34 @@ _COMPONENTS = ("hit", "short", "max", "rand")
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
+def _check_broadcast(z, z_star) -> None:
+    check_shape("z", z, "...", dtype="real")
+    check_shape("z_star", z_star, "...", dtype="real")
+    try:
+        jnp.broadcast_shapes(jnp.shape(z), jnp.shape(z_star))
+    except ValueError:
+        raise ValueError(
+            f"z and z_star must broadcast together, got shapes {jnp.shape(z)} and "
+            f"{jnp.shape(z_star)}"
+        ) from None
+
+
 @struct.dataclass
 class BeamModel:
     """Beam-model mixture; build with :meth:`create`.
 
     Example:
-        >>> model = BeamModel.create(max_range=30.0)
-        >>> log_lik = model.log_likelihood(scan, particles, grid)   # [N]
+        >>> from jaxloc import maps, sim
+        >>> from jaxloc.sensors import select_beams
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                      # a 10 x 4 m room
+        >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+        >>> ranges = maps.raycast(grid, jnp.array([[5.0, 2.0, 0.0]]), angles, 8.0)[0]
+        >>> scan = select_beams(ranges, angles, 19, 0.0, 8.0)             # seen from (5, 2, 0)
+        >>> particles = jnp.array([[5.0, 2.0, 0.0], [5.0, 2.5, 0.0], [5.0, 2.0, 0.3]])
+        >>> model = BeamModel.create(max_range=8.0)
+        >>> log_lik = jax.jit(model.log_likelihood)(scan, particles, grid)   # [N]
+        >>> [round(float(v), 1) for v in log_lik]                         # the true pose first
+        [9.3, -49.2, -36.1]
     """
 
     mixture_logits: Float[Array, "4"]
@@ -118,6 +140,7 @@ class BeamModel:
         self, z: Float[Array, "..."], z_star: Float[Array, "..."]
     ) -> Float[Array, "... 4"]:
         """``log p_k(z | z*)`` of the four components (before weighting)."""
+        _check_broadcast(z, z_star)
         z_max = self.max_range
         z, z_star = jnp.broadcast_arrays(z, z_star)
         z = jnp.clip(jnp.where(jnp.isfinite(z), z, z_max), 0.0, z_max)
@@ -159,6 +182,9 @@ class BeamModel:
         a filter that is differentiated w.r.t. other parameters; gradients w.r.t. the
         poses need ``raycaster="differentiable"``.
         """
+        check_shape("poses", poses, "N 3", note="(x, y, theta)")
+        check_shape("beam_angles", beam_angles, "M")
+        check_grid(world, "world")
         sensor_poses = laser_poses(poses, self.laser_pose)
         if self.raycaster == "differentiable":
             return maps.raycast_differentiable(world, sensor_poses, beam_angles, self.max_range)
@@ -167,7 +193,14 @@ class BeamModel:
     def log_likelihood(
         self, observation: LaserScan, poses: Float[Array, "N 3"], world: maps.OccupancyGrid
     ) -> Float[Array, "N"]:
-        """``temperature * sum_b log p(z_b | z*_b(x_i))`` over the scored beams, ``[N]``."""
+        """``temperature * sum_b log p(z_b | z*_b(x_i))`` over the scored beams, ``[N]``.
+
+        Raises:
+            ValueError: at trace time, naming the argument: ``observation`` not a
+                :class:`LaserScan` of ``[M]`` fields, ``poses`` not ``[N, 3]`` floats,
+                ``world`` not an :class:`~jaxloc.maps.OccupancyGrid`.
+        """
+        check_scan(observation)
         z_star = self.expected_ranges(poses, observation.beam_angles, world)
         log_density = self.beam_log_density(observation.ranges[None, :], z_star)
         log_density = jnp.where(observation.mask[None, :], log_density, 0.0)
@@ -175,6 +208,7 @@ class BeamModel:
 
     def sample_ranges(self, key: PRNGKeyArray, z_star: Float[Array, "..."]) -> Float[Array, "..."]:
         """Draw readings given ray-cast ranges ``z*``; max-range draws become ``inf``."""
+        check_shape("z_star", z_star, "...")
         keys = jax.random.split(key, 4)
         z_max = self.max_range
         z_star = jnp.clip(z_star, 1e-3, z_max)

@@ -34,7 +34,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
-from jaxloc._validation import static_number
+from jaxloc._validation import check_shape, static_number
 from jaxloc.motion.linear import check_matrix
 from jaxloc.sensors._common import is_symbolic_zero, sum_columns
 
@@ -236,6 +236,7 @@ class LandmarkRangeModel:
             world: landmarks ``[L, 2]``; ``None`` uses the model's ``landmarks``.
             mask: optional ``[L]`` booleans, false for a missing range.
         """
+        check_shape("particles", particles, "N D")
         if isinstance(observation, LandmarkRanges):
             ranges = jnp.asarray(observation.ranges, particles.dtype)
             observed = jnp.asarray(observation.mask, bool)

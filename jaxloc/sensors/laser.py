@@ -23,7 +23,9 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
-__all__ = ["LaserScan", "select_beams", "valid_beams"]
+from jaxloc._validation import check_shape, static_number
+
+__all__ = ["LaserScan", "check_scan", "select_beams", "valid_beams"]
 
 
 @struct.dataclass
@@ -34,6 +36,27 @@ class LaserScan:
     ranges: Float[Array, "M"]
     beam_angles: Float[Array, "M"]
     mask: Bool[Array, "M"]
+
+
+def check_scan(observation, sizes: dict | None = None) -> None:
+    """Check a laser model's ``observation`` at trace time: a :class:`LaserScan` whose
+    ``ranges``, ``beam_angles`` and ``mask`` are ``[M]`` (floats, floats, booleans).
+
+    ``sizes``: a dict shared with the caller's other shape checks; it receives ``M``.
+
+    Raises:
+        ValueError: naming the field, e.g. ``observation.beam_angles must have shape [M]
+            with M = 60 (as observation.ranges), got (59,)``.
+    """
+    if not isinstance(observation, LaserScan):
+        raise ValueError(
+            "observation must be a LaserScan (select_beams(ranges, beam_angles, max_beams)), "
+            f"got {type(observation).__name__}"
+        )
+    sizes = {} if sizes is None else sizes
+    check_shape("observation.ranges", observation.ranges, "M", sizes=sizes)
+    check_shape("observation.beam_angles", observation.beam_angles, "M", sizes=sizes)
+    check_shape("observation.mask", observation.mask, "M", dtype="bool", sizes=sizes)
 
 
 def valid_beams(
@@ -71,6 +94,10 @@ def select_beams(
     Returns:
         A :class:`LaserScan` with ``[M]`` fields; no-return ranges are ``inf``.
     """
+    sizes = {}
+    check_shape("ranges", ranges, "B", sizes=sizes)
+    check_shape("beam_angles", beam_angles, "B", sizes=sizes)
+    max_beams = static_number("select_beams max_beams", max_beams, low=1, integer=True)
     ranges = jnp.asarray(ranges)
     beam_angles = jnp.asarray(beam_angles, dtype=ranges.dtype)
     num_raw = ranges.shape[0]

@@ -41,7 +41,8 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from jaxloc import geometry, maps
-from jaxloc._validation import static_number
+from jaxloc._validation import check_shape, static_number
+from jaxloc.maps.grid import check_grid
 from jaxloc.sensors._common import (
     check_laser_pose,
     is_symbolic_zero,
@@ -49,7 +50,7 @@ from jaxloc.sensors._common import (
     mixture_logits,
     sum_columns,
 )
-from jaxloc.sensors.laser import LaserScan
+from jaxloc.sensors.laser import LaserScan, check_scan
 
 __all__ = ["LikelihoodFieldModel", "beam_endpoints", "scan_log_density"]
 
@@ -60,6 +61,10 @@ def beam_endpoints(
     sensor_poses: Float[Array, "N 3"], ranges: Float[Array, "M"], beam_angles: Float[Array, "M"]
 ) -> Float[Array, "N M 2"]:
     """World coordinates of beam end points for every sensor pose."""
+    sizes = {}
+    check_shape("sensor_poses", sensor_poses, "N 3", note="(x, y, theta)")
+    check_shape("ranges", ranges, "M", sizes=sizes)
+    check_shape("beam_angles", beam_angles, "M", sizes=sizes)
     local_x = ranges * jnp.cos(beam_angles)
     local_y = ranges * jnp.sin(beam_angles)
     c = jnp.cos(sensor_poses[:, 2:3])
@@ -170,8 +175,17 @@ class LikelihoodFieldModel:
     """Likelihood-field model; build with :meth:`create`.
 
     Example:
-        >>> model = LikelihoodFieldModel.create(sigma=0.2, max_range=30.0)
-        >>> log_lik = model.log_likelihood(scan, particles, grid)   # [N]
+        >>> from jaxloc import maps, sim
+        >>> from jaxloc.sensors import select_beams
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                      # a 10 x 4 m room
+        >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+        >>> ranges = maps.raycast(grid, jnp.array([[5.0, 2.0, 0.0]]), angles, 8.0)[0]
+        >>> scan = select_beams(ranges, angles, 19, 0.0, 8.0)             # seen from (5, 2, 0)
+        >>> particles = jnp.array([[5.0, 2.0, 0.0], [5.0, 2.5, 0.0], [5.0, 2.0, 0.3]])
+        >>> model = LikelihoodFieldModel.create(sigma=0.2, max_range=8.0)
+        >>> log_lik = jax.jit(model.log_likelihood)(scan, particles, grid)   # [N]
+        >>> [round(float(v), 1) for v in log_lik]                         # the true pose first
+        [10.5, -55.7, -44.3]
     """
 
     mixture_logits: Float[Array, "2"]
@@ -242,12 +256,21 @@ class LikelihoodFieldModel:
         """
         if self.interpolation != "nearest":
             raise ValueError("LikelihoodFieldModel.precompute needs interpolation='nearest'")
+        check_grid(grid)
         return self.replace(table=self.log_density_of_distance(grid.distance).reshape(-1))
 
     def log_likelihood(
         self, observation: LaserScan, poses: Float[Array, "N 3"], world: maps.OccupancyGrid
     ) -> Float[Array, "N"]:
-        """``temperature * sum_b log p(z_b | x_i, m)`` over the scored beams, ``[N]``."""
+        """``temperature * sum_b log p(z_b | x_i, m)`` over the scored beams, ``[N]``.
+
+        Raises:
+            ValueError: at trace time, naming the argument: ``observation`` not a
+                :class:`LaserScan` of ``[M]`` fields, ``poses`` not ``[N, 3]`` floats,
+                ``world`` not an :class:`~jaxloc.maps.OccupancyGrid`, or a cached
+                ``table`` built for a grid of another size.
+        """
+        self._check(observation, poses, world)
         ranges = jnp.where(observation.mask, observation.ranges, 0.0)
         sensor_poses = laser_poses(poses, self.laser_pose)
         if self.interpolation == "bilinear":
@@ -265,6 +288,17 @@ class LikelihoodFieldModel:
             distance, observation.mask, self.mixture_logits, self.log_sigma, self.max_range
         )
         return self.temperature * total
+
+    def _check(self, observation, poses, world) -> None:
+        check_scan(observation)
+        check_shape("poses", poses, "N 3", note="(x, y, theta)")
+        check_grid(world, "world")
+        if self.table is not None and self.table.shape != (world.data.size,):
+            height, width = world.data.shape
+            raise ValueError(
+                f"LikelihoodFieldModel table has shape {tuple(self.table.shape)} but world is "
+                f"{height} x {width} cells (build it with precompute(world))"
+            )
 
     def _nearest_cells(self, sensor_poses, ranges, beam_angles, world):
         """``(inside, flat)``, ``[N, M]``: whether each end point lies in the grid and the

@@ -24,6 +24,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from jaxloc._validation import check_shape
 from jaxloc.motion.linear import check_matrix, check_noise_std
 
 __all__ = ["LinearGaussianSensor"]
@@ -68,8 +69,14 @@ class LinearGaussianSensor:
         """``R = diag(exp(2 log_noise_std))``."""
         return jnp.diag(jnp.exp(2.0 * self.log_noise_std))
 
+    def _check_state(self, name: str, value, batch: str, dtype: str = "float") -> None:
+        dim = self.observation_matrix.shape[1]
+        note = f"(the state dimension is {dim})"
+        check_shape(name, value, f"{batch} {dim}", dtype=dtype, note=note)
+
     def predict(self, particles: Float[Array, "N D"]) -> Float[Array, "N K"]:
         """Noise-free observations ``H x_i``."""
+        self._check_state("particles", particles, "N")
         return particles @ self.observation_matrix.T
 
     def log_likelihood(
@@ -77,6 +84,7 @@ class LinearGaussianSensor:
     ) -> Float[Array, "N"]:
         """``log N(z; H x_i, R)`` for every particle, ``[N]`` (``world`` is unused)."""
         del world
+        self._check_state("particles", particles, "N")
         observation = jnp.asarray(observation, particles.dtype)
         if observation.shape != (self.observation_dim,):
             raise ValueError(
@@ -92,6 +100,7 @@ class LinearGaussianSensor:
 
     def sample(self, key: PRNGKeyArray, state: Float[Array, "D"]) -> Float[Array, "K"]:
         """Reparameterised draw ``z = H x + r * eps``, ``eps ~ N(0, I_K)``."""
+        self._check_state("state", state, "", dtype="real")
         state = jnp.asarray(state, self.observation_matrix.dtype)
         eps = jax.random.normal(key, (self.observation_dim,), dtype=state.dtype)
         return self.observation_matrix @ state + self.noise_std * eps

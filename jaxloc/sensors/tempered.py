@@ -13,10 +13,23 @@ with the wrapped sensor's own temperature set to 1. ``log_tau`` is stored
 unconstrained (DESIGN.md convention 7), so optax can step it freely.
 
 Example:
-    >>> sensor = Tempered.create(LikelihoodFieldModel.create(temperature=0.3))
-    >>> sensor.log_likelihood(scan, particles, grid)          # = the 0.3-tempered model
-    >>> calibration.fit(sensor, loss, data, optax.adam(0.02), 100)   # learns log_tau too
-    >>> learned.to_sensor()      # back to a plain model with a static temperature
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.sensors import LikelihoodFieldModel, select_beams
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                      # a 10 x 4 m room
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> ranges = maps.raycast(grid, jnp.array([[5.0, 2.0, 0.0]]), angles, 8.0)[0]
+    >>> scan = select_beams(ranges, angles, 19, 0.0, 8.0)             # seen from (5, 2, 0)
+    >>> particles = jnp.array([[5.0, 2.0, 0.0], [5.0, 2.5, 0.0], [5.0, 2.0, 0.3]])
+    >>> plain = LikelihoodFieldModel.create(sigma=0.2, max_range=8.0)
+    >>> sensor = Tempered.create(plain.replace(temperature=0.3))
+    >>> tempered = sensor.log_likelihood(scan, particles, grid)        # = the 0.3-tempered model
+    >>> bool(jnp.allclose(tempered, 0.3 * plain.log_likelihood(scan, particles, grid)))
+    True
+    >>> grad = jax.grad(lambda s: s.log_likelihood(scan, particles, grid).sum())(sensor)
+    >>> round(float(grad.log_temperature), 2)          # log_tau is a leaf that fits can learn
+    -26.83
+    >>> round(float(sensor.to_sensor().temperature), 3)   # back to a static temperature
+    0.3
 """
 
 from __future__ import annotations

@@ -26,10 +26,16 @@ counterpart of the segment min (a soft-min with a temperature), differentiable w
 respect to the query, the references and the temperature.
 
 Example:
-    >>> database = ReferenceDatabase.create(reference_histograms, reference_regions)
-    >>> estimate = localize_region(query_histogram, database)           # one query
-    >>> estimate.region, estimate.candidates                            # [], [G] bool
+    >>> features = jnp.array([[[4.0, 0.0], [0.0, 4.0]], [[3.0, 1.0], [1.0, 3.0]],
+    ...                       [[0.0, 4.0], [4.0, 0.0]], [[1.0, 3.0], [3.0, 1.0]]])  # [R, S, bins]
+    >>> database = ReferenceDatabase.create(features, regions=jnp.array([0, 0, 1, 1]))
+    >>> estimate = localize_region(jnp.array([[3.5, 0.5], [0.5, 3.5]]), database)  # one query
+    >>> int(estimate.region), estimate.candidates.tolist()              # [], [G] bool
+    (0, [True, False])
+    >>> queries = jnp.array([[[0.5, 3.5], [3.5, 0.5]], [[2.0, 2.0], [2.0, 2.0]]])
     >>> batch = jax.jit(localize_regions, static_argnames="distance")(queries, database)
+    >>> batch.region.tolist(), batch.candidates.tolist()     # the second query is ambiguous
+    ([1, 0], [[False, True], [True, True]])
 """
 
 from __future__ import annotations
@@ -361,8 +367,13 @@ def localize_region(
     :func:`localize_regions`.
 
     Example:
-        >>> estimate = localize_region(histogram, database, summed_l1_distance, 0.1)
-        >>> int(estimate.region), int(estimate.candidates.sum())
+        >>> features = jnp.array([[[4.0, 0.0]], [[0.0, 4.0]], [[2.2, 1.8]]])   # [R, S, bins]
+        >>> database = ReferenceDatabase.create(features, regions=jnp.array([0, 1, 2]))
+        >>> estimate = localize_region(jnp.array([[2.0, 2.0]]), database, summed_l1_distance, 0.1)
+        >>> [round(float(d), 3) for d in estimate.region_distances]     # summed L1, per region
+        [4.0, 4.0, 0.4]
+        >>> int(estimate.region), int(estimate.candidates.sum())        # 4 > 1.1 * 0.4
+        (2, 1)
     """
     _check_margin(margin)
     scores = region_distances(query, database, distance)

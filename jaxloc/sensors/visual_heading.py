@@ -11,7 +11,14 @@ to one column (``2 pi / W``) of resolution. This is the heading without a filter
 the Schenderlein et al. (2007) reproduction reports beside visual MCL.
 
 Example:
-    >>> headings = nearest_reference_headings(visual_map, columns, truth[:, :2])   # [F]
+    >>> from jaxloc.sensors import VisualMap
+    >>> columns = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 48, 16)), jnp.float32)
+    >>> visual_map = VisualMap.create(jnp.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.5]]), columns)
+    >>> queries = jnp.stack([jnp.roll(columns[0], -12, axis=0),    # turned left by 12 of 48
+    ...                      jnp.roll(columns[1], 6, axis=0)])     # turned right by 6 of 48
+    >>> positions = jnp.array([[0.2, 0.1], [2.9, 0.0]])            # [F, 2], near the references
+    >>> [round(float(h), 4) for h in nearest_reference_headings(visual_map, queries, positions)]
+    [1.5708, -0.2854]
 """
 
 from __future__ import annotations

@@ -61,12 +61,27 @@ switch the parts off (both off: the odometry-only filter). Batched over particle
 ``jit``/``vmap``/``grad``-able in the parameters, the poses and the features.
 
 Example:
-    >>> window = WallWindow(width_m=3.2, num_columns=64)
-    >>> world = texture_strips(gray_panoramas, mapping_poses, wall_segments, window)
-    >>> lines = fit_wall_lines(ranges, beam_angles)                    # jaxloc.solvers
-    >>> z = observe_wall_texture(gray_panorama, lines.angle, lines.offset, lines.valid, window)
-    >>> model = WallTextureModel.create(temperature=0.01)
-    >>> model.log_likelihood(z, particles, world)                       # [N]
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.features import to_gray
+    >>> from jaxloc.solvers import fit_wall_lines
+    >>> scene = sim.corridor_world(jax.random.key(1), length=8.0)     # 8 x 2 m, textured
+    >>> gray = jax.jit(lambda poses: jax.vmap(to_gray)(
+    ...     sim.render_panoramas(scene.world, poses, height=32, width=256)))
+    >>> window = WallWindow(width_m=1.6, num_columns=32)
+    >>> mapping = jnp.stack([jnp.arange(0.125, 8.0, 0.25), jnp.full(32, 1.0), jnp.zeros(32)], 1)
+    >>> world = texture_strips(gray(mapping), mapping, scene.world.segments[:4], window)
+    >>> pose = jnp.array([3.3, 0.7, 0.05])                            # where the robot is
+    >>> angles = jnp.linspace(-2.0, 2.0, 121)                         # a 4 m laser
+    >>> ranges = maps.raycast(sim.corridor_grid(8.0, 2.0, 0.02), pose[None], angles, 4.0)[0]
+    >>> lines = jax.jit(fit_wall_lines)(jnp.where(ranges < 4.0, ranges, jnp.inf), angles)
+    >>> z = observe_wall_texture(gray(pose[None])[0], lines.angle, lines.offset, lines.valid,
+    ...                          window)
+    >>> model = WallTextureModel.create(temperature=0.05)
+    >>> xs = jnp.linspace(2.3, 4.3, 41)                               # candidates along x
+    >>> particles = jnp.stack([xs, jnp.full(41, 0.7), jnp.full(41, 0.05)], axis=1)
+    >>> log_lik = jax.jit(model.log_likelihood)(z, particles, world)  # [N]
+    >>> round(float(xs[jnp.argmax(log_lik)]), 2)      # the texture finds the along-wall position
+    3.3
 """
 
 from __future__ import annotations
@@ -82,6 +97,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from jaxloc import geometry
+from jaxloc._validation import check_shape
 from jaxloc.features.texture import dct_features, texture_strength, wall_image
 
 __all__ = [
@@ -174,6 +190,57 @@ class WallTextureObservation(NamedTuple):
 
 
 # ---------------------------------------------------------------------------
+# Shape checks (at trace time: free inside jit, per example under vmap).
+
+
+def _check_world(world) -> dict:
+    """``world``'s fields against each other; returns the sizes ``L``, ``D``, ``S``."""
+    if not isinstance(world, WallTextureMap):
+        raise ValueError(
+            f"world must be a WallTextureMap (texture_strips), got {type(world).__name__}"
+        )
+    sizes = {}
+    check_shape("world.start", world.start, "L 2", sizes=sizes)
+    check_shape("world.direction", world.direction, "L 2", sizes=sizes)
+    check_shape("world.length", world.length, "L", sizes=sizes)
+    check_shape("world.strip", world.strip, "L D S", sizes=sizes)
+    check_shape("world.strip_valid", world.strip_valid, "L S", dtype="bool", sizes=sizes)
+    check_shape("world.spacing", world.spacing, "")
+    return sizes
+
+
+def _check_poses(poses, world) -> dict:
+    check_shape("poses", poses, "N 3", note="(x, y, theta)")
+    return _check_world(world)
+
+
+def _check_observation(observation, poses, world) -> None:
+    """``poses [N, 3]``, ``world`` and every field of ``observation`` (one time step)."""
+    sizes = _check_poses(poses, world)
+    if not isinstance(observation, WallTextureObservation):
+        raise ValueError(
+            "observation must be a WallTextureObservation (observe_wall_texture), got "
+            f"{type(observation).__name__}"
+        )
+    fields = (
+        ("line_angle", "K", "float"),
+        ("line_offset", "K", "float"),
+        ("line_valid", "K", "bool"),
+        ("texture_angle", "J", "float"),
+        ("texture_offset", "J", "float"),
+        ("features", "J D M", "float"),
+        ("column_valid", "J M", "bool"),
+        ("column_along", "J M", "float"),
+        ("column_ranges", "J M", "float"),
+        ("strength", "J", "float"),
+        ("texture_valid", "J", "bool"),
+    )
+    for field, shape, dtype in fields:
+        value = getattr(observation, field)
+        check_shape(f"observation.{field}", value, shape, dtype=dtype, sizes=sizes)
+
+
+# ---------------------------------------------------------------------------
 # Geometry of poses against the map's walls.
 
 
@@ -202,6 +269,7 @@ def predicted_wall_lines(
 ) -> tuple[Float[Array, "N L"], Float[Array, "N L"], Bool[Array, "N L"]]:
     """The sensor-frame lines ``(a, c)`` each map wall shows from each pose, ``[N, L]``,
     and whether the pose's perpendicular foot lies on the wall segment."""
+    _check_poses(poses, world)
     angle, distance, _, _, on_wall = _wall_geometry(
         world.start, world.direction, world.length, jnp.asarray(poses)
     )
@@ -212,6 +280,7 @@ def along_wall_coordinates(
     poses: Float[Array, "N 3"], world: WallTextureMap
 ) -> tuple[Float[Array, "N L"], Float[Array, "N L"]]:
     """Foot coordinate ``u`` on each wall ``[N, L]`` and the sign of ``+w`` along ``+u``."""
+    _check_poses(poses, world)
     _, _, along, sign, _ = _wall_geometry(
         world.start, world.direction, world.length, jnp.asarray(poses)
     )
@@ -367,6 +436,11 @@ def observe_wall_texture(
     the settings static.
     """
     window = _check_window(window)
+    sizes = {}
+    check_shape("panorama", panorama, "H W", dtype="real", note="(grey)")
+    check_shape("line_angle", line_angle, "K", dtype="real", sizes=sizes)
+    check_shape("line_offset", line_offset, "K", dtype="real", sizes=sizes)
+    check_shape("line_valid", line_valid, "K", dtype=None, sizes=sizes)
     line_angle = jnp.asarray(line_angle, jnp.float32)
     num_lines = line_angle.shape[0]
     if not 1 <= num_texture_walls <= num_lines:
@@ -536,6 +610,9 @@ class WallTextureModel:
     ) -> Float[Array, "N K L"]:
         """``log N(a_k - a_l; sigma_a) + log N(c_k - c_l; sigma_c)`` for every particle,
         observed line and map wall, ``-inf`` where the foot is off the wall."""
+        sizes = {}
+        check_shape("angle", angle, "K", sizes=sizes)
+        check_shape("offset", offset, "K", sizes=sizes)
         predicted_angle, predicted_offset, on_wall = predicted_wall_lines(poses, world)
         sigma_a, sigma_c = jnp.exp(self.log_angle_std), jnp.exp(self.log_offset_std)
         angle_error = (
@@ -554,6 +631,7 @@ class WallTextureModel:
         self, observation: WallTextureObservation, poses, world
     ) -> Float[Array, " N"]:
         """``sum_k log p_k`` over the valid observed lines, ``[N]``."""
+        _check_observation(observation, poses, world)
         score = self.line_scores(observation.line_angle, observation.line_offset, poses, world)
         best = jnp.max(score, axis=2)  # [N, K]
         log_outlier = jax.nn.log_sigmoid(self.line_outlier_logit)
@@ -567,6 +645,7 @@ class WallTextureModel:
     ) -> tuple[Float[Array, "N J"], Bool[Array, "N J"]]:
         """The weighted energy ``E`` of every particle and texture wall ``[N, J]`` and
         whether it had ``min_columns`` overlapping columns."""
+        _check_observation(observation, poses, world)
         poses = jnp.asarray(poses)
         score = self.line_scores(
             observation.texture_angle, observation.texture_offset, poses, world
@@ -608,6 +687,7 @@ class WallTextureModel:
         self, observation: WallTextureObservation, poses, world
     ) -> Float[Array, " N"]:
         """``texture_weight sum_j log p_j`` over the texture walls that measure, ``[N]``."""
+        _check_observation(observation, poses, world)
         energy, enough = self.texture_energies(observation, poses, world)
         log_outlier = jax.nn.log_sigmoid(self.texture_outlier_logit)
         log_inlier = jax.nn.log_sigmoid(-self.texture_outlier_logit)
@@ -619,7 +699,15 @@ class WallTextureModel:
     def log_likelihood(
         self, observation: WallTextureObservation, poses: Float[Array, "N 3"], world
     ) -> Float[Array, " N"]:
-        """``log p(z | pose)`` up to a constant, ``[N]`` (see the module docstring)."""
+        """``log p(z | pose)`` up to a constant, ``[N]`` (see the module docstring).
+
+        Raises:
+            ValueError: at trace time, naming the argument or field: ``poses`` not
+                ``[N, 3]`` floats, ``world`` not a :class:`WallTextureMap` of consistent
+                fields, ``observation`` not a :class:`WallTextureObservation` whose fields
+                agree with each other and with the map's descriptor size ``D``.
+        """
+        _check_observation(observation, poses, world)
         poses = jnp.asarray(poses)
         total = jnp.zeros(poses.shape[0], poses.dtype)
         if self.use_lines:

@@ -1,12 +1,17 @@
 """Closed-form and least-squares fixes from sensor data: wall lines from laser scans
 (:mod:`jaxloc.solvers.lines`), pose fixes from bearings (angles of arrival) to known
 anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
-:mod:`jaxloc.solvers.compass_pose`).
+:mod:`jaxloc.solvers.compass_pose`), and correlative scan matching of a laser scan against
+a map or earlier scans (:mod:`jaxloc.solvers.scan_matching`).
 
 Example:
     >>> from jaxloc import solvers
-    >>> lines = solvers.fit_wall_lines(ranges, beam_angles)        # WallLines, [K]
+    >>> beam_angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 361)
+    >>> ranges = jnp.where(beam_angles > 0.1, 1.0 / jnp.sin(jnp.abs(beam_angles) + 1e-3), jnp.inf)
+    >>> lines = jax.jit(solvers.fit_wall_lines)(ranges, beam_angles)  # WallLines, [K]
     >>> heading, distance = solvers.wall_heading_and_distance(lines.angle, lines.offset)
+    >>> bool(lines.valid[0]), round(float(distance[0]), 2)        # a wall 1 m to the left
+    (True, 1.0)
 """
 
 from jaxloc.solvers.bearings import (
@@ -57,3 +62,24 @@ __all__ = [
 from jaxloc.solvers.twist_pose import SarPoseFix, sar_pose_fix, static_pair_pose_fix  # noqa: E402
 
 __all__ += ["SarPoseFix", "sar_pose_fix", "static_pair_pose_fix"]
+
+# Correlative scan matching of laser scans against a map's or earlier scans' score grid.
+from jaxloc.solvers.scan_matching import (  # noqa: E402
+    CorrelativeScanMatcher,
+    ScanMatch,
+    ScoreGrid,
+    ScorePyramid,
+    local_score_grid,
+    map_score_grid,
+    score_pyramid,
+)
+
+__all__ += [
+    "CorrelativeScanMatcher",
+    "ScanMatch",
+    "ScoreGrid",
+    "ScorePyramid",
+    "local_score_grid",
+    "map_score_grid",
+    "score_pyramid",
+]
