@@ -95,7 +95,10 @@ def test_corridor_grid_frees_the_rectangle():
         ({"rooms_per_side": 0}, "rooms_per_side must be an integer >= 1, got 0"),
         ({"resolution": 0.0}, "resolution must be a positive number, got 0.0"),
         ({"wall_thickness": -0.1}, "wall_thickness must be a non-negative number, got -0.1"),
-        ({"neighbour_door_probability": 1.5}, r"neighbour_door_probability must be a number in \[0, 1\], got 1.5"),
+        (
+            {"neighbour_door_probability": 1.5},
+            r"neighbour_door_probability must be a number in \[0, 1\], got 1.5",
+        ),
         ({"room_width": 1.5}, "room_width must be > door_width \\+ 0.6 = 1.6 m"),
     ],
 )

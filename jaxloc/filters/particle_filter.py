@@ -288,7 +288,10 @@ class ParticleFilter:
             check_shape("log_weights", log_weights, "N", sizes=sizes)
         log_weights, _ = _normalise(jnp.asarray(log_weights, particles.dtype))
         return ParticleFilterState(
-            particles, log_weights, jnp.zeros((), particles.dtype), RecoveryState.initial(particles.dtype)
+            particles,
+            log_weights,
+            jnp.zeros((), particles.dtype),
+            RecoveryState.initial(particles.dtype),
         )
 
     def step(
