@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The exact versions the numbers were produced with; pyproject.toml gives only bounds.
 CONSTRAINTS := .ci/constraints.txt
 
-.PHONY: install run test bench report lint clean
+.PHONY: install run test bench report lint docs clean
 
 # One environment for everything: the library editable, with the experiments, benchmark
 # and test dependencies (the `dev` extra), each at its version in $(CONSTRAINTS).
@@ -24,10 +24,12 @@ run: $(STAMP)
 # Two pytest workers (pytest-xdist): the suite is dominated by XLA compilation, which
 # is mostly single-threaded, so two processes use both cores; work stealing keeps the
 # long end-to-end tests from piling up on one worker. `make test WORKERS=0` runs in
-# one process.
+# one process. Lint runs first; the suite includes the docstring examples
+# (tests/test_doctests.py; the slowest ones under CI=true or JAXLOC_SLOW_DOCTESTS=1) and
+# the README's code blocks (tests/test_readme.py).
 WORKERS ?= 2
 
-test: $(STAMP)
+test: $(STAMP) lint
 	$(PY) -m pytest tests -n $(WORKERS) --dist worksteal $(ARGS)
 
 bench: $(STAMP)
@@ -39,8 +41,19 @@ report: $(STAMP)
 	$(PY) -m experiments.report run $(RUNS)
 	$(PY) -m experiments.report write
 
+# ruff's rules (pyproject.toml: undefined names included, the jaxtyping dimension names
+# declared as builtins) and its formatter, in check mode.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check jaxloc experiments tests
+	$(VENV)/bin/ruff format --check jaxloc experiments tests
+
+# The API reference, generated from the docstrings by pdoc (Google style) into docs/api/
+# (open docs/api/index.html; not committed). pdoc cannot evaluate the jaxtyping strings of
+# NamedTuple fields (it shows them as written): that one kind of warning is silenced.
+docs: $(STAMP)
+	rm -rf docs/api
+	$(PY) -W "ignore:Error parsing type annotation ForwardRef:UserWarning" -m pdoc \
+		--docformat google --output-directory docs/api jaxloc
 
 clean:
 	rm -rf $(VENV) outputs multirun bench.json build dist

@@ -33,11 +33,17 @@ of the compilation key (:func:`split_static`). The compiled function is built on
 per ``(fn, in_axes, method, batch_size)`` and reused across calls.
 
 Example:
+    >>> from jaxloc import maps
+    >>> data = np.zeros((20, 40), np.int8); data[0, :] = 100       # a wall along y = 0
+    >>> grid = maps.OccupancyGrid.create(data, resolution=0.1)
+    >>> poses = jnp.array([[1.0, 0.5, 0.0], [2.0, 1.2, 0.0], [0.5, 0.35, 0.0]])  # [B, 3]
     >>> def score(pose, grid):                        # one pose [3] -> a scalar
     ...     return maps.lookup_distance(grid, pose[None, :2])[0]
-    >>> d = map_batched(score, poses, grid, batch_size=256, in_axes=(0, None))   # [B]
-    >>> d = map_batched(score, poses, grid, batch_size=256, in_axes=(0, None),
-    ...                 method="loop", to_host=True, progress=True)   # NumPy [B]
+    >>> map_batched(score, poses, grid, batch_size=2, in_axes=(0, None))   # [B], 2 chunks
+    Array([0.5, 1.2, 0.3], dtype=float32)
+    >>> map_batched(score, poses, grid, batch_size=2, in_axes=(0, None),
+    ...             method="loop", to_host=True, progress=False)   # NumPy [B]
+    array([0.5, 1.2, 0.3], dtype=float32)
 """
 
 from __future__ import annotations
@@ -196,8 +202,16 @@ def split_static(tree: Any) -> tuple[list, Static]:
     becomes a traced argument instead of a constant baked into the program.
 
     Example:
-        >>> arrays, static = split_static(pf)
-        >>> step = jax.jit(lambda s, a, *rest: merge_static(a, s).step(*rest), static_argnums=0)
+        >>> from jaxloc.sensors import LikelihoodFieldModel
+        >>> arrays, static = split_static(LikelihoodFieldModel.create(sigma=0.2))
+        >>> [a.shape for a in arrays]                   # mixture_logits, log_sigma
+        [(2,), ()]
+        >>> sigma = jax.jit(lambda s, a: merge_static(a, s).sigma, static_argnums=0)
+        >>> round(float(sigma(static, arrays)), 3)
+        0.2
+        >>> other = LikelihoodFieldModel.create(sigma=0.3)   # same structure: no new compile
+        >>> round(float(sigma(*split_static(other)[::-1])), 3)
+        0.3
     """
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     flags = tuple(_is_array(leaf) for leaf in leaves)

@@ -13,8 +13,8 @@ Example:
     >>> import jax.numpy as jnp
     >>> a = jnp.array([1.0, 0.0, jnp.pi / 2])
     >>> b = jnp.array([1.0, 0.0, 0.0])
-    >>> compose(a, b)  # one metre forward after turning left
-    Array([1.       , 1.       , 1.5707964], dtype=float32)
+    >>> compose(a, b).round(4)  # one metre forward after turning left
+    Array([1.    , 1.    , 1.5708], dtype=float32)
 """
 
 from __future__ import annotations

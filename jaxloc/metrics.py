@@ -193,8 +193,11 @@ def fix_errors(
     ``valid``, so that a failed fix counts as the worst error in percentiles and CDFs.
 
     Example:
-        >>> fix = bearing_pose_fix(bearings, anchors)
-        >>> position_error, heading_error = fix_errors(fix.pose, fix.valid, xy, theta)
+        >>> pose = jnp.array([3.0, 2.1, 0.5])                  # a fix of the pose (3, 2, 0.4)
+        >>> [round(float(e), 3) for e in fix_errors(pose, True, jnp.array([3.0, 2.0]), 0.4)]
+        [0.1, 0.1]
+        >>> [float(e) for e in fix_errors(pose, False, jnp.array([3.0, 2.0]), 0.4)]
+        [inf, inf]
     """
     pose = jnp.asarray(pose)
     position_error = jnp.where(valid, jnp.linalg.norm(pose[:2] - jnp.asarray(position)), jnp.inf)
@@ -345,7 +348,12 @@ def axis_errors(
     lateral error and the heading error.
 
     Example:
-        >>> along, lateral, heading = axis_errors(estimates, truth)   # [R, T] each
+        >>> truth = np.array([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])             # [T, 3]
+        >>> estimates = np.array([[[0.1, 1.0, 0.1], [1.3, 0.9, 0.0]],
+        ...                       [[-0.1, 1.0, 0.0], [0.9, 1.1, -0.1]]])     # [R, T, 3]
+        >>> along, lateral, heading = axis_errors(estimates, truth)          # [R, T] each
+        >>> along.round(3).tolist(), lateral.round(3).tolist()
+        ([[0.1, 0.3], [-0.1, -0.1]], [[0.0, -0.1], [0.0, 0.1]])
     """
     estimate, reference = np.asarray(estimate), np.asarray(reference)
     along = estimate[..., 0] - reference[..., 0]
@@ -361,7 +369,12 @@ def axis_error_summary(estimates: Float[Array, "R T 3"], reference: Float[Array,
     (``y``), ``heading_rmse_deg`` and ``along_rmse_m_per_run`` (``R`` values).
 
     Example:
-        >>> axis_error_summary(np.stack([estimate_run1, estimate_run2]), truth)["along_rmse_m"]
+        >>> truth = np.array([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])             # [T, 3]
+        >>> estimates = np.array([[[0.1, 1.0, 0.1], [1.3, 0.9, 0.0]],
+        ...                       [[-0.1, 1.0, 0.0], [0.9, 1.1, -0.1]]])     # [R, T, 3]
+        >>> summary = axis_error_summary(estimates, truth)
+        >>> round(summary["along_rmse_m"], 4), round(summary["max_along_error_m"], 4)
+        (0.1732, 0.3)
     """
     along, lateral, heading = axis_errors(np.asarray(estimates), np.asarray(reference)[None])
     return {
@@ -440,8 +453,13 @@ def logs_summary(per_log: dict, methods, tracked_below: float = 0.05) -> dict:
     ``None``. ``tracked_by_all`` lists those logs.
 
     Example:
-        >>> table = logs_summary({"orebro": {"a": a_summary, "b": b_summary}}, ["a", "b"])
-        >>> table["methods"]["a"]["median_rmse_m"], table["tracked_by_all"]
+        >>> a = {**seed_summary([{"position_rmse_m": 0.1, "diverged_fraction": 0.0}]), "seeds": 1}
+        >>> b = {**seed_summary([{"position_rmse_m": 2.0, "diverged_fraction": 0.5}]), "seeds": 1}
+        >>> table = logs_summary({"orebro": {"a": a, "b": b}}, ["a", "b"])
+        >>> table["methods"]["a"]["tracked_logs"], table["methods"]["b"]["tracked_logs"]
+        (1, 0)
+        >>> table["methods"]["b"]["median_rmse_m"], table["tracked_by_all"]
+        (2.0, [])
     """
     logs = list(per_log)
     tracked = {
@@ -618,8 +636,11 @@ def run_pose_statistics(
     the number of runs whose mean position error is above it.
 
     Example:
-        >>> stats = run_pose_statistics(estimates, truth)          # [B, T, 3] each
-        >>> stats["position_error_m"], stats["position_error_m_sem"]
+        >>> truth = np.zeros((2, 3, 3))                                # [B, T, 3]
+        >>> estimates = truth + np.array([[[0.3, 0.4, 0.0]], [[0.6, 0.8, 0.0]]])  # 0.5, 1 m
+        >>> stats = run_pose_statistics(estimates, truth)
+        >>> stats["position_error_m"], round(stats["position_error_m_sem"], 4)
+        (0.75, 0.25)
     """
     position, heading = host_pose_errors(estimate, reference)
     stats = run_error_statistics(position)
@@ -654,8 +675,13 @@ def pose_statistics_by_level(
     statistics, each key prefixed ``{names[0]}_``.
 
     Example:
+        >>> truth = np.zeros((1, 2, 3))                                # [B, T, 3]
+        >>> odometry = truth + np.array([0.0, 0.3, 0.0])              # 0.3 m off in y
+        >>> estimates = np.stack([truth + 0.1, truth + 0.2])         # [L, B, T, 3], 2 levels
         >>> table = pose_statistics_by_level([0.0, 0.5], estimates, truth, odometry)
-        >>> table["0.5"]["mcl_position_error_m"], table["0.5"]["odometry_position_error_m"]
+        >>> row = table["0.5"]
+        >>> round(row["mcl_position_error_m"], 4), row["odometry_position_error_m"]
+        (0.2828, 0.3)
     """
     if len(levels) != len(estimates):
         raise ValueError(

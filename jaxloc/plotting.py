@@ -89,8 +89,15 @@ def plot_trajectories(
         zoom_snapshots: most zoomed panels (0: none).
 
     Example:
+        >>> import os
+        >>> from jaxloc import sim
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+        >>> truth = np.stack([np.linspace(1, 9, 30), np.full(30, 2.0), np.zeros(30)], axis=1)
+        >>> per_seed = np.stack([truth + 0.1, truth - 0.1])             # [B, T, 3]
         >>> plot_trajectories(grid, "global.png", truth=truth, estimates=per_seed,
         ...                   labels=[f"seed {i}" for i in range(len(per_seed))])
+        >>> os.path.exists("global.png")
+        True
     """
     zoomed = _chosen_snapshots(snapshots, zoom_snapshots) if zoom_snapshots else []
     if zoomed:
@@ -202,9 +209,14 @@ def plot_errors(
             ``threshold_label="success:"``).
 
     Example:
+        >>> import os
+        >>> errors = np.stack([np.geomspace(5.0, 0.05, 40), np.full(40, 3.0)])   # [B, T] m
+        >>> headings = np.stack([np.linspace(90.0, 2.0, 40), np.full(40, 120.0)])  # degrees
         >>> plot_errors(errors, headings, "global_errors.png", labels=["seed 0", "seed 1"],
         ...             position_threshold=0.5, heading_threshold=10.0,
         ...             threshold_label="success within")
+        >>> os.path.exists("global_errors.png")
+        True
     """
     position_errors = np.atleast_2d(np.asarray(position_errors, np.float64))
     heading_errors_deg = np.atleast_2d(np.asarray(heading_errors_deg, np.float64))
@@ -274,8 +286,16 @@ def plot_kidnapping(
         title: the figure's title.
 
     Example:
+        >>> import os
+        >>> from jaxloc import sim
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+        >>> truth = np.stack([np.linspace(1, 9, 60), np.full(60, 2.0), np.zeros(60)], axis=1)
+        >>> est = truth.copy(); est[:42, :2] = [7.0, 1.0]               # found at step 42
+        >>> inj = np.where(np.arange(60) < 42, 20, 0)                   # particles injected
         >>> plot_kidnapping(grid, "kidnap.png", truth, {"with recovery": (est, inj, 42)},
         ...                 truth[len(truth) // 2], threshold=0.5)
+        >>> os.path.exists("kidnap.png")
+        True
     """
     truth = np.asarray(truth)
     start = np.asarray(start)
@@ -457,7 +477,11 @@ def plot_error_cdfs(path: str, panels, title: str = "", log_x: bool = True) -> N
     below 1 shows the failure rate.
 
     Example:
+        >>> import os
+        >>> sar, base = np.array([1.0, 2.0, 3.5, np.inf]), np.array([5.0, 10.0, 20.0, 40.0])
         >>> plot_error_cdfs("cdf.png", [("AoA error (deg)", {"SAR": sar, "baseline": base})])
+        >>> os.path.exists("cdf.png")        # the SAR curve ends at 3/4: one failed estimate
+        True
     """
     fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
     for ax, (xlabel, series) in zip(axes[0], panels, strict=True):
@@ -515,7 +539,14 @@ def plot_scene_trajectories(
     track, odometry and estimates (``{label: poses [T, 3]}``, dashed).
 
     Example:
-        >>> plot_scene_trajectories("run.png", scene, truth, odometry, {"MCL": estimate})
+        >>> import os
+        >>> from jaxloc import sim
+        >>> scene = sim.building_world(jax.random.key(0))
+        >>> truth = np.stack([np.linspace(2, 12, 20), np.full(20, 2.0), np.zeros(20)], axis=1)
+        >>> odometry = truth + np.linspace(0, 1, 20)[:, None] * np.array([0.0, 0.5, 0.0])
+        >>> plot_scene_trajectories("run.png", scene, truth, odometry, {"MCL": truth + 0.1})
+        >>> os.path.exists("run.png")
+        True
     """
     from matplotlib.patches import Rectangle
 
@@ -556,8 +587,13 @@ def success_bars(
     dashed reference levels (e.g. a paper's numbers) over the bars.
 
     Example:
+        >>> from jaxloc.metrics import wilson_interval
+        >>> cis = [wilson_interval(40, 50), wilson_interval(20, 50)]   # [G, 2]
+        >>> fig, ax = plt.subplots()
         >>> success_bars(ax, ["indoor", "outdoor"], {"raw": ([0.8, 0.4], cis, "tab:gray")},
         ...              reference={0: [0.78]})
+        >>> [round(float(patch.get_height()), 2) for patch in ax.patches]   # a bar per group
+        [0.8, 0.4]
     """
     width = 0.76 / len(series)
     centre = (len(series) - 1) / 2
@@ -620,8 +656,12 @@ def error_traces(ax, x, traces: dict, xlabel: str = "", ylabel: str = "", title:
     colours ``C0, C1, ...`` in the dict's order) against ``x`` ``[T]``; a line at 0.
 
     Example:
+        >>> travelled = np.linspace(0.0, 10.0, 50)                      # [T] metres
+        >>> drift, fixed = 0.02 * travelled, 0.01 * np.sin(travelled)   # two runs' errors
         >>> fig, ax = plt.subplots()
-        >>> error_traces(ax, travelled, {"laser": [e1, e2], "laser + texture": [e3, e4]})
+        >>> error_traces(ax, travelled, {"laser": [drift, -drift], "laser + texture": [fixed]})
+        >>> [line.get_color() for line in ax.lines]          # one colour per label; the 0 line
+        ['C0', 'C0', 'C1', 'k']
     """
     for colour, (label, runs) in enumerate(traces.items()):
         for index, errors in enumerate(runs):
@@ -642,8 +682,17 @@ def accepted_error_sweep(
     second axis.
 
     Example:
+        >>> from jaxloc.metrics import accepted_error_summary
+        >>> contrasts = [0.1, 0.3, 1.0]
+        >>> rows = [accepted_error_summary([0.3, -0.2, 0.5], [False, False, False], "_m"),
+        ...         accepted_error_summary([0.1, -0.2, 0.4], [True, False, False], "_m"),
+        ...         accepted_error_summary([0.02, -0.03, 0.04], [True, True, True], "_m")]
         >>> fig, ax = plt.subplots()
         >>> accepted_error_sweep(ax, contrasts, rows, "texture contrast", fraction=True)
+        >>> [line.get_label() for line in ax.lines], len(fig.axes)   # + the fraction's axis
+        (['accepted', 'all (raw)'], 2)
+        >>> bool(np.isnan(ax.lines[0].get_ydata()[0]))   # nothing accepted at 0.1: a gap
+        True
     """
     accepted = [np.nan if s[f"rms_accepted{unit}"] is None else s[f"rms_accepted{unit}"]
                 for s in summaries]  # fmt: skip
@@ -715,10 +764,19 @@ def plot_region_recognition(
       region, from ``candidates``, a :func:`jaxloc.metrics.region_success_summary`.
 
     Example:
-        >>> plot_region_recognition("out.png", {"indoor": {"raw": row_raw, "normalized": row}},
+        >>> import os
+        >>> from jaxloc.metrics import region_success_summary
+        >>> row = region_success_summary([0, 1, 1], [[1, 0], [0, 1], [1, 1]], [0, 1, 0], 2)
+        >>> rng = np.random.default_rng(0)
+        >>> reference, query = rng.uniform(size=(2, 8, 32, 3))          # two images [H, W, 3]
+        >>> mask = np.ones((8, 32), bool); mask[:2] = False
+        >>> raw_ref, raw_query = rng.uniform(size=(2, 3, 16))           # [3, bins] features
+        >>> plot_region_recognition("out.png", {"indoor": {"raw": row, "normalized": row}},
         ...     [(reference, "reference"), (query, "query")], mask,
-        ...     {"raw": (raw_ref, raw_query, "bin"), "normalized": (norm_ref, norm_query, "bin")},
+        ...     {"raw": (raw_ref, raw_query, "bin"), "normalized": (raw_ref, raw_query, "bin")},
         ...     row, margin=0.1)
+        >>> os.path.exists("out.png")
+        True
     """
     fig, axes = plt.subplots(2, 3, figsize=(16, 9.5))
     names = list(next(iter(groups.values())))
@@ -770,8 +828,15 @@ def plot_along_corridor_errors(
        ``distances`` and ``contrasts``).
 
     Example:
-        >>> plot_along_corridor_errors("corridor.png", travelled, {"laser": [errors]},
-        ...                            [0.5, 1.0], [row_05, row_10], [0.0, 1.0], [plain, full])
+        >>> import os
+        >>> from jaxloc.metrics import accepted_error_summary
+        >>> travelled = np.linspace(0.0, 10.0, 50)
+        >>> row = accepted_error_summary([0.02, -0.03, 0.2], [True, True, False], "_m")
+        >>> none = accepted_error_summary([0.3, -0.4], [False, False], "_m")   # none accepted
+        >>> plot_along_corridor_errors("corridor.png", travelled, {"laser": [0.02 * travelled]},
+        ...                            [0.5, 1.0], [row, row], [0.0, 1.0], [none, row])
+        >>> os.path.exists("corridor.png")
+        True
     """
     figure, axes = plt.subplots(1, 3, figsize=(15, 4))
     error_traces(

@@ -15,9 +15,14 @@ randomness must come from per-item keys computed before sharding (e.g.
 ``jax.random.fold_in(key, item_index)``), not from the layout.
 
 Example:
-    >>> keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(padded_size(b)))
+    >>> num_runs = 5
+    >>> size = padded_size(num_runs)            # a multiple of device_count()
+    >>> keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(0), i))(jnp.arange(size))
     >>> keys = shard_batch(keys)                # [B_pad] split over the devices
+    >>> run_one = lambda key: jax.random.normal(key, ())   # one run: a number per key
     >>> out = jax.jit(jax.vmap(run_one))(keys)  # computed where its shard lives
+    >>> out[:num_runs].shape, size % device_count()     # drop the padded runs
+    ((5,), 0)
 """
 
 from __future__ import annotations

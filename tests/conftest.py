@@ -25,9 +25,45 @@ DATA = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
 DATA = os.path.abspath(DATA)
 
 
+def require_data(path: str, what: str) -> str:
+    """``path`` if it exists; otherwise skip the test, or fail it under ``CI=true``.
+
+    A checkout without the recorded datasets runs the rest of the suite; a CI job
+    (``CI=true``, as GitHub Actions and most CI services set it) has them, so a missing
+    folder there is a broken job, not a reason to pass quietly.
+    """
+    if os.path.exists(path):
+        return path
+    message = f"{what} is not available ({path})"
+    if os.environ.get("CI", "").strip().lower() in ("true", "1"):
+        pytest.fail(f"{message}, and CI=true requires it", pytrace=False)
+    pytest.skip(message)
+
+
 @pytest.fixture(scope="session")
 def data_dir():
-    """The shared, read-only datasets (``../shared/data``); tests skip if absent."""
-    if not os.path.isdir(DATA):
-        pytest.skip("../shared/data is not available")
-    return DATA
+    """The shared, read-only datasets (``../shared/data``); see :func:`require_data`."""
+    return require_data(DATA, "../shared/data")
+
+
+@pytest.fixture(scope="session")
+def data_subdir(data_dir):
+    """``data_subdir("ble_uca_aoa")``: that folder of ``../shared/data`` (as :func:`data_dir`)."""
+    return lambda name: require_data(os.path.join(data_dir, name), f"../shared/data/{name}")
+
+
+def _markdown_rows(text: str) -> list[dict]:
+    """The rows of the first markdown table in ``text``, as ``{header: cell}`` dicts."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    cells = ([cell.strip() for cell in line.strip("|").split("|")] for line in lines[start:end])
+    header, *rows = cells
+    assert set("".join(rows[0])) <= set("-:"), "no header rule under the first row"
+    return [dict(zip(header, row, strict=True)) for row in rows[1:]]
+
+
+@pytest.fixture(scope="session")
+def markdown_rows():
+    """``markdown_rows(text)``: the first markdown table of ``text`` as a list of dicts."""
+    return _markdown_rows

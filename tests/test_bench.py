@@ -1,6 +1,7 @@
 """Smoke test of the benchmark harness and its laser area (experiments/bench/): at tiny
 sizes, the NumPy baselines and the JAX functions the ``mcl`` area times compute the same
-numbers, and the harness writes its JSON and markdown reports (no timing assertions)."""
+numbers, and the harness writes its JSON and markdown reports, the markdown showing the
+JSON's numbers (no assertion on how fast anything is)."""
 
 from __future__ import annotations
 
@@ -93,11 +94,22 @@ def test_bench_baselines_match_jax(inputs, tmp_path):
     np.testing.assert_allclose(np_particles, np.asarray(final.particles), atol=1e-3)
 
 
-def test_bench_report_helpers(tmp_path):
+def test_bench_report_helpers(tmp_path, markdown_rows):
     result = mcl._result("mcl_step", 1e-3, 1e-2, 100, "x/s", 0.5, {}, [1e-3], [1e-2])
-    assert result["ratio"] == pytest.approx(10.0) and result["met"]
-    table = mcl.format_table({"mcl_step": result})
-    assert "mcl_step" in table and "yes" in table
+    assert result["ratio"] == pytest.approx(10.0) and result["met"]  # the target is 10x
+    assert result["throughput"] == {"jax": pytest.approx(1e5), "numpy": pytest.approx(1e4),
+                                    "unit": "x/s"}  # fmt: skip
+    slower = mcl._result("beam_raycast", 2e-3, 8e-3, 100, "x/s", 0.25, {}, [2e-3], [8e-3])
+    assert slower["ratio"] == pytest.approx(4.0) and not slower["met"]  # the target is 5x
+    rows = markdown_rows(mcl.format_table({"mcl_step": result, "beam_raycast": slower}))
+    assert rows == [
+        {"benchmark": "mcl_step", "JAX": "1.000 ms", "NumPy": "10.000 ms", "NumPy / JAX": "10.00x",
+         "JAX throughput": "1e+05 x/s", "target": ">= 10x NumPy", "met": "yes",
+         "compile": "0.50 s"},
+        {"benchmark": "beam_raycast", "JAX": "2.000 ms", "NumPy": "8.000 ms",
+         "NumPy / JAX": "4.00x", "JAX throughput": "5e+04 x/s", "target": ">= 5x NumPy",
+         "met": "no", "compile": "0.25 s"},
+    ]  # fmt: skip
     path = tmp_path / "bench.json"
     harness.write_json(str(path), {"benchmarks": {"mcl_step": result}})
     assert json.loads(path.read_text())["benchmarks"]["mcl_step"]["met"] is True
@@ -116,7 +128,7 @@ def test_markdown_table_and_registry():
         harness.register("mcl", "again", mcl.run, mcl.tables)
 
 
-def test_main_writes_json_and_markdown(tmp_path):
+def test_main_writes_json_and_markdown(tmp_path, markdown_rows):
     from experiments.bench.__main__ import main
 
     json_path, markdown_path = tmp_path / "out" / "bench.json", tmp_path / "bench.md"
@@ -129,7 +141,16 @@ def test_main_writes_json_and_markdown(tmp_path):
     machine = report["machine"]
     assert machine["cpu_count"] >= 1 and machine["date"] and machine["cpu_model"]
     assert len(machine["load_average_at_start"]) == 3
+    # The markdown shows the JSON's numbers: the date, and the texture table's rates.
     text = markdown_path.read_text()
-    assert text.startswith("# Benchmarks\n") and machine["date"] in text
-    assert "## DCT wall texture (`texture`)" in text
-    assert "| DCT features + shift search |" in text
+    assert machine["date"] in text
+    texture = report["texture"]
+    rows = markdown_rows(text[text.index("| benchmark |") :])
+    assert [float(row["JAX pairs/s"]) for row in rows] == [
+        round(texture["jax_pairs_per_s"]),
+        round(texture["jax_map_pairs_per_s"]),
+    ]
+    assert [float(row["NumPy time / JAX time"].rstrip("x")) for row in rows] == [
+        round(texture["ratio_numpy_over_jax"], 2),
+        round(texture["ratio_numpy_over_jax_map"], 2),
+    ]

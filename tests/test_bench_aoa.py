@@ -1,6 +1,7 @@
-"""Smoke test of experiments/bench/aoa.py at its quick size: the result structure, and its
-NumPy baselines computing the same normalised spectra as the JAX functions it times (no
-timing assertions)."""
+"""Smoke test of experiments/bench/aoa.py at its quick size: the result structure (each
+median, throughput and ratio recomputed from the times it reports, the table showing
+them), and its NumPy baselines computing the same normalised spectra as the JAX functions
+it times (no assertion on how fast anything is)."""
 
 from __future__ import annotations
 
@@ -19,38 +20,63 @@ def quick_results():
     return bench.run_aoa_benchmarks(quick=True, say=lambda text: None)
 
 
-def _check_timing(entry, repetitions):
+def _check_timing(entry, repetitions, work):
+    """The entry's medians, throughputs and ratio are those of the times it lists."""
     assert len(entry["jax_times_s"]) == len(entry["numpy_times_s"]) == repetitions
-    assert entry["jax_throughput"] > 0 and entry["numpy_throughput"] > 0
-    assert entry["ratio_numpy_over_jax"] == pytest.approx(
-        entry["numpy_median_s"] / entry["jax_median_s"]
+    jax_s, numpy_s = np.median(entry["jax_times_s"]), np.median(entry["numpy_times_s"])
+    assert entry["jax_median_s"] == jax_s and entry["numpy_median_s"] == numpy_s
+    assert entry["jax_throughput"] == pytest.approx(work / jax_s, rel=1e-12)
+    assert entry["numpy_throughput"] == pytest.approx(work / numpy_s, rel=1e-12)
+    assert entry["ratio_numpy_over_jax"] == pytest.approx(numpy_s / jax_s, rel=1e-12)
+
+
+def _check_row(row, entry):
+    """A table row shows the entry's throughputs (3 significant digits) and ratio."""
+    assert float(row["JAX"]) == pytest.approx(entry["jax_throughput"], rel=5e-3)
+    assert float(row["NumPy"]) == pytest.approx(entry["numpy_throughput"], rel=5e-3)
+    ratio = row["NumPy time / JAX time"]
+    assert ratio.endswith("x") and float(ratio[:-1]) == pytest.approx(
+        entry["ratio_numpy_over_jax"], abs=0.005
     )
 
 
-def test_quick_run_structure(quick_results):
+def test_quick_run_structure(quick_results, markdown_rows):
     r = quick_results
     assert r["mode"] == "quick"
     assert r["sizes"] == dataclasses.asdict(bench.QUICK)
     json.dumps(r)  # serialisable as a JSON report
     reps = bench.QUICK.repetitions
+    q = bench.QUICK
     sar = r["sar"]
+    assert sar["work_per_call"] == q.access_points * q.snapshots * q.azimuths
     assert set(sar["jax"]) == {"vmap", f"map_chunk{bench.QUICK.chunk}", "loop"}
     for entry in [*sar["jax"].values(), sar["numpy_complex_exp"]]:
-        _check_timing(entry, reps)
-    assert sar["best_jax_variant"] in sar["jax"]
-    q = bench.QUICK
-    assert sar["work_per_call"] == q.access_points * q.snapshots * q.azimuths
+        _check_timing(entry, reps, sar["work_per_call"])
+    best = min(sar["jax"], key=lambda name: sar["jax"][name]["jax_median_s"])
+    assert sar["best_jax_variant"] == best
+    assert sar["ratio_numpy_over_best_jax"] == sar["jax"][best]["ratio_numpy_over_jax"]
     bartlett = r["bartlett"]
+    assert bartlett["work_per_call"] == q.access_points * q.packets * q.azimuths
     assert set(bartlett["jax"]) == {"vmap", "loop"}
     for entry in [*bartlett["jax"].values(), bartlett["numpy_beams"]]:
-        _check_timing(entry, reps)
-    assert bartlett["work_per_call"] == q.access_points * q.packets * q.azimuths
-    _check_timing(r["music"], reps)
-    table = bench.format_aoa_table(r)
-    header = table.splitlines()[0]
-    assert header.startswith("| benchmark |") and header.endswith("| NumPy time / JAX time |")
-    assert table.count("\n| SAR, ") == 4 and table.count("\n| Bartlett, ") == 3
-    assert "\n| MUSIC" in table
+        _check_timing(entry, reps, bartlett["work_per_call"])
+    assert r["music"]["work_per_call"] == q.access_points
+    _check_timing(r["music"], reps, q.access_points)
+    # The table shows each entry's numbers, in this order.
+    rows = markdown_rows(bench.format_aoa_table(r))
+    entries = [
+        *sar["jax"].values(),
+        sar["numpy_complex_exp"],
+        *bartlett["jax"].values(),
+        bartlett["numpy_beams"],
+        r["music"],
+    ]
+    assert len(rows) == len(entries) == 8
+    for row, entry in zip(rows, entries, strict=True):
+        _check_row(row, entry)
+    assert [row["benchmark"].split(",")[0] for row in rows] == ["SAR"] * 4 + ["Bartlett"] * 3 + [
+        "MUSIC (K=1)"
+    ]
 
 
 def test_quick_run_spectra_agree(quick_results):

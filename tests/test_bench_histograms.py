@@ -1,6 +1,7 @@
-"""Smoke test of experiments/bench/histograms.py: the quick run's result structure, and
-its OpenCV / NumPy baselines computing the same features and matches as the JAX
-functions it times (no timing assertions)."""
+"""Smoke test of experiments/bench/histograms.py: the quick run's result structure (each
+rate and ratio recomputed from the times it reports, the table showing them), and its
+OpenCV / NumPy baselines computing the same features and matches as the JAX functions it
+times (no assertion on how fast anything is)."""
 
 from __future__ import annotations
 
@@ -23,30 +24,67 @@ def quick_results():
     return bench.run_histogram_benchmarks(quick=True, say=lambda text: None)
 
 
-def test_quick_run_structure(quick_results):
+def _rate(cell, unit):
+    """The number of a table cell such as ``"123.4 img/s"``."""
+    number, cell_unit = cell.split(" ", 1)
+    assert cell_unit == unit, cell
+    return float(number)
+
+
+def test_quick_run_structure(quick_results, markdown_rows):
     r = quick_results
+    q = bench.QUICK
     assert r["mode"] == "quick"
-    assert r["sizes"] == dataclasses.asdict(bench.QUICK)
+    assert r["sizes"] == dataclasses.asdict(q)
     json.dumps(r)  # serialisable as bench.json
     assert r["opencv"]["threads"] >= 1
     extraction = [*r["color_extraction"].values(), r["gradient_extraction"]]
     assert set(r["color_extraction"]) == {"raw", "chromaticity"}
     for e in extraction:
-        assert e["batch"] == bench.QUICK.batch
-        assert len(e["jax_times_s"]) == len(e["opencv_times_s"]) == bench.QUICK.repetitions
-        assert e["jax_images_per_s"] > 0 and e["opencv_images_per_s"] > 0
-        assert e["ratio_opencv_time_over_jax_time"] == pytest.approx(
-            e["jax_images_per_s"] / e["opencv_images_per_s"]
-        )
+        assert e["batch"] == q.batch
+        assert len(e["jax_times_s"]) == len(e["opencv_times_s"]) == q.repetitions
+        jax_s, cv_s = np.median(e["jax_times_s"]), np.median(e["opencv_times_s"])
+        assert e["jax_median_s"] == jax_s and e["opencv_median_s"] == cv_s
+        assert e["jax_images_per_s"] == pytest.approx(q.batch / jax_s, rel=1e-12)
+        assert e["opencv_images_per_s"] == pytest.approx(q.batch / cv_s, rel=1e-12)
+        assert e["ratio_opencv_time_over_jax_time"] == pytest.approx(cv_s / jax_s, rel=1e-12)
         assert e["met"] is None  # the target is stated at batch 64 only
     for m in r["matching"].values():
-        assert m["queries"] == bench.QUICK.queries
-        assert m["jax_pairs_per_s"] > 0 and m["opencv_loop_pairs_per_s"] > 0
+        assert m["queries"] == q.queries and m["loop_queries"] == min(q.loop_queries, q.queries)
+        pairs, loop_pairs = q.queries * m["references"], m["loop_queries"] * m["references"]
+        jax_s = np.median(m["jax_times_s"])
+        loop_s, numpy_s = np.median(m["opencv_loop_times_s"]), np.median(m["numpy_times_s"])
+        assert m["jax_pairs_per_s"] == pytest.approx(pairs / jax_s, rel=1e-12)
+        assert m["opencv_loop_pairs_per_s"] == pytest.approx(loop_pairs / loop_s, rel=1e-12)
+        assert m["numpy_pairs_per_s"] == pytest.approx(pairs / numpy_s, rel=1e-12)
+        loop_ratio = m["ratio_opencv_loop_time_over_jax_time"]
+        assert loop_ratio == pytest.approx((loop_s / loop_pairs) / (jax_s / pairs), rel=1e-12)
+        assert m["ratio_numpy_time_over_jax_time"] == pytest.approx(numpy_s / jax_s, rel=1e-12)
         assert m["met"] is None
-    table = bench.format_histogram_table(r)
-    header = table.splitlines()[0]
-    assert header.startswith("| benchmark |") and header.endswith("| met |")
-    assert table.count("| n/a |") == 3 + 2 * len(r["matching"])
+    # The table shows those numbers: extraction rows, then two rows per matcher.
+    rows = markdown_rows(bench.format_histogram_table(r))
+    assert len(rows) == len(extraction) + 2 * len(r["matching"])
+    for row, e in zip(rows, extraction, strict=False):
+        assert _rate(row["JAX"], "img/s") == pytest.approx(e["jax_images_per_s"], abs=0.05)
+        assert _rate(row["OpenCV"], "img/s") == pytest.approx(e["opencv_images_per_s"], abs=0.05)
+        assert float(row["OpenCV time / JAX time"].rstrip("x")) == pytest.approx(
+            e["ratio_opencv_time_over_jax_time"], abs=0.005
+        )
+    matching = rows[len(extraction) :]
+    for pair, m in zip(zip(matching[::2], matching[1::2], strict=True), r["matching"].values(),
+                       strict=True):  # fmt: skip
+        for row, baseline, ratio in zip(
+            pair,
+            ("opencv_loop_pairs_per_s", "numpy_pairs_per_s"),
+            ("ratio_opencv_loop_time_over_jax_time", "ratio_numpy_time_over_jax_time"),
+            strict=True,
+        ):
+            assert _rate(row["JAX"], "pairs/s") == pytest.approx(m["jax_pairs_per_s"], rel=5e-3)
+            assert _rate(row["OpenCV"], "pairs/s") == pytest.approx(m[baseline], rel=5e-3)
+            assert float(row["OpenCV time / JAX time"].rstrip("x")) == pytest.approx(
+                m[ratio], abs=0.005
+            )
+    assert [row["met"] for row in rows] == ["n/a"] * len(rows)  # no target at quick sizes
 
 
 def test_quick_run_features_agree(quick_results):

@@ -1,9 +1,11 @@
 """Smoke test of experiments/bench/texture.py at its quick size: the JAX matcher and the
-SciPy / NumPy baseline compute the same energies (no timing assertions)."""
+SciPy / NumPy baseline compute the same energies, and the report's rates and ratios are
+those of the times it lists (no assertion on how fast anything is)."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from experiments.bench import baselines
 from experiments.bench import texture as bench_texture
@@ -23,4 +25,13 @@ def test_quick_benchmark_agrees_with_scipy():
     np.testing.assert_allclose(mapped, actual, rtol=1e-3, atol=1e-6)
     assert np.array_equal(np.argmin(actual, axis=1) - sizes.max_shift, -shifts)
     result = bench_texture.run_texture_benchmarks(quick=True, say=lambda _: None)
-    assert result["energies_agree"] and result["jax_pairs_per_s"] > 0
+    assert result["energies_agree"]
+    batch = bench_texture.QUICK.batch
+    assert result["sizes"]["batch"] == batch
+    jax_s, map_s = np.median(result["jax_times_s"]), np.median(result["jax_map_times_s"])
+    numpy_s = np.median(result["numpy_times_s"])
+    assert result["jax_pairs_per_s"] == pytest.approx(batch / jax_s, rel=1e-12)
+    assert result["jax_map_pairs_per_s"] == pytest.approx(batch / map_s, rel=1e-12)
+    assert result["numpy_pairs_per_s"] == pytest.approx(batch / numpy_s, rel=1e-12)
+    assert result["ratio_numpy_over_jax"] == pytest.approx(numpy_s / jax_s, rel=1e-12)
+    assert result["ratio_numpy_over_jax_map"] == pytest.approx(numpy_s / map_s, rel=1e-12)

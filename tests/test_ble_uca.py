@@ -19,11 +19,8 @@ from jaxloc.io import ble_uca
 
 
 @pytest.fixture(scope="module")
-def ble_dir(data_dir):
-    root = os.path.join(data_dir, "ble_uca_aoa")
-    if not os.path.isdir(root):
-        pytest.skip("ble_uca_aoa data not available")
-    return root
+def ble_dir(data_subdir):
+    return data_subdir("ble_uca_aoa")
 
 
 def config(*overrides):

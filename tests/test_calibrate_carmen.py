@@ -5,9 +5,11 @@ import os
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from experiments import calibrate_carmen
-from experiments.common import Outputs
+from experiments.bench import baselines
+from experiments.common import Outputs, build_models, load_carmen
 from experiments.config import ConfigError, compose_config
 
 # Small enough for a few tens of seconds: few particles and beams (fewer than 1,024 rays
@@ -209,17 +211,29 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
     assert list(metrics["heldout"]) == ["freiburg-101"] and metrics["dev"] == {}
     per_set = metrics["heldout"]["freiburg-101"]
     assert set(per_set) == set(TINY_SETS) and metrics["sets"] == list(TINY_SETS)
-    for values in per_set.values():
-        assert values["steps"] == 20
-        assert values["position_rmse_m"] >= 0.0 and 0.0 <= values["diverged_fraction"] <= 1.0
-        assert values["wall_time_s"] >= 0.0
+    threshold = metrics["summary"]["tracked_threshold_diverged_fraction"]
+    for name, values in per_set.items():
+        # Per set, the seeds combined: the median RMSE, the mean diverged fraction.
+        seeds = 1 if name in ("em_beam", "gd_beam") else 2
+        assert values["steps"] == 20 and values["seeds"] == seeds
+        assert len(values["position_rmse_m_per_seed"]) == seeds
+        assert values["position_rmse_m"] == pytest.approx(
+            np.median(values["position_rmse_m_per_seed"]), rel=1e-12
+        )
+        per_seed = values["diverged_fraction_per_seed"]
+        assert values["diverged_fraction"] == pytest.approx(np.mean(per_seed), rel=1e-12)
+        assert values["tracked_seeds"] == sum(d < threshold for d in per_seed)
+        # The one held-out log's summary is that log's numbers.
+        summary = metrics["summary"][name]
+        assert summary["heldout_logs"] == 1 and summary["heldout_runs"] == seeds
+        assert summary["heldout_tracked_runs"] == values["tracked_seeds"]
+        assert summary["heldout_tracked_logs"] == int(values["diverged_fraction"] < threshold)
+        assert summary["heldout_median_rmse_m"] == values["position_rmse_m"]
+        assert summary["heldout_mean_diverged_fraction"] == values["diverged_fraction"]
     assert set(metrics["summary"]) - {
         "tracked_by_all_sets",
         "tracked_threshold_diverged_fraction",
     } == set(TINY_SETS)
-    for name in TINY_SETS:
-        assert 0 <= metrics["summary"][name]["heldout_tracked_logs"] <= 1
-        assert 0.0 <= metrics["summary"][name]["heldout_mean_diverged_fraction"] <= 1.0
     assert metrics["tracking_settings"]["em_beam"]["num_particles"] == 16
     assert metrics["tracking_settings"]["default"]["num_particles"] == 64
     for name, params in metrics["fitted"].items():
@@ -252,5 +266,38 @@ def test_tiny_end_to_end_run(tmp_path, data_dir):
     assert dro["start_loss"] > metrics["evidence_motion"]["start_loss"] + 1e-3
     assert metrics["fitted"]["dro_evidence_motion"]["alphas"] != learned["alphas"]
     assert metrics["evidence_motion"]["worst_log"] is False
-    assert 1 <= metrics["em_iterations"] <= 5 and metrics["gd_iterations"] == 10
-    assert np.isfinite(metrics["gd_final_nll"]) and np.isfinite(metrics["em_final_nll"])
+    assert metrics["gd_iterations"] == 10
+    # EM never increases the likelihood's NLL; it reports its last value.
+    history = metrics["em_nll_history"]
+    assert len(history) == metrics["em_iterations"] and 1 <= len(history) <= 5
+    assert np.all(np.diff(history) <= 1e-6) and metrics["em_final_nll"] == history[-1]
+    assert metrics["gd_beats_em"] == (metrics["gd_final_nll"] <= metrics["em_final_nll"])
+    # The beam NLLs (nats per beam, untempered) recomputed in NumPy from the parameters
+    # the run reports, on the same training beams: the start model and EM's fit.
+    logs = {name: load_carmen(cfg, name) for name in ("intel", "csail")}
+    start = OmegaConf.to_container(cfg.experiment.start_beam, resolve=True)
+    start_beam = calibrate_carmen.BeamModel.create(**start, max_range=cfg.experiment.beam_max_range)
+    data = calibrate_carmen.training_data(cfg, logs, start_beam, build_models(cfg)[1])
+    ranges, expected, mask = (np.asarray(x) for x in data["beam"])
+    assert data["scans_per_log"] == metrics["train_scans_per_log"] == {"intel": 30, "csail": 30}
+    assert int(mask.sum()) == metrics["train_beams"]
+    for name, key in (("start_beam", "start_nll"), ("em_beam", "em_final_nll")):
+        nll = numpy_beam_nll(metrics["fitted"][name], start["max_width"], ranges, expected, mask)
+        assert nll == pytest.approx(metrics[key], rel=1e-4, abs=1e-5), name
+    assert metrics["em_final_nll"] < metrics["start_nll"] - 0.1  # EM did fit the beams
+
+
+def numpy_beam_nll(params: dict, max_width: float, ranges, expected, mask) -> float:
+    """The mean negative log density of the masked beams under the beam mixture with the
+    readable ``params`` (the benchmarks' NumPy beam density)."""
+    weights = [params[k] for k in ("z_hit", "z_short", "z_max", "z_rand")]
+    beam = baselines.BeamParams(
+        log_w=np.log(np.asarray(weights, np.float32)),
+        sigma=np.float32(params["sigma_hit"]),
+        lam=np.float32(params["lambda_short"]),
+        max_range=params["max_range"],
+        max_width=max_width,
+        temperature=np.float32(1.0),
+    )
+    log_density = baselines.np_beam_log_density(beam, ranges, expected)
+    return -float(np.mean(log_density[mask], dtype=np.float64))

@@ -10,6 +10,9 @@ What is checked against what:
   ancestors are Gumbel-max draws whose frequencies match the weights;
 - angles: the circular mixing of headings across +-pi;
 - every scheme inside ``particle_filter`` under jit, vmap and grad;
+- the filter's ``d log Z / d log q`` on a linear-Gaussian model, averaged over seeds,
+  against the exact Kalman gradient: stop-gradient and soft within 3 standard errors,
+  plain below it and Gumbel-softmax above it by more than 3;
 - names, options and bad values through ``as_resampler``.
 """
 
@@ -291,16 +294,22 @@ def test_stop_gradient_matches_the_kalman_gradient_in_mean():
 
 
 @pytest.mark.parametrize(
-    "resampler",
-    [differentiable.Soft(0.5), differentiable.GumbelSoftmax(0.5, angle_dims=())],
+    "resampler, bias",
+    [
+        # The importance ratios w_a / q_a carry the gradient: no bias that 100 seeds show.
+        (differentiable.Soft(0.5), "within"),
+        # Mixing particles (temperature 0.5) biases the gradient, upwards in this model.
+        (differentiable.GumbelSoftmax(0.5, angle_dims=()), "above"),
+    ],
     ids=["soft", "gumbel"],
 )
-def test_relaxed_resampler_gradient_bias_is_reported(resampler, capsys):
+def test_relaxed_resampler_gradient_against_the_kalman_gradient(resampler, bias):
     grads, exact = evidence_gradients(resampler, 128, 100)
     assert np.all(np.isfinite(grads))
     standard_error = grads.std(ddof=1) / np.sqrt(len(grads))
-    with capsys.disabled():
-        print(
-            f"\n  {resampler!r}: d log Z / d log q = {grads.mean():.3f} +- {standard_error:.3f}"
-            f" (Kalman {exact:.3f}, bias {grads.mean() - exact:+.3f})"
-        )
+    error = grads.mean() - exact
+    report = f"{resampler!r}: {grads.mean():.3f} +- {standard_error:.3f}, Kalman {exact:.3f}"
+    if bias == "within":
+        assert abs(error) < 3 * standard_error, report
+    else:
+        assert error > 3 * standard_error, report

@@ -199,15 +199,29 @@ def test_kld_sample_size_matches_fox_formula_and_live_count():
     tight = 0.25 + 0.01 * jax.random.normal(key, (5000, 3))  # one bin
     spread = jax.random.uniform(key, (5000, 3), minval=-20, maxval=20)
     assert int(kld.live_count(tight)) == 10
-    n_spread = int(kld.live_count(spread))
-    assert n_spread == 5000 or n_spread > 1000
-    # Brute-force check of the prefix rule on a small set.
-    small = jax.random.uniform(jax.random.key(1), (300, 3), minval=-3, maxval=3)
-    keys = np.asarray(kld.bin_keys(small))
-    for m in range(10, 301):
-        if m >= float(filters.kld_sample_size(jnp.asarray(len(set(keys[:m]))), 0.05, kld.z)):
-            break
-    assert int(kld.live_count(small)) == m
+    # A spread cloud: almost every candidate opens a new bin, n(k) stays above m, and all
+    # 5000 are kept. Brute force of the prefix rule on it and on a set over few bins.
+    assert int(kld.live_count(spread)) == _kld_prefix_rule(kld, spread) == 5000
+    few_bins = jax.random.uniform(jax.random.key(1), (1000, 3), minval=-1, maxval=1)  # 64 bins
+    expected = _kld_prefix_rule(kld, few_bins)
+    assert 10 < expected < 1000  # the bound is met inside the set, not at either end
+    assert int(kld.live_count(few_bins)) == expected
+
+
+def _kld_prefix_rule(kld, particles):
+    """Fox's loop in plain Python: the first ``m >= min_particles`` with ``m >= n(k_m)``,
+    ``k_m`` the distinct bins of the first ``m`` particles (float64 ``n(k)``); else N."""
+    seen = set()
+    for m, key in enumerate(np.asarray(kld.bin_keys(particles)).tolist(), start=1):
+        seen.add(key)
+        k = len(seen)
+        bound = 1.0
+        if k > 1:
+            a = 2 / (9 * (k - 1))
+            bound = (k - 1) / (2 * kld.epsilon) * (1 - a + math.sqrt(a) * kld.z) ** 3
+        if m >= kld.min_particles and m >= bound:
+            return m
+    return len(particles)
 
 
 @pytest.fixture(scope="module")

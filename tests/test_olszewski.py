@@ -1,5 +1,6 @@
-"""experiment=olszewski end to end at tiny sizes (metric keys, value ranges, the plot) and
-one-line errors for bad config values."""
+"""experiment=olszewski end to end at tiny sizes (metric keys, the matcher's accepted
+errors, the paper's claim that wall texture beats laser lines along a corridor, the plot)
+and one-line errors for bad config values."""
 
 import json
 import math
@@ -39,8 +40,21 @@ TINY = [
 ]
 
 
+# The drive of the end-to-end run: 4.6 m or more from both end walls of a 12 m corridor
+# (the laser reaches 4 m), so nothing but the wall texture observes the position along
+# it, with 5 % wheel-scale error to drift from. Still 16 poses per batch (the mapping run
+# every 0.75 m of 12 m).
+AWAY_FROM_THE_END_WALLS = [
+    "experiment.corridor.length=12.0",
+    "experiment.run.start_x=4.6",
+    "experiment.run.end_x=7.4",
+    "experiment.run.mapping_step=0.75",
+    "experiment.run.odometry_scale_error=0.05",
+]
+
+
 def test_tiny_run_writes_metrics_and_plot(tmp_path):
-    cfg = compose_config(TINY)
+    cfg = compose_config([*TINY, *AWAY_FROM_THE_END_WALLS])
     assert EXPERIMENTS["olszewski"].runner is olszewski.olszewski_experiment
     out = Outputs(str(tmp_path))
     result = olszewski.olszewski_experiment(cfg, out)
@@ -48,12 +62,21 @@ def test_tiny_run_writes_metrics_and_plot(tmp_path):
     out.commit()
     assert {"metrics.json", "olszewski.png"} <= set(os.listdir(tmp_path))
     metrics = json.load(open(tmp_path / "metrics.json"))
-    assert set(metrics["along_wall_error_m"]) == {"0.5", "1.0", "1.5"}
-    for value in metrics["along_wall_error_m"].values():
-        assert value is None or 0.0 <= value < 1.0
-    assert set(metrics["corridor_rmse_m"]) == {"odometry", "laser", "laser_texture"}
-    for value in metrics["corridor_rmse_m"].values():
-        assert math.isfinite(value) and value >= 0.0
+    # The matcher at each wall distance: the RMS of its accepted matches, which the
+    # distinctness test keeps well below the RMS of all of them.
+    by_distance = metrics["displacement"]["by_distance"]
+    assert set(by_distance) == {"0.5", "1.0", "1.5"}
+    assert metrics["along_wall_error_m"] == {
+        distance: row["rms_accepted_m"] for distance, row in by_distance.items()
+    }
+    for row in by_distance.values():
+        assert row["accepted_fraction"] > 0 and row["rms_accepted_m"] < 0.5 * row["rms_raw_m"]
+    # The paper's claim: wall texture observes what the laser lines cannot, the position
+    # along the corridor (by a factor of 2.5 or more here, over seeds 0 to 3).
+    rmse = metrics["corridor_rmse_m"]
+    assert set(rmse) == {"odometry", "laser", "laser_texture"}
+    assert all(math.isfinite(value) for value in rmse.values())
+    assert rmse["laser_texture"] < rmse["laser"] / 2
     plain = metrics["displacement"]["by_contrast"]["0"]
     assert plain["accepted_fraction"] < 0.5  # textureless walls: the matcher refuses
     for row in metrics["displacement"]["by_distance"].values():

@@ -6,7 +6,6 @@ import re
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DATA = os.path.join(ROOT, "..", "shared", "data")
 
 
 def _blocks() -> list[str]:
@@ -22,10 +21,10 @@ def test_the_readme_has_its_two_examples():
 
 
 @pytest.mark.parametrize("index", [0, 1], ids=["quickstart", "carmen"])
-def test_readme_example_runs(index, monkeypatch, capsys):
+def test_readme_example_runs(index, monkeypatch, capsys, request):
     code = _blocks()[index]
-    if "../shared/data" in code and not os.path.isdir(DATA):
-        pytest.skip("the recorded datasets are not next to the project")
+    if "../shared/data" in code:
+        request.getfixturevalue("data_dir")  # skips, or fails under CI=true, without it
     monkeypatch.chdir(ROOT)
     namespace: dict = {}
     exec(compile(code, f"README.md example {index}", "exec"), namespace)

@@ -40,7 +40,20 @@ def check_table(table):
         assert ROW_KEYS <= set(row)
         values = [v for value in row.values() for v in np.atleast_1d(value)]
         assert all(math.isfinite(v) and v >= 0 for v in values)
-        assert row["mcl_position_error_m"] < 30 and row["mcl_heading_error_deg"] <= 180
+
+
+def read_tum_poses(path):
+    """``[T, 3]`` (x, y, heading) from a TUM file, read with NumPy alone: heading from the
+    quaternion about z, ``2 atan2(qz, qw)``."""
+    rows = np.loadtxt(path, comments="#")
+    return np.stack([rows[:, 1], rows[:, 2], 2 * np.arctan2(rows[:, 6], rows[:, 7])], axis=1)
+
+
+def errors_against(truth, poses):
+    """Position error (m) and absolute wrapped heading error (degrees) per step."""
+    position = np.hypot(*(poses[:, :2] - truth[:, :2]).T)
+    heading = np.degrees(np.abs(np.angle(np.exp(1j * (poses[:, 2] - truth[:, 2])))))
+    return position, heading
 
 
 def test_tiny_run_writes_metrics_and_plots(tmp_path):
@@ -52,6 +65,26 @@ def test_tiny_run_writes_metrics_and_plots(tmp_path):
     metrics = json.load(open(tmp_path / "metrics.json"))
     for name in ("by_occlusion", "by_occlusion_all_segments", "by_occlusion_interpolated"):
         check_table(metrics[name])
+    # The one run's metrics, recomputed from the trajectories it wrote (truth, the visual
+    # MCL estimate at the first occlusion level, dead reckoning).
+    truth, estimate, odometry = (
+        read_tum_poses(tmp_path / f"trajectory_{name}.tum")
+        for name in ("truth", "estimate", "odometry")
+    )
+    assert truth.shape == estimate.shape == odometry.shape == (16, 3)
+    row = metrics["by_occlusion"]["0.0"]
+    position, heading = errors_against(truth, estimate)
+    assert row["mcl_position_error_m"] == pytest.approx(position.mean(), rel=1e-9)
+    assert row["mcl_final_position_error_m"] == pytest.approx(position[-1], rel=1e-9)
+    assert row["mcl_position_error_p95_m"] == pytest.approx(np.percentile(position, 95), rel=1e-9)
+    assert row["mcl_heading_error_deg"] == pytest.approx(heading.mean(), rel=1e-9)
+    position, heading = errors_against(truth, odometry)
+    assert row["odometry_position_error_m"] == pytest.approx(position.mean(), rel=1e-9)
+    assert row["odometry_heading_error_deg"] == pytest.approx(heading.mean(), rel=1e-9)
+    # The paper's trend: hiding half of every panorama makes the tracking worse (by a
+    # factor of 4 in this run, and of 1.5 or more with seeds 1 to 3).
+    by_level = metrics["by_occlusion"]
+    assert by_level["0.5"]["mcl_position_error_m"] > by_level["0.0"]["mcl_position_error_m"]
     assert set(metrics["lighting_change"]) == {"on", "off"}
     check_table(metrics["lighting_change"]["off"])
     assert metrics["lighting_change"]["on"] == metrics["by_occlusion"]

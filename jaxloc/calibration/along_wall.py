@@ -17,10 +17,29 @@ a loss for :func:`jaxloc.calibration.fit`. :func:`along_wall_summary` reports a 
 one corridor (before and after fitting).
 
 Example:
+    >>> import optax
+    >>> from jaxloc import sim
+    >>> from jaxloc.calibration import fit
+    >>> from jaxloc.sensors import WallTextureModel, WallWindow
+    >>> key_world, key_map, key_obs = jax.random.split(jax.random.key(0), 3)
+    >>> scene = sim.corridor_world(key_world, length=8.0, width=2.0)    # textured walls
+    >>> grid = sim.corridor_grid(8.0, 2.0, 0.02, margin=0.2)
+    >>> rig = sim.LaserCameraRig.create(scene.world, grid, max_range=4.0, num_beams=121,
+    ...                                 image_height=24, image_width=256)
+    >>> window = WallWindow(width_m=1.6, num_columns=32)
+    >>> world = rig.texture_map(key_map, sim.centre_line_poses(8.0, 2.0, 0.5),
+    ...                         scene.world.segments[:4], window)       # a mapping run
+    >>> poses = jnp.stack([jnp.linspace(2.0, 6.0, 8), jnp.full(8, 0.8), jnp.zeros(8)], 1)
+    >>> observations = rig.observe(key_obs, poses, window)             # frames at known poses
     >>> candidates, offsets = along_wall_candidates(poses, 1.0, 41)
+    >>> candidates.shape                                               # [T, C, 3]
+    (8, 41, 3)
     >>> data = [(observations, candidates, offsets, world)]      # one corridor
-    >>> result = fit(model, along_wall_nll, data, optax.adam(0.05), 100,
+    >>> model = WallTextureModel.create(temperature=0.05)
+    >>> result = fit(model, along_wall_nll, data, optax.adam(0.05), 20,
     ...              trainable=("log_temperature", "log_range_weight", "texture_outlier_logit"))
+    >>> [round(float(loss), 2) for loss in (result.losses[0], result.losses[-1])]
+    [2.36, 1.89]
 """
 
 from __future__ import annotations

@@ -21,10 +21,16 @@ Shapes: ``T`` twists, ``K`` access points, ``N`` snapshots; relative channels
 ``[T, K, N]``, orientations ``[T, N]``, true azimuths ``[T, K]``.
 
 Example:
+    >>> true_aoa = jnp.array([[0.3, -1.2, 2.0], [1.0, -2.5, 0.1]])          # [T, K]
+    >>> orientations = jnp.stack([jnp.linspace(0.0, 1.5 * jnp.pi, 100)] * 2)  # [T, N]
+    >>> k_r = 2 * jnp.pi / 0.06 * 0.06              # 5 GHz, a pair 6 cm apart: k r = 2 pi
+    >>> phase = k_r * jnp.cos(true_aoa[..., None] - orientations[:, None, :])
+    >>> relative = jnp.exp(1j * (phase + 0.7))      # noise-free, phase offset 0.7 rad
     >>> data = PairData(relative, orientations, true_aoa, wavelength=0.06)
     >>> result = fit_antenna_pair(data, separation=0.08, phase_offset=0.0, steps=200,
     ...                           learning_rate=0.02)
-    >>> pair_parameters(result.params)          # {"separation_m": ..., "phase_offset_rad": ...}
+    >>> {name: round(value, 3) for name, value in pair_parameters(result.params).items()}
+    {'separation_m': 0.06, 'phase_offset_rad': 0.7}
 """
 
 from __future__ import annotations

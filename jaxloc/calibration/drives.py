@@ -21,12 +21,33 @@ used in training. The data tuples are pytrees: their arrays are traced arguments
 compiled programs, their other fields (sizes, the resampler) static.
 
 Example:
-    >>> drives = TrackingDrives(visual_map, motion, Soft(0.5), 200, (0.5, 0.5, 0.1),
-    ...                         truth[:, 0], increments, histograms, truth)
-    >>> result = fit_on_drives(model, drives, "likelihood", optax.adam(0.05), 100, key,
-    ...                        num_candidates=64, candidate_std=(1.0, 1.0, 0.2),
-    ...                        trainable=("log_temperature", "segment_logits"))
-    >>> result.fit.params, result.losses["learned"]["likelihood_nll"]
+    >>> import optax
+    >>> from jaxloc.filters import Soft
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3], each step
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> noise = 0.05 * jax.random.normal(jax.random.key(0), (6, 19))
+    >>> ranges = maps.raycast(grid, truth, angles, 8.0) + noise      # [T, 19]
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> field = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0, interpolation="bilinear")
+    >>> increments = jnp.tile(step, (6, 1))                          # odometry [T, 3]
+    >>> batch = lambda tree: jax.tree_util.tree_map(lambda x: jnp.stack([x] * 2), tree)
+    >>> drives = TrackingDrives(grid, OdometryMotionModel.create(), Soft(0.5), 32,
+    ...                         (0.1, 0.1, 0.05), jnp.stack([start] * 2), batch(increments),
+    ...                         batch(scans), batch(truth))          # B = 2 drives
+    >>> result = fit_on_drives(field, drives, "likelihood", optax.adam(0.05), 20,
+    ...                        jax.random.key(2), num_candidates=16,
+    ...                        candidate_std=(0.5, 0.5, 0.2), trainable=("log_sigma",),
+    ...                        num_eval_keys=2)
+    >>> round(float(result.fit.params.sigma), 3)                    # from 0.3
+    0.148
+    >>> losses = result.losses                                      # both losses, both models
+    >>> losses["learned"]["likelihood_nll"] < losses["start"]["likelihood_nll"]
+    True
 """
 
 from __future__ import annotations
@@ -169,8 +190,11 @@ def loss_over_keys(
     standard deviation over ``sqrt(len(keys))``; 0 for one key).
 
     Example:
-        >>> mean, sem = loss_over_keys(drives_tracking_loss, model, drives,
-        ...                            [jax.random.fold_in(key, i) for i in range(16)])
+        >>> noisy = lambda params, data, key: params + data * jax.random.normal(key)
+        >>> keys = [jax.random.fold_in(jax.random.key(0), i) for i in range(16)]
+        >>> mean, sem = loss_over_keys(noisy, 1.0, 0.1, keys)   # e.g. drives_tracking_loss
+        >>> round(mean, 3), round(sem, 3)                      # 1 +- 0.1 / 4
+        (0.985, 0.024)
     """
     losses = [evaluate_loss(loss_fn, params, data, key) for key in keys]
     sem = float(np.std(losses, ddof=1) / math.sqrt(len(losses))) if len(losses) > 1 else 0.0

@@ -11,10 +11,29 @@ values, and pose tracking with several parameter sets in one compiled program.
   seeds, compiled once per configuration.
 
 Example:
+    >>> from jaxloc.sensors import BeamModel
+    >>> true_beam = BeamModel.create(sigma_hit=0.1, lambda_short=0.5)
+    >>> fitted = BeamModel.create(sigma_hit=0.11, lambda_short=0.5)
     >>> errors = recovery_errors(beam_parameters(fitted), beam_parameters(true_beam),
     ...                          relative=("sigma_hit", "lambda_short"))
-    >>> estimates = track_parameter_sets(keys, motion, [start, fitted], truth[0], (0.1, 0.1, 0.05),
-    ...                                  500, increments, scans, grid)    # [2, S, T, 3]
+    >>> round(errors["sigma_hit"], 3), round(errors["z_hit"], 3)    # 10 % off; weights equal
+    (0.1, 0.0)
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3], each step
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> ranges = maps.raycast(grid, truth, angles, 8.0)              # [T, 19], noise-free
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (6, 1))                          # odometry [T, 3]
+    >>> fields = [LikelihoodFieldModel.create(sigma=s, max_range=8.0) for s in (0.5, 0.1)]
+    >>> keys = jax.random.split(jax.random.key(0), 3)                # S = 3 seeds
+    >>> estimates = track_parameter_sets(keys, OdometryMotionModel.create(), fields, start,
+    ...                                  (0.1, 0.1, 0.05), 200, increments, scans, grid)
+    >>> estimates.shape                                              # [M, S, T, 3]
+    (2, 3, 6, 3)
 """
 
 from __future__ import annotations
@@ -100,7 +119,14 @@ def beam_recovery(learned, true, scale_tolerance: float, weight_tolerance: float
     ``weight_tolerance``.
 
     Example:
-        >>> beam_recovery(fitted, true_beam, 0.05, 0.01).recovered   # 5 %, 0.01
+        >>> from jaxloc.sensors import BeamModel
+        >>> true_beam = BeamModel.create(z_hit=0.7, z_short=0.15, z_max=0.05, z_rand=0.1,
+        ...                              sigma_hit=0.1, lambda_short=0.5)
+        >>> fitted = BeamModel.create(z_hit=0.702, z_short=0.148, z_max=0.05, z_rand=0.1,
+        ...                           sigma_hit=0.103, lambda_short=0.52)
+        >>> recovery = beam_recovery(fitted, true_beam, 0.05, 0.01)   # 5 %, 0.01
+        >>> recovery.recovered, round(recovery.max_scale_error, 3)    # lambda_short: 4 %
+        (True, 0.04)
     """
     errors = recovery_errors(beam_parameters(learned), beam_parameters(true), BEAM_SCALES)
     scales = max(errors[name] for name in BEAM_SCALES)

@@ -15,8 +15,18 @@ gradient is not finite is skipped (``optax.apply_if_finite``), so one NaN never
 ruins a run; ``FitResult.skipped`` counts them.
 
 Example:
-    >>> result = fit(model, lambda m, d: beam_nll(m, *d), (ranges, expected), optax.adam(0.05), 300)
-    >>> result.params, result.losses[-1]
+    >>> import optax
+    >>> from jaxloc.calibration import beam_nll
+    >>> from jaxloc.sensors import BeamModel
+    >>> true_beam = BeamModel.create(z_hit=0.7, z_short=0.15, z_max=0.05, z_rand=0.1,
+    ...                              sigma_hit=0.1, lambda_short=0.5, max_range=10.0)
+    >>> expected = jax.random.uniform(jax.random.key(0), (2000,), minval=1.0, maxval=8.0)
+    >>> ranges = true_beam.sample_ranges(jax.random.key(1), expected)   # readings given z*
+    >>> start = BeamModel.create(max_range=10.0)                       # the defaults
+    >>> result = fit(start, lambda m, d: beam_nll(m, *d), (ranges, expected), optax.adam(0.05),
+    ...              300)
+    >>> round(float(result.params.sigma_hit), 2), round(float(result.losses[-1]), 3)
+    (0.1, 0.417)
 """
 
 from __future__ import annotations

@@ -15,10 +15,28 @@ updates of *Probabilistic Robotics* table 6.2
 timed apart from its compilation).
 
 Example:
-    >>> data = beam_training_data(start, logs)                      # (ranges, expected, mask)
-    >>> fits = fit_beam_intrinsics(start, data, optax.adam(0.02), 1500, em_iterations=200)
-    >>> beam_nlls({"gd": fits.gd.params, "em": fits.em.model}, data)
-    >>> laser_parameters(fits.em.model)["sigma_hit"]
+    >>> import optax
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.sensors import BeamModel, LaserScan
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> poses = jnp.stack([jnp.linspace(1.0, 9.0, 20), jnp.full(20, 2.0), jnp.zeros(20)], 1)
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 31)
+    >>> true_beam = BeamModel.create(z_hit=0.7, z_short=0.15, z_max=0.05, z_rand=0.1,
+    ...                              sigma_hit=0.1, lambda_short=0.5, max_range=8.0)
+    >>> ranges = true_beam.sample_ranges(jax.random.key(0),
+    ...                                  maps.raycast(grid, poses, angles, 8.0))   # [S, 31]
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape),
+    ...                   jnp.ones(ranges.shape, bool))            # the scans of one log
+    >>> start = BeamModel.create(max_range=8.0)
+    >>> from jaxloc.calibration import beam_training_data
+    >>> data = beam_training_data(start, [(scans, poses, grid)])   # (ranges, expected, mask)
+    >>> fits = fit_beam_intrinsics(start, data, optax.adam(0.02), 300, em_iterations=100,
+    ...                            em_tol=1e-7)
+    >>> nlls = beam_nlls({"start": start, "gd": fits.gd.params, "em": fits.em.model}, data)
+    >>> {name: round(nll, 2) for name, nll in nlls.items()}        # nats per beam
+    {'start': 0.55, 'gd': 0.34, 'em': 0.35}
+    >>> round(laser_parameters(fits.em.model)["sigma_hit"], 2)     # the true 0.1
+    0.1
 """
 
 from __future__ import annotations
@@ -103,9 +121,18 @@ def fit_beam_intrinsics(
     ``start`` on ``data = (ranges [K], expected [K][, mask [K]])``.
 
     Example:
-        >>> fits = fit_beam_intrinsics(start, (ranges, expected), optax.adam(0.05), 600,
-        ...                            em_iterations=500, em_tol=1e-7)
-        >>> fits.gd.final_loss <= beam_nlls({"em": fits.em.model}, (ranges, expected))["em"]
+        >>> import optax
+        >>> from jaxloc.sensors import BeamModel
+        >>> true_beam = BeamModel.create(z_hit=0.7, z_short=0.15, z_max=0.05, z_rand=0.1,
+        ...                              sigma_hit=0.1, lambda_short=0.5, max_range=10.0)
+        >>> expected = jax.random.uniform(jax.random.key(0), (2000,), minval=1.0, maxval=8.0)
+        >>> ranges = true_beam.sample_ranges(jax.random.key(1), expected)   # readings given z*
+        >>> start = BeamModel.create(max_range=10.0)                       # the defaults
+        >>> fits = fit_beam_intrinsics(start, (ranges, expected), optax.adam(0.05), 300,
+        ...                            em_iterations=100, em_tol=1e-7)
+        >>> nlls = beam_nlls({"em": fits.em.model, "true": true_beam}, (ranges, expected))
+        >>> [round(float(v), 3) for v in (fits.gd.final_loss, nlls["em"], nlls["true"])]
+        [0.417, 0.422, 0.417]
     """
     em, em_wall, em_compile = timed_em(start, data, em_iterations, em_tol)
     gd = fit(

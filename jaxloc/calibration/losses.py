@@ -171,9 +171,21 @@ def candidate_nll(
         world: the map the sensor scores against.
 
     Example:
-        >>> noise = 0.5 * jax.random.normal(key, (T, 64, 3))
-        >>> loss = candidate_nll(model, histograms, truth, geometry.compose(truth[:, None], noise),
-        ...                      visual_map)
+        >>> from jaxloc import maps, sim
+        >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+        >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+        >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3], each step
+        >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+        >>> noise = 0.05 * jax.random.normal(jax.random.key(0), (6, 19))
+        >>> ranges = maps.raycast(grid, truth, angles, 8.0) + noise      # [T, 19]
+        >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+        >>> field = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0, interpolation="bilinear")
+        >>> noise = 0.5 * jax.random.normal(jax.random.key(1), (6, 64, 3))   # [T, C, 3]
+        >>> candidates = geometry.compose(truth[:, None], noise)        # around each pose
+        >>> loss = jax.jit(candidate_nll)(field, scans, truth, candidates, grid)
+        >>> bool(loss < 0.01), round(float(jnp.log(65.0)), 2)   # a blind sensor: log(C + 1)
+        (True, 4.17)
     """
     sensor = uncached(sensor)
 

@@ -26,8 +26,27 @@ wrapping the fixed triple in a pytree without leaves (e.g. the experiments'
 ``Constant``) makes its arrays compile-time constants instead.
 
 Example:
-    >>> data = (increments, scans, (sensor, grid, truth), (0.1, 0.1, 0.05), 128, 2)
-    >>> result = fit(start_motion, run_evidence_loss, data, optax.adam(0.1), 60, key=key)
+    >>> import optax
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.calibration import fit
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> truth = start[None] + step[None] * jnp.arange(6.0)[:, None]  # [T, 3], truth[0] = start
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> ranges = maps.raycast(grid, truth, angles, 8.0)              # [T, 19], noise-free
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (6, 1))                          # exact odometry [T, 3]
+    >>> sensor = LikelihoodFieldModel.create(max_range=8.0, interpolation="bilinear")
+    >>> data = (increments, scans, (sensor, grid, truth), (0.1, 0.1, 0.05), 64, 2)
+    >>> start_motion = OdometryMotionModel.create(alphas=(0.2,) * 4)   # too noisy
+    >>> result = fit(start_motion, run_evidence_loss, data, optax.adam(0.1), 20,
+    ...              key=jax.random.key(0))
+    >>> bool(result.losses[-1] < result.losses[0])              # the evidence rose
+    True
+    >>> [round(float(a), 2) for a in result.params.alphas]      # from 0.2 each
+    [0.2, 0.05, 0.17, 0.2]
 """
 
 from __future__ import annotations

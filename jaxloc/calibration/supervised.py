@@ -17,11 +17,23 @@ pytree with a leading scan axis ``S_l`` (a :class:`~jaxloc.sensors.LaserScan`), 
 ``[S_l, 3]`` and the log's map.
 
 Example:
-    >>> pick = evenly_spaced(log.num_scans, 1500)
+    >>> from jaxloc.calibration import em_beam_intrinsics
+    >>> from jaxloc.io import carmen_paths, default_data_root, load_carmen
+    >>> from jaxloc.maps import OccupancyGrid
+    >>> from jaxloc.sensors import BeamModel, select_beams
+    >>> log_path, map_path = carmen_paths("intel", default_data_root())  # doctest: +SKIP
+    >>> log, grid = load_carmen(log_path), OccupancyGrid.from_ros_yaml(map_path)  # doctest: +SKIP
+    >>> beam = BeamModel.create(max_range=20.0)
+    >>> pick = evenly_spaced(log.num_scans, 200)  # doctest: +SKIP
     >>> scans = jax.vmap(lambda r: select_beams(r, log.beam_angles, 60, 0.1, 20.0, True))(
-    ...     jnp.asarray(log.ranges[pick]))
-    >>> ranges, expected, mask = beam_training_data(beam, [(scans, log.poses[pick], grid)])
-    >>> em = em_beam_intrinsics(beam, ranges, expected, mask)
+    ...     jnp.asarray(log.ranges[pick]))  # doctest: +SKIP
+    >>> data = [(scans, log.poses[pick], grid)]  # doctest: +SKIP
+    >>> ranges, expected, mask = beam_training_data(beam, data)  # doctest: +SKIP
+    >>> ranges.shape                                     # 200 scans of 60 beams  # doctest: +SKIP
+    (12000,)
+    >>> em = em_beam_intrinsics(beam, ranges, expected, mask)  # doctest: +SKIP
+    >>> round(float(em.model.sigma_hit), 3)              # metres, from 0.2  # doctest: +SKIP
+    0.063
 """
 
 from __future__ import annotations
@@ -112,7 +124,21 @@ def pooled_measurement_nll(sensor: Any, logs: Sequence[tuple]) -> Float[Scalar, 
         logs: ``(observations [S_l, ...], poses [S_l, 3], world)`` per log.
 
     Example:
+        >>> import optax
+        >>> from jaxloc import maps, sim
+        >>> from jaxloc.calibration import fit, uncached
+        >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+        >>> grid = sim.corridor_grid(10.0, 4.0, 0.05)                   # a 10 x 4 m room
+        >>> poses = jnp.stack([jnp.linspace(1.0, 9.0, 20), jnp.full(20, 2.0), jnp.zeros(20)], 1)
+        >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 31)
+        >>> noise = 0.05 * jax.random.normal(jax.random.key(0), (20, 31))  # 5 cm range noise
+        >>> ranges = maps.raycast(grid, poses, angles, 8.0) + noise
+        >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+        >>> logs = [(scans, poses, grid)]                               # one log
+        >>> sensor = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0)
         >>> result = fit(uncached(sensor), pooled_measurement_nll, logs, optax.adam(0.02), 300)
+        >>> round(float(result.params.sigma), 3)                        # from 0.3
+        0.046
     """
     total = sum(int(poses.shape[0]) for _, poses, _ in logs)
     loss = jnp.float32(0.0)

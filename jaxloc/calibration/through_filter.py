@@ -19,10 +19,27 @@ pose), or ``"tracking"``, the squared pose error against the reference poses wit
 resampling (:class:`~jaxloc.filters.Soft` of ``soft_alpha``).
 
 Example:
+    >>> import optax
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> poses = start[None] + step[None] * jnp.arange(12.0)[:, None]  # [T, 3] reference
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> noise = 0.05 * jax.random.normal(jax.random.key(0), (12, 19))
+    >>> ranges = maps.raycast(grid, poses, angles, 8.0) + noise      # [T, 19]
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (12, 1))                         # odometry [T, 3]
+    >>> motion = OdometryMotionModel.create()
+    >>> field = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0, temperature=0.5,
+    ...                                     interpolation="bilinear")
     >>> logs = (TrainingLog(increments, scans, poses, grid),)
-    >>> field, result = fit_through_filter(logs, motion, field, (0.1, 0.1, 0.05), 100, 500,
-    ...                                    optax.adam(0.02), 150, key=jax.random.key(17),
-    ...                                    objective="tracking", learn="tempered")
+    >>> learned, result = fit_through_filter(logs, motion, field, (0.1, 0.1, 0.05), 6, 32,
+    ...                                      optax.adam(0.05), 10, key=jax.random.key(17),
+    ...                                      objective="tracking", learn="tempered")
+    >>> round(float(learned.sigma), 3), round(float(learned.temperature), 3)  # from 0.3, 0.5
+    (0.232, 0.575)
 """
 
 from __future__ import annotations

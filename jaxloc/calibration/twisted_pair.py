@@ -10,10 +10,18 @@ twists by the SAR's AoA error and the static pair's phase residual
 and true values.
 
 Example:
-    >>> scene = TwistScene.create(access_points, phase_offset=0.7)
-    >>> report = calibrate_twisted_pair(key, scene, math.radians(270.0), 4, 32, 64, 200,
-    ...                                 0.02, 0.08, 0.0, azimuth_grid(1.0))
-    >>> report["learned"], report["held_out"]["learned"]["sar_median_aoa_error_deg"]
+    >>> import math
+    >>> from jaxloc.features import azimuth_grid
+    >>> from jaxloc.sim import TwistScene
+    >>> access_points = [[2.0, 2.0], [20.0, 0.5], [38.0, 3.0], [20.0, 24.0]]
+    >>> scene = TwistScene.create(access_points, phase_offset=0.7)     # 6 cm apart
+    >>> report = calibrate_twisted_pair(jax.random.key(0), scene, math.radians(270.0), 4, 8,
+    ...                                 8, 200, 0.02, 0.08, 0.0, azimuth_grid(1.0))
+    >>> {name: round(value, 2) for name, value in report["learned"].items()}   # from 8 cm, 0
+    {'separation_m': 0.06, 'phase_offset_rad': 0.64}
+    >>> held_out = report["held_out"]                   # median SAR AoA error (degrees)
+    >>> [round(held_out[s]["sar_median_aoa_error_deg"], 1) for s in ("start", "learned")]
+    [27.1, 1.6]
 """
 
 from __future__ import annotations

@@ -26,12 +26,31 @@ robust neural networks for group shifts", ICLR 2020), so that the parameters mus
 the hardest training log rather than the average one.
 
 Example:
-    >>> logs = (TrainingLog(controls, scans, poses, grid),)   # [T, 3], LaserScan [T, M], [T, 3]
-    >>> windows = filter_windows(logs, motion, uncached(sensor), init_std=(0.1, 0.1, 0.05),
-    ...                          window=100, num_particles=500, objective="tracking",
+    >>> import optax
+    >>> from jaxloc import maps, sim
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
+    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
+    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
+    >>> poses = start[None] + step[None] * jnp.arange(12.0)[:, None]  # [T, 3] reference
+    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
+    >>> noise = 0.05 * jax.random.normal(jax.random.key(0), (12, 19))
+    >>> ranges = maps.raycast(grid, poses, angles, 8.0) + noise      # [T, 19]
+    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
+    >>> increments = jnp.tile(step, (12, 1))                         # odometry [T, 3]
+    >>> motion = OdometryMotionModel.create()
+    >>> field = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0, temperature=0.5,
+    ...                                     interpolation="bilinear")
+    >>> from jaxloc.calibration import fit, uncached
+    >>> from jaxloc.filters import Soft
+    >>> logs = (TrainingLog(increments, scans, poses, grid),)   # [T, 3], LaserScan [T, M], [T, 3]
+    >>> windows = filter_windows(logs, motion, uncached(field), init_std=(0.1, 0.1, 0.05),
+    ...                          window=6, num_particles=32, objective="tracking",
     ...                          resampler=Soft(0.5), odometry_noise=(0.0, 1.0))
-    >>> result = fit(uncached(sensor), windowed_filter_loss, windows, optax.adam(0.02), 150,
+    >>> result = fit(uncached(field), windowed_filter_loss, windows, optax.adam(0.05), 10,
     ...              key=jax.random.key(0), trainable=("mixture_logits", "log_sigma"))
+    >>> round(float(result.params.sigma), 3)                        # from 0.3
+    0.282
 """
 
 from __future__ import annotations

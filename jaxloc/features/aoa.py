@@ -56,11 +56,24 @@ Everything except :func:`music_spectrum` (``eigh``), :func:`spectrum_peaks` (an 
 and :func:`phase_difference_aoa` (``arcsin`` at ``|x| = 1``) is differentiable.
 
 Example:
-    >>> h = relative_channels(h1, h2)                                    # [N]
+    >>> from jaxloc.sim import rf
+    >>> times = jnp.linspace(0.0, 4.0, 200)                              # [N] seconds
+    >>> orientations = 1.5 * jnp.pi * times / 4.0                        # the arm turns 270 deg
+    >>> radius, wavelength = 0.1, rf.WAVELENGTH_2_4GHZ
+    >>> u = jnp.array([jnp.cos(0.8), jnp.sin(0.8)])                      # a source at 0.8 rad
+    >>> centre = 0.02 * jnp.stack([jnp.sin(3 * times), jnp.cos(2 * times)], axis=1)  # shaking
+    >>> arm = radius * jnp.stack([jnp.cos(orientations), jnp.sin(orientations)], axis=1)
+    >>> k = 2 * jnp.pi / wavelength                                      # far-field channels
+    >>> h1, h2 = jnp.exp(1j * k * (centre @ u)), jnp.exp(1j * k * ((centre + arm) @ u))
+    >>> h = relative_channels(h1, h2)                   # [N]: the translation cancels
     >>> azimuths = jnp.linspace(-jnp.pi, jnp.pi, 360, endpoint=False)    # [A]
-    >>> profile = sar_spectrum(h, orientations, 0.1, rf.WAVELENGTH_2_4GHZ, azimuths)
+    >>> profile = sar_spectrum(h, orientations, radius, wavelength, azimuths)
     >>> angles, values, valid = spectrum_peaks(profile, azimuths, k=3, min_separation=0.3)
-    >>> drift = estimate_gyro_drift(h, measured, times, 0.1, 0.125, azimuths)
+    >>> round(float(angles[0]), 2), float(values[0])                     # the strongest peak
+    (0.8, 1.0)
+    >>> measured = orientations + 0.05 * times          # a gyroscope drifting 0.05 rad/s
+    >>> round(float(estimate_gyro_drift(h, measured, times, radius, wavelength, azimuths)), 3)
+    0.05
 """
 
 from __future__ import annotations

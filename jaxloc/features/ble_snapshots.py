@@ -28,11 +28,19 @@ file, in the dataset's compass convention (:func:`math_to_compass`); its setting
 several files (the alias is fixed per beacon).
 
 Example:
+    >>> import os
+    >>> from jaxloc.io import default_data_root
+    >>> from jaxloc.io.ble_uca import load_ble_uca
+    >>> path = os.path.join(default_data_root(), "ble_uca_aoa", "mapSmall_x2y2.csv")
     >>> packets = load_ble_uca(path)  # doctest: +SKIP
-    >>> shots = beacon_snapshots(packets, 1, uca_positions())["snapshots"]  # [n, 8]
+    >>> shots = beacon_snapshots(packets, 1, uca_positions())["snapshots"]  # doctest: +SKIP
+    >>> shots.shape                 # [n, 8]: n snapshots of the 8 antennas  # doctest: +SKIP
+    (51, 8)
     >>> settings = SnapshotSettings.create()
-    >>> found = analyse_file(packets, settings, choose_aliases([packets], settings))
-    >>> found[1]["pooled"]          # compass azimuth of beacon 1 in the device frame
+    >>> aliases = choose_aliases([packets], settings)  # doctest: +SKIP
+    >>> found = analyse_file(packets, settings, aliases)  # doctest: +SKIP
+    >>> round(found[1]["pooled"], 3)  # compass azimuth of beacon 1, device frame  # doctest: +SKIP
+    1.117
 """
 
 from __future__ import annotations

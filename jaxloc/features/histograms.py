@@ -57,11 +57,20 @@ under ``jit`` (``functools.partial`` or ``static_argnames``). All shape checks r
 trace time, so they also work under ``jit``.
 
 Example:
-    >>> query = color_histogram(image, mask, normalize=True)          # [3, 256]
+    >>> database = np.random.default_rng(0).integers(0, 256, (5, 24, 60, 3), np.uint8)  # [R]
+    >>> mask = np.ones((24, 60), bool); mask[:4] = False               # the sky rows left out
+    >>> image = database[3]                                            # a query from place 3
+    >>> query = color_histogram(image, mask, normalize=True)           # [3, 256]
     >>> refs = jax.vmap(lambda im: color_histogram(im, mask, normalize=True))(database)
     >>> d = l1_distance(query[None], refs).sum(-1)                     # [R], summed over bands
-    >>> f = gradient_orientation_histogram(panorama)                   # [6, 16]
+    >>> d.shape, int(jnp.argmin(d))
+    ((5,), 3)
+    >>> gradients = jax.jit(jax.vmap(gradient_orientation_histogram))   # [6, 16] per panorama
+    >>> ref_features = gradients(database.astype(np.float32) / 255)    # [R, 6, 16]
+    >>> f = ref_features[3]                                            # the query's
     >>> d = smallest_k_sum(segment_distances(f[None], ref_features))   # [R]
+    >>> d.shape, int(jnp.argmin(d))
+    ((5,), 3)
 """
 
 from __future__ import annotations

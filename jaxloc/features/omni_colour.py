@@ -19,9 +19,16 @@ Example:
     >>> camera = OmniCamera.create(cx=79.5, cy=79.5, inner_radius=10.0, outer_radius=78.0,
     ...                            image_height=160, image_width=160, panorama_height=40,
     ...                            panorama_width=256)
+    >>> from jaxloc.vision import superstructure_bitmap
     >>> inner = elevation_radius(35.0, 10.0, 78.0, elevation_max_deg=60.0, elevation_min_deg=15.0)
+    >>> round(inner, 2)                              # pixels: no sky above 35 deg inside it
+    32.67
     >>> mask = omni_mask(camera, superstructure_bitmap(camera, [(180.0, 14.0)]), inner)
+    >>> panoramas = jnp.asarray(np.random.default_rng(0).uniform(size=(3, 40, 256, 3)),
+    ...                         jnp.float32)          # [P, 40, 256, 3], e.g. rendered
     >>> raw, chromaticity = omni_colour_features(panoramas, camera, mask, 256, batch_size=64)
+    >>> raw.shape, chromaticity.shape, round(float(raw[0, 0].sum()), 4)   # [P, 3, 256], sum 1
+    ((3, 3, 256), (3, 3, 256), 1.0)
 """
 
 from __future__ import annotations

@@ -56,13 +56,19 @@ wall) give finite outputs flagged invalid: an all-False mask, shifts marked inva
 energy is ``+inf``), a :class:`WallMatch` with ``valid = False``. Nothing returns NaN.
 
 Example:
-    >>> walls = [wall_image(to_gray(p), -jnp.pi / 2, 1.0, width_m=3.2, num_columns=64)
+    >>> from jaxloc import sim
+    >>> from jaxloc.features import to_gray
+    >>> scene = sim.corridor_world(jax.random.key(1), length=8.0)  # textured walls
+    >>> poses = jnp.array([[3.0, 0.7, 0.0], [3.2, 0.7, 0.0]])       # 0.2 m forward
+    >>> panorama_before, panorama_after = sim.render_panoramas(scene.world, poses, 32, 256)
+    >>> walls = [wall_image(to_gray(p), -jnp.pi / 2, 0.7, width_m=1.6, num_columns=32)
     ...          for p in (panorama_before, panorama_after)]   # the wall on the right
-    >>> f1, f2 = (dct_features(w.image) for w in walls)          # [8, 64] each
-    >>> match = match_displacement(f1, f2, max_shift=16, column_spacing=3.2 / 64,
+    >>> f1, f2 = (dct_features(w.image) for w in walls)          # [8, 32] each
+    >>> match = match_displacement(f1, f2, max_shift=8, column_spacing=1.6 / 32,
     ...                            ranges=walls[0].ranges, valid1=walls[0].column_valid,
     ...                            valid2=walls[1].column_valid)
-    >>> match.displacement_m, match.valid     # metres moved along +w; False = no measurement
+    >>> round(float(match.displacement_m), 2), bool(match.valid)  # metres along +w; measured
+    (0.2, True)
 """
 
 from __future__ import annotations

@@ -23,10 +23,26 @@ Every function works on one device (``vmap`` over devices) and is jit-able with 
 counts (``num_peaks``, ``num_drifts``) and ranges static.
 
 Example:
+    >>> from jaxloc.solvers import bearings_from_pose
+    >>> anchors = jnp.array([[2.0, 2.0], [20.0, 0.5], [38.0, 3.0], [20.0, 24.0]])   # [K, 2]
+    >>> aoa = bearings_from_pose(jnp.array([15.0, 10.0, 0.3]), anchors)  # [K], device frame
+    >>> times = jnp.linspace(0.0, 4.0, 200)                             # [N] seconds
+    >>> turned = 1.5 * jnp.pi * times / 4.0                  # the pair's true orientations
+    >>> # Noise-free relative channels of a pair 0.06 m apart at 5 GHz (0.06 m): [K, N].
+    >>> relative = jnp.exp(2j * jnp.pi * jnp.cos(aoa[:, None] - turned[None, :]))
+    >>> gyro = turned + 0.05 * times                         # a gyroscope drifting 0.05 rad/s
     >>> azimuths, coarse = azimuth_grid(1.0), azimuth_grid(4.0)
-    >>> drift, _ = twist_drift(relative, gyro, times, 0.06, 0.06, coarse, (-0.2, 0.2), 41)
-    >>> angles, values, valid = sar_peaks(relative, gyro - drift * times, 0.06, 0.06,
-    ...                                   azimuths, num_peaks=3, min_separation=0.26)
+    >>> drift, _ = jax.jit(lambda h, g: twist_drift(h, g, times, 0.06, 0.06, coarse,
+    ...                                             (-0.2, 0.2), 41))(relative, gyro)
+    >>> round(float(drift), 3)
+    0.05
+    >>> peaks = jax.jit(lambda h, o: sar_peaks(h, o, 0.06, 0.06, azimuths, num_peaks=3,
+    ...                                        min_separation=0.26))
+    >>> angles, values, valid = peaks(relative, gyro - drift * times)    # [K, P] each
+    >>> [round(float(a), 2) for a in angles[:, 0]]           # the strongest: the true AoAs
+    [-2.9, -1.38, -0.59, 0.93]
+    >>> [round(float(a), 2) for a in aoa]
+    [-2.89, -1.39, -0.6, 0.93]
 """
 
 from __future__ import annotations

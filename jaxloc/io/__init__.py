@@ -9,7 +9,11 @@ Example:
     >>> from jaxloc import io
     >>> log_path, map_path = io.carmen_paths("intel", io.default_data_root())  # doctest: +SKIP
     >>> log = io.load_carmen(log_path)  # doctest: +SKIP
-    >>> io.write_tum("odometry.tum", log.timestamps, log.odometry)  # doctest: +SKIP
+    >>> io.write_tum("odometry.tum", log.timestamps[:100], log.odometry[:100])  # doctest: +SKIP
+    True
+    >>> timestamps, poses = io.read_tum("odometry.tum")  # doctest: +SKIP
+    >>> poses.shape  # doctest: +SKIP
+    (100, 3)
 """
 
 from jaxloc.io import ble_uca

@@ -32,9 +32,11 @@ names are re-exported here, so ``ble_uca.beacon_snapshots`` and ``ble_uca.solve_
 work as before.
 
 Example:
-    >>> files = dev_files("../shared/data/ble_uca_aoa")  # doctest: +SKIP
+    >>> import os
+    >>> from jaxloc.io import default_data_root
+    >>> files = dev_files(os.path.join(default_data_root(), "ble_uca_aoa"))  # doctest: +SKIP
     >>> packets = load_ble_uca(files[0])  # doctest: +SKIP
-    >>> packets.codes.shape, sorted(set(packets.beacon_ids))  # doctest: +SKIP
+    >>> packets.codes.shape, sorted(set(packets.beacon_ids.tolist()))  # doctest: +SKIP
     ((600, 111), [1, 2, 4, 5])
 """
 

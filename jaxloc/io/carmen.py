@@ -25,7 +25,8 @@ Two traps that this loader handles:
   :func:`load_carmen` builds the honest track instead (see :func:`honest_increments`).
 
 Example:
-    >>> log = load_carmen("../shared/data/carmen/intel-corrected.log.gz")  # doctest: +SKIP
+    >>> log_path, map_path = carmen_paths("intel", default_data_root())  # doctest: +SKIP
+    >>> log = load_carmen(log_path)  # doctest: +SKIP
     >>> log.ranges.shape, log.odometry_increments.shape  # doctest: +SKIP
     ((910, 180), (910, 3))
 """

@@ -8,8 +8,12 @@ Planar poses ``(x, y, theta)`` map to ``tz = 0`` and the quaternion of a rotatio
 ``theta`` about z: ``(qx, qy, qz, qw) = (0, 0, sin(theta / 2), cos(theta / 2))``.
 
 Example:
-    >>> write_tum("trajectory.tum", timestamps, estimates)  # doctest: +SKIP
-    >>> timestamps, poses = read_tum("trajectory.tum")  # doctest: +SKIP
+    >>> estimates = np.array([[0.0, 0.0, 0.0], [0.5, 0.1, 0.2], [1.0, 0.3, 0.4]])  # [T, 3]
+    >>> write_tum("trajectory.tum", np.array([0.0, 0.5, 1.0]), estimates)  # True: stamps kept
+    True
+    >>> timestamps, poses = read_tum("trajectory.tum")
+    >>> timestamps.tolist(), bool(np.allclose(poses, estimates))
+    ([0.0, 0.5, 1.0], True)
 """
 
 from __future__ import annotations
@@ -65,10 +69,10 @@ def write_tum(path: str | os.PathLike, timestamps: np.ndarray, poses: np.ndarray
 
     Example:
         >>> import warnings
-        >>> with warnings.catch_warnings(record=True) as caught:  # doctest: +SKIP
+        >>> with warnings.catch_warnings(record=True) as caught:
         ...     write_tum("odometry.tum", np.zeros(3), np.zeros((3, 3)))
         False
-        >>> str(caught[0].message)  # doctest: +SKIP
+        >>> str(caught[0].message)
         'odometry.tum: the 3 timestamps are all zero; wrote the pose index 0..2 instead'
     """
     path = os.fspath(path)

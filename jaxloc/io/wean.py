@@ -29,7 +29,10 @@ robot's right and go counter-clockwise 1 deg apart (-90 deg .. +89 deg). Reading
 8183-8191 cm are the maximum range (no return). There is no ground truth.
 
 Example:
-    >>> wean_map = load_wean_map("../shared/data/wean/wean.dat.gz")  # doctest: +SKIP
+    >>> import os
+    >>> from jaxloc.io import default_data_root
+    >>> path = os.path.join(default_data_root(), "wean", "wean.dat.gz")
+    >>> wean_map = load_wean_map(path)  # doctest: +SKIP
     >>> wean_map.occupancy.shape, wean_map.resolution  # doctest: +SKIP
     ((800, 800), 0.1)
 """

@@ -25,7 +25,8 @@ Example:
     >>> peaks = AoAPeaks.single(azimuths)                                # one peak per anchor
     >>> model = AoAModel.create(angle_std=0.1, outlier_weight=0.1)
     >>> particles = jnp.array([[3.0, 2.0, 0.4], [3.5, 2.0, 0.4], [3.0, 2.0, 0.6]])
-    >>> [round(float(v), 2) for v in model.log_likelihood(peaks, particles, anchors)]  # [N]
+    >>> log_lik = jax.jit(model.log_likelihood)(peaks, particles, anchors)   # [N]
+    >>> [round(float(v), 2) for v in log_lik]
     [3.84, 3.52, -2.05]
 """
 

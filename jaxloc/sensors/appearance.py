@@ -465,7 +465,7 @@ class AppearanceModel:
         ...                               columns, segments=6)     # [R, 3] poses, [R, W, bins]
         >>> model = AppearanceModel.create(temperature=0.05, k=3, segments=6)
         >>> particles = jnp.array([[3.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-        >>> log_lik = model.log_likelihood(columns[1], particles, visual_map)  # query [W, bins]
+        >>> log_lik = jax.jit(model.log_likelihood)(columns[1], particles, visual_map)  # [N]
         >>> [round(float(v), 1) for v in log_lik - log_lik.max()]    # [N]: at reference 1 best
         [0.0, -1.7]
     """

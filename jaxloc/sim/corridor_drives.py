@@ -9,10 +9,17 @@ Odometry for such a drive: :func:`jaxloc.sim.drifting_odometry` (noise, wheel-sc
 error, heading drift).
 
 Example:
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sim import drifting_odometry
     >>> poses = weaving_drive(1.5, 25.5, (0.6, 1.4), num_weaves=4, speed=0.5, dt=0.4)
+    >>> poses.shape                                                      # [T, 3]
+    (125, 3)
     >>> motion = OdometryMotionModel.create(alphas=(0.01, 0.01, 0.01, 0.01))
-    >>> controls = drifting_odometry(key, poses, motion, 0.02, 0.0)     # [T, 3]
-    >>> mapping = centre_line_poses(30.0, 2.0, step=0.25)               # [120, 3]
+    >>> controls = drifting_odometry(jax.random.key(0), poses, motion, 0.02, 0.0)  # 2 % scale
+    >>> controls.shape                                                   # [T, 3] increments
+    (125, 3)
+    >>> centre_line_poses(30.0, 2.0, step=0.25).shape                    # a mapping run
+    (120, 3)
 """
 
 from __future__ import annotations

@@ -10,9 +10,16 @@ texture map of the corridor's walls from a mapping run along its centre line.
   (true poses), :meth:`LaserCameraRig.texture_map`.
 
 Example:
-    >>> scene = sim.corridor_world(key, length=30.0, width=2.0)
-    >>> rig = corridor_rig(scene.world, 30.0, 2.0, resolution=0.02, max_range=4.0)
-    >>> world = corridor_texture_map(key_map, rig, 30.0, 2.0, step=0.25)  # WallTextureMap
+    >>> from jaxloc import sim
+    >>> from jaxloc.sensors import WallWindow
+    >>> key_world, key_map = jax.random.split(jax.random.key(0))
+    >>> scene = sim.corridor_world(key_world, length=8.0, width=2.0)
+    >>> rig = corridor_rig(scene.world, 8.0, 2.0, resolution=0.02, max_range=4.0,
+    ...                    num_beams=121, image_height=24, image_width=256)
+    >>> window = WallWindow(width_m=1.6, num_columns=32)
+    >>> world = corridor_texture_map(key_map, rig, 8.0, 2.0, step=0.5, window=window)
+    >>> world.strip.shape                     # WallTextureMap: [walls, rows, strip columns]
+    (4, 8, 160)
 """
 
 from __future__ import annotations

@@ -20,12 +20,20 @@ distance apart along a wall, each pose's wall line fitted from its own scan, bot
 images matched with :func:`jaxloc.features.match_displacement`.
 
 Example:
-    >>> scene = sim.corridor_world(key, length=30.0, width=2.0)
-    >>> grid = sim.corridor_grid(30.0, 2.0, 0.02, margin=0.2)
-    >>> rig = LaserCameraRig.create(scene.world, grid, max_range=4.0)
+    >>> from jaxloc import sim
+    >>> from jaxloc.sensors import WallWindow
+    >>> key_world, key_map, key_obs = jax.random.split(jax.random.key(0), 3)
+    >>> scene = sim.corridor_world(key_world, length=8.0, width=2.0)
+    >>> grid = sim.corridor_grid(8.0, 2.0, 0.02, margin=0.2)
+    >>> rig = LaserCameraRig.create(scene.world, grid, max_range=4.0, num_beams=121,
+    ...                             image_height=24, image_width=256)
     >>> walls = scene.world.segments[:4]                       # corridor_world's walls
-    >>> world = rig.texture_map(key_map, sim.centre_line_poses(30.0, 2.0, 0.25), walls)
-    >>> z = rig.observe(key_obs, poses)                        # WallTextureObservation [T]
+    >>> window = WallWindow(width_m=1.6, num_columns=32)
+    >>> world = rig.texture_map(key_map, sim.centre_line_poses(8.0, 2.0, 0.5), walls, window)
+    >>> poses = jnp.array([[3.3, 0.7, 0.05], [3.5, 0.8, 0.0]])   # [T, 3]
+    >>> z = rig.observe(key_obs, poses, window)                # WallTextureObservation [T]
+    >>> z.line_valid.shape, z.texture_valid.tolist()           # 4 lines, 2 textured walls
+    ((2, 4), [[True, True], [True, True]])
 """
 
 from __future__ import annotations

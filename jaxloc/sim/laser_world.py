@@ -15,13 +15,19 @@ motion model (:func:`~jaxloc.sim.noisy_odometry`) and its laser scans are drawn 
   functions of their keys: ``jax.vmap`` over keys gives a batch of runs.
 
 Example:
-    >>> world = build_indoor_world(key_world, rooms_per_side=2, resolution=0.1)
-    >>> tour = simulate_laser_tour(key_odometry, key_scans, world, true_motion, true_beam,
-    ...                            laser_beam_angles(61), speed=0.5, dt=0.2)
+    >>> from jaxloc.motion import OdometryMotionModel
+    >>> from jaxloc.sensors import BeamModel
+    >>> from jaxloc.sim import laser_beam_angles
+    >>> world = build_indoor_world(jax.random.key(0), rooms_per_side=2, resolution=0.1)
+    >>> true_motion = OdometryMotionModel.create(alphas=(0.02,) * 4)
+    >>> true_beam = BeamModel.create(sigma_hit=0.05, max_range=20.0)
+    >>> tour = simulate_laser_tour(jax.random.key(1), jax.random.key(2), world, true_motion,
+    ...                            true_beam, laser_beam_angles(61), speed=0.5, dt=0.2)
     >>> tour.truth.shape, tour.ranges.shape                # [T, 3], [T, 61]
-    >>> loop = loop_tour(world.waypoints, num_steps=150, speed=0.5, dt=0.2)
-    >>> runs = jax.vmap(lambda k: simulate_loop_run(jax.random.split(k, 4), loop, 150,
-    ...                 world.grid, laser_beam_angles(61), true_motion, true_beam))(keys)
+    ((335, 3), (335, 61))
+    >>> loop = loop_tour(world.waypoints, num_steps=50, speed=0.5, dt=0.2)   # for runs of 50
+    >>> loop.trajectories.shape[1] >= 50
+    True
 """
 
 from __future__ import annotations

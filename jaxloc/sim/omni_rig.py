@@ -13,10 +13,15 @@ the robot in view (a mast, struts) are wedges of the image
 together, so that renders, omni images and masks agree (Blaer & Allen 2002).
 
 Example:
+    >>> from jaxloc import features, sim
+    >>> scene = sim.building_world(jax.random.key(0))
+    >>> poses = jnp.array([[2.0, 2.0, 0.0], [3.0, 2.0, 1.0]])   # [P, 3]
     >>> rig = OmniRig.create(160, 78.0, 10.0, 40, 256, 60.0, 15.0, [(180.0, 14.0)])
     >>> panoramas = rig.render(scene.world, poses)            # [P, 40, 256, 3]
     >>> mask = rig.mask(35.0)                                 # [160, 160]: no sky above 35 deg
     >>> raw, chromaticity = features.omni_colour_features(panoramas, rig.camera, mask, 256)
+    >>> panoramas.shape, mask.shape, raw.shape                # histograms [P, 3, 256]
+    ((2, 40, 256, 3), (160, 160), (2, 3, 256))
 """
 
 from __future__ import annotations

@@ -14,15 +14,22 @@ seen later, under another light and with people hiding part of the view:
   colour cast, no shadow), the "same light" control of a lighting study.
 
 Example:
+    >>> import functools
+    >>> from jaxloc import sim
+    >>> from jaxloc.sensors import column_histograms
     >>> scene = sim.building_world(jax.random.key(0))
-    >>> references = sim.lattice_reference_poses(jax.random.key(1), scene, 2.0, 0.5)  # [R, 3]
-    >>> panoramas = sim.render_views(scene.world, references, 32, 120)   # [R, 32, 120, 3]
-    >>> views = sim.render_views(scene.world, truth.reshape(-1, 3), 32, 120)
+    >>> references = sim.lattice_reference_poses(jax.random.key(1), scene, 4.0, 0.5)  # [R, 3]
+    >>> panoramas = sim.render_views(scene.world, references, 16, 60)    # [R, 16, 60, 3]
+    >>> panoramas.shape
+    (355, 16, 60, 3)
+    >>> truth = jnp.array([[[2.0, 2.0, 0.0], [2.5, 2.0, 0.0], [3.0, 2.0, 0.0]]] * 2)  # [B, T, 3]
+    >>> views = sim.render_views(scene.world, truth.reshape(-1, 3), 16, 60)
     >>> features = sim.paired_revisit_features(
     ...     jax.random.key(2), views.reshape(truth.shape[:2] + views.shape[1:]),
-    ...     sim.unchanged_lighting(B), [0.0, 0.5], 0.01,
+    ...     sim.unchanged_lighting(2), [0.0, 0.5], 0.01,
     ...     functools.partial(column_histograms, bins=16))
-    >>> features.shape                                              # (2, B, T, 120, 16)
+    >>> features.shape                                              # [levels, B, T, W, bins]
+    (2, 2, 3, 60, 16)
 """
 
 from __future__ import annotations

@@ -20,15 +20,16 @@ and a per-channel colour cast if ``colour_cast``), and people in view with proba
   query beside the map view it should match).
 
 Example:
+    >>> from jaxloc import sim
     >>> scene = sim.building_world(jax.random.key(0), num_regions=4)
-    >>> poses, regions = sim.sample_region_poses(jax.random.key(1), scene, 10, 1.0)
+    >>> poses, regions = sim.sample_region_poses(jax.random.key(1), scene, 2, 1.0)  # 2 each
     >>> changes = revisit_ablation(RevisitChange(90.0, 1.0, True, 0.5), strengths=(0.5,))
     >>> list(changes)
     ['no_change', 'sun_moved', 'sun_gain_shadows', 'sun_and_lighting', 'full', 'strength_0.5']
-    >>> for label, views in revisit_query_views(
-    ...         jax.random.key(2), scene.world, poses, changes, (0.05, 0.2), 0.01,
-    ...         height=24, width=96):
-    ...     views.image.shape                   # (40, 24, 96, 3) for every change
+    >>> queries = revisit_query_views(jax.random.key(2), scene.world, poses, changes,
+    ...                               (0.05, 0.2), 0.01, height=16, width=64)
+    >>> {views.image.shape for label, views in queries}         # the same for every change
+    {(8, 16, 64, 3)}
 """
 
 from __future__ import annotations

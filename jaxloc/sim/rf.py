@@ -30,10 +30,16 @@ Every function takes its key first, has static sizes only (``num_paths``, ``n``)
 is ``vmap``-able over keys, AP positions and device paths.
 
 Example:
-    >>> path = twist_path(key, 200, 1.5 * jnp.pi, 0.01, 1e-3, 0.02, 4.0)
+    >>> key, key2 = jax.random.split(jax.random.key(0))
+    >>> path = twist_path(key, 200, 1.5 * jnp.pi, 0.01, 1e-3, 0.02, 4.0)   # 270 deg in 4 s
+    >>> path.centres.shape, path.measured_orientations.shape
+    ((200, 2), (200,))
+    >>> ap = jnp.array([10.0, 5.0])                               # the access point
     >>> offsets = jnp.asarray([[0.0, 0.0], [0.1, 0.0]])           # two antennas, 10 cm
     >>> h = rotation_channels(key2, ap, path.centres, path.true_orientations, offsets,
-    ...                       WAVELENGTH_2_4GHZ, num_paths=4, noise_std=0.05)   # [200, 2]
+    ...                       WAVELENGTH_2_4GHZ, num_paths=4, noise_std=0.05)
+    >>> h.shape, h.dtype                                          # [N, M]
+    ((200, 2), dtype('complex64'))
 """
 
 from __future__ import annotations

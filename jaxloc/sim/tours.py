@@ -20,13 +20,18 @@ The tours are drawn on the host with a NumPy generator (the path length is data
 dependent); the odometry noise is seeded by a JAX key.
 
 Example:
+    >>> import math
+    >>> from jaxloc import sim
+    >>> from jaxloc.motion import OdometryMotionModel
     >>> scene = sim.building_world(jax.random.key(0))
     >>> lanes = sim.lane_lattice(scene, spacing=2.0, clearance=1.0)
     >>> motion = OdometryMotionModel.create(alphas=[0.005, 0.002, 0.005, 0.002])
     >>> truth, odometry = sim.lane_drive(
     ...     np.random.default_rng(0), jax.random.key(1), lanes, num_steps=300, speed=1.0,
     ...     dt=0.5, straight_probability=0.6, motion=motion, scale_error=0.02,
-    ...     heading_drift_rad_per_m=math.radians(0.3))       # [300, 3] each
+    ...     heading_drift_rad_per_m=math.radians(0.3))
+    >>> truth.shape, odometry.shape                          # poses and increments [T, 3]
+    ((300, 3), (300, 3))
 """
 
 from __future__ import annotations

@@ -23,10 +23,15 @@ gradient drift estimators on the same twists (:func:`drift_twist`,
 pair (:mod:`jaxloc.calibration.antenna_pair`).
 
 Example:
+    >>> access_points = [[2.0, 2.0], [20.0, 0.5], [38.0, 3.0], [20.0, 24.0]]
     >>> scene = TwistScene.create(access_points, floor=(40.0, 25.0), phase_offset=0.7)
     >>> est = TwistEstimator(1.0, 4.0, 3, 15.0, (-0.2, 0.2), 41, 5.0, 4.5)
-    >>> result = run_twist_trials(key, scene, est, 400, math.radians(270.0), 0.05, 4, 50)
-    >>> summarise_twist_trials(result)["sar"]["median_position_error_m"]
+    >>> result = run_twist_trials(jax.random.key(0), scene, est, 2, math.radians(270.0), 0.05,
+    ...                           4, 2)                        # 2 devices, 4 paths per AP
+    >>> sorted(result)
+    ['baseline', 'blocked', 'drift_estimate', 'drift_estimates_per_ap', 'sar', 'sar_uncompensated']
+    >>> round(summarise_twist_trials(result)["sar"]["median_position_error_m"], 1)
+    0.8
 """
 
 from __future__ import annotations

@@ -25,14 +25,16 @@ The views are functions of one panorama ``[H, W, 3]``; batch them with ``jax.vma
 (keys from ``jax.random.split``).
 
 Example:
+    >>> from jaxloc import sim
     >>> scene = sim.building_world(jax.random.key(0), num_regions=4)
-    >>> poses, regions = sim.sample_region_poses(jax.random.key(1), scene, 10, 1.0)
+    >>> poses, regions = sim.sample_region_poses(jax.random.key(1), scene, 2, 1.0)  # 2 each
     >>> later = sim.turn_sun(scene.world, 90.0)
-    >>> panoramas = sim.render_panoramas(later, poses, height=24, width=96)
+    >>> panoramas = sim.render_panoramas(later, poses, height=16, width=64)
     >>> keys = jax.random.split(jax.random.key(2), poses.shape[0])
-    >>> views = jax.vmap(lambda k, p: sim.random_revisit_view(
-    ...     k, p, 1.0, True, 0.5, (0.05, 0.2), 0.01))(keys, panoramas)
-    >>> views.image.shape, views.hidden_fraction.shape     # (40, 24, 96, 3), (40,)
+    >>> views = jax.jit(jax.vmap(lambda k, p: sim.random_revisit_view(
+    ...     k, p, 1.0, True, 0.5, (0.05, 0.2), 0.01)))(keys, panoramas)
+    >>> views.image.shape, views.hidden_fraction.shape
+    ((8, 16, 64, 3), (8,))
 """
 
 from __future__ import annotations
@@ -214,9 +216,18 @@ def revisit_features(
         The features with leading axes ``[B, T]`` (e.g. ``[B, T, W, bins]``).
 
     Example:
+        >>> import functools
+        >>> from jaxloc.sensors import column_histograms
+        >>> from jaxloc.sim import building_world, render_panoramas, unchanged_lighting
+        >>> scene = building_world(jax.random.key(0))
+        >>> poses = jnp.array([[2.0, 2.0, 0.0], [2.5, 2.0, 0.0], [3.0, 2.0, 0.0]])
+        >>> frames = render_panoramas(scene.world, poses, height=16, width=64)
+        >>> panoramas = jnp.stack([frames, frames])              # B = 2 drives of T = 3 frames
         >>> histograms = revisit_features(
-        ...     jax.random.split(key, (B, T)), panoramas, conditions, 0.25, 0.01,
-        ...     functools.partial(column_histograms, bins=16))
+        ...     jax.random.split(jax.random.key(1), (2, 3)), panoramas, unchanged_lighting(2),
+        ...     0.25, 0.01, functools.partial(column_histograms, bins=16))
+        >>> histograms.shape                                     # [B, T, W, bins]
+        (2, 3, 64, 16)
     """
     runs, steps = panoramas.shape[:2]
     count = runs * steps

@@ -30,8 +30,9 @@ Example:
     >>> anchors = jnp.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])
     >>> truth = jnp.array([3.0, 2.0, 0.4])
     >>> alpha = bearings_from_pose(truth, anchors)             # [4]
-    >>> fix = bearing_pose_fix(alpha, anchors)                 # BearingFix
-    >>> fix.pose, fix.valid                                    # ~truth, True
+    >>> fix = jax.jit(bearing_pose_fix)(alpha, anchors)        # BearingFix
+    >>> [round(float(v), 3) for v in fix.pose], bool(fix.valid)
+    ([3.0, 2.0, 0.4], True)
 """
 
 from __future__ import annotations

@@ -6,8 +6,12 @@ are converted to the math convention of :func:`jaxloc.solvers.bearing_pose_fix`
 :func:`math_to_compass` live in :mod:`jaxloc.features.ble_snapshots`, re-exported here.)
 
 Example:
-    >>> fix = solve_pose(measured_azimuths, beacon_xy)  # doctest: +SKIP
-    >>> fix["x"], fix["y"], fix["heading"], fix["rms_residual"]
+    >>> beacon_xy = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])   # [K, 2]
+    >>> compass = np.arctan2(beacon_xy[:, 0] - 3.0, beacon_xy[:, 1] - 2.0)  # seen from (3, 2)
+    >>> measured_azimuths = compass - 0.3          # by a receiver whose 0-deg axis is at 0.3
+    >>> fix = solve_pose(measured_azimuths, beacon_xy)
+    >>> [round(fix[name], 3) for name in ("x", "y", "heading", "rms_residual")]
+    [3.0, 2.0, 0.3, 0.0]
 """
 
 from __future__ import annotations

@@ -69,9 +69,12 @@ Hough and assignment stages are piecewise constant and carry no gradient).
 Example:
     >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 361)
     >>> ranges = 1.0 / jnp.maximum(jnp.sin(angles), 1e-3)   # a wall at y = 1 m
-    >>> lines = fit_wall_lines(jnp.where(angles > 0.1, ranges, jnp.inf), angles)
-    >>> lines.angle[0], lines.offset[0], lines.valid[0]      # ~ (pi / 2, 1.0, True)
+    >>> lines = jax.jit(fit_wall_lines)(jnp.where(angles > 0.1, ranges, jnp.inf), angles)
+    >>> round(float(lines.angle[0]), 4), round(float(lines.offset[0]), 4), bool(lines.valid[0])
+    (1.5708, 1.0, True)
     >>> heading, distance = wall_heading_and_distance(lines.angle, lines.offset)
+    >>> round(float(heading[0]), 4), round(float(distance[0]), 4)   # along the wall, 1 m off
+    (0.0, 1.0)
 """
 
 from __future__ import annotations

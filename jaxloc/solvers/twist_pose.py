@@ -20,11 +20,25 @@ gyroscope readings start) in the anchors' frame. One device per call (``vmap`` o
 devices); jit-able with the counts and the scalar settings static.
 
 Example:
-    >>> sar = sar_pose_fix(relative, gyro - drift * times, anchors, 0.06, 0.06,
-    ...                    azimuth_grid(1.0), num_peaks=3, min_separation=0.26,
-    ...                    residual_std=0.087, outlier_cost=4.5)
-    >>> sar.fix.pose, sar.top_fix.pose                          # [3] each
-    >>> mirrors, baseline = static_pair_pose_fix(theta, anchors)  # [K, 2], BearingFix
+    >>> from jaxloc.features import azimuth_grid
+    >>> from jaxloc.solvers import bearings_from_pose
+    >>> anchors = jnp.array([[2.0, 2.0], [20.0, 0.5], [38.0, 3.0], [20.0, 24.0]])   # [K, 2]
+    >>> aoa = bearings_from_pose(jnp.array([15.0, 10.0, 0.3]), anchors)  # [K], device frame
+    >>> times = jnp.linspace(0.0, 4.0, 200)                             # [N] seconds
+    >>> turned = 1.5 * jnp.pi * times / 4.0                  # the pair's true orientations
+    >>> # Noise-free relative channels of a pair 0.06 m apart at 5 GHz (0.06 m): [K, N].
+    >>> relative = jnp.exp(2j * jnp.pi * jnp.cos(aoa[:, None] - turned[None, :]))
+    >>> gyro = turned + 0.05 * times                         # a gyroscope drifting 0.05 rad/s
+    >>> drift = 0.05                                         # (jaxloc.features.twist_drift)
+    >>> fix = jax.jit(lambda h, o: sar_pose_fix(h, o, anchors, 0.06, 0.06, azimuth_grid(1.0),
+    ...     num_peaks=3, min_separation=0.26, residual_std=0.087, outlier_cost=4.5))
+    >>> sar = fix(relative, gyro - drift * times)
+    >>> [round(float(v), 1) for v in sar.fix.pose]           # the device at (15, 10, 0.3)
+    [14.9, 9.9, 0.3]
+    >>> theta = jnp.pi / 2 - aoa              # a static pair's phase-difference angles [K]
+    >>> mirrors, baseline = jax.jit(static_pair_pose_fix)(theta, anchors)   # [K, 2], BearingFix
+    >>> mirrors.shape, [round(float(v), 1) for v in baseline.pose]
+    ((4, 2), [15.0, 10.0, 0.3])
 """
 
 from __future__ import annotations

@@ -31,12 +31,20 @@ points, so :func:`unwarp` has gradients with respect to the image and to the
 camera's centre and radii.
 
 Example:
-    >>> camera = OmniCamera.create(cx=320.0, cy=240.0, inner_radius=40.0,
-    ...                            outer_radius=230.0, image_height=480, image_width=640,
-    ...                            panorama_height=64, panorama_width=360)
-    >>> panorama = jax.jit(unwarp)(image, camera)            # [64, 360, 3]
-    >>> valid = panorama_mask(camera, superstructure)         # [64, 360] bool
-    >>> turned = rotate_panorama(panorama, jnp.pi / 2)        # robot turned left 90 deg
+    >>> camera = OmniCamera.create(cx=40.0, cy=32.0, inner_radius=8.0,
+    ...                            outer_radius=30.0, image_height=64, image_width=80,
+    ...                            panorama_height=16, panorama_width=72)
+    >>> image = np.random.default_rng(0).uniform(size=(64, 80, 3)).astype(np.float32)
+    >>> panorama = jax.jit(unwarp)(image, camera)
+    >>> panorama.shape                                       # [Hp, Wp, 3]
+    (16, 72, 3)
+    >>> mast = np.zeros((64, 80), bool); mast[30:35, 40:] = True   # straight ahead
+    >>> valid = panorama_mask(camera, mast)                  # [Hp, Wp] bool
+    >>> valid[:, [0, 1, 36]].sum(axis=0).tolist()            # columns 0 and 1 see the mast
+    [0, 0, 15]
+    >>> turned = rotate_panorama(panorama, jnp.pi / 2)       # robot turned left 90 deg
+    >>> bool(jnp.allclose(turned[:, 0], panorama[:, 18]))    # 18 = 72 / 4 columns
+    True
 """
 
 from __future__ import annotations
@@ -90,7 +98,8 @@ class OmniCamera:
     Example:
         >>> camera = OmniCamera.create(cx=40.0, cy=32.0, inner_radius=8.0,
         ...                            outer_radius=30.0, image_height=64, image_width=80)
-        >>> camera.panorama_height, camera.panorama_width     # defaults: (22, 188)
+        >>> camera.panorama_height, camera.panorama_width     # the defaults
+        (22, 188)
     """
 
     cx: Float[Array, ""]

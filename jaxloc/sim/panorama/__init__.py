@@ -71,12 +71,18 @@ twice as fast as one big ``vmap``, being kinder to the caches).
 
 Example:
     >>> scene = building_world(jax.random.key(0))
-    >>> poses = jnp.concatenate([sample_free_positions(jax.random.key(1), scene, 500),
-    ...                          jnp.zeros((500, 1))], axis=1)
-    >>> maps = render_panoramas(scene.world, poses, height=32, width=128)  # [500, 32, 128, 3]
-    >>> query = random_lighting(jax.random.key(2), maps[0], strength=0.5)
-    >>> query, mask = occlude(jax.random.key(3), query, fraction=0.3)
-    >>> region_of(scene, poses[:, :2])                                      # [500] int32
+    >>> poses = jnp.concatenate([sample_free_positions(jax.random.key(1), scene, 20),
+    ...                          jnp.zeros((20, 1))], axis=1)                # [20, 3]
+    >>> maps = render_panoramas(scene.world, poses, height=16, width=64)
+    >>> maps.shape                                                          # [P, H, W, 3]
+    (20, 16, 64, 3)
+    >>> query = random_lighting(jax.random.key(2), maps[0], strength=0.5)   # a revisit
+    >>> query, mask = occlude(jax.random.key(3), query, fraction=0.3)       # people in view
+    >>> query.shape, mask.shape
+    ((16, 64, 3), (16, 64))
+    >>> regions = region_of(scene, poses[:, :2])                            # [P] int32
+    >>> regions.shape, regions.dtype
+    ((20,), dtype('int32'))
 """
 
 from jaxloc.sim.panorama.builders import (

@@ -220,7 +220,11 @@ def render_panorama(
     and ``vmap`` over worlds of equal sizes.
 
     Example:
+        >>> from jaxloc.sim import building_world
+        >>> world = building_world(jax.random.key(0)).world
         >>> image = render_panorama(world, jnp.array([1.0, 2.0, 0.5]), height=24, width=96)
+        >>> image.shape, bool(jnp.all((image >= 0) & (image <= 1)))          # RGB in [0, 1]
+        ((24, 96, 3), True)
     """
     _check_world(world)
     pose = _check_poses(pose, batched=False)
