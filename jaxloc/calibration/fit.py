@@ -1,9 +1,8 @@
 """``fit``: minimise a loss over a model's unconstrained parameters with optax.
 
 Models in jaxloc are pytrees whose array fields are unconstrained parameters
-(log standard deviations, mixture logits, inverse-softplus alphas; DESIGN.md
-convention 7), so a plain optax update keeps every constraint without
-projection. ``fit`` runs ``steps`` updates
+(log standard deviations, mixture logits, inverse-softplus alphas), so a plain
+optax update keeps every constraint without projection. ``fit`` runs ``steps`` updates
 
     g_k = grad_theta L(theta_k, data[, key_k]),   (u_k, s_k) = optimizer.update(g_k, s_k, theta_k),
     theta_{k+1} = theta_k + u_k,

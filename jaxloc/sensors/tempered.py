@@ -10,7 +10,7 @@ on how sharply the particles are weighted), so this wrapper makes it a parameter
     log p_tau(z | x) = exp(log_tau) * log p_1(z | x)
 
 with the wrapped sensor's own temperature set to 1. ``log_tau`` is stored
-unconstrained (DESIGN.md convention 7), so optax can step it freely.
+unconstrained (any real value is a valid temperature), so optax can step it freely.
 
 Example:
     >>> from jaxloc import maps, sim

@@ -344,14 +344,14 @@ def _bilinear_corners(map_x, map_y, height: int, width: int):
 
 def remap_bilinear(
     image: Float[Array, "H W *C"], map_x: Float[Array, "*S"], map_y: Float[Array, "*S"]
-) -> Float[Array, "*S *C"]:
+) -> Float[Array, "..."]:
     """Bilinear sample of ``image`` at ``(map_x[k], map_y[k])``, zero outside the image.
 
     ``I(x, y) = sum_{a, b in {0, 1}} w_a(fx) w_b(fy) I[y0 + b, x0 + a]`` with
     ``w_0(f) = 1 - f``, ``w_1(f) = f`` and ``I = 0`` off the image: the same as
     ``cv2.remap(..., cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)``.
     ``image`` is ``[H, W]`` or ``[H, W, C]`` (validated as in :func:`as_float_image`);
-    the maps share one shape ``S``.
+    the maps share one shape ``S``; the result is ``[*S]`` or ``[*S, C]``.
     """
     image = as_float_image(image)
     map_x = jnp.asarray(map_x)
