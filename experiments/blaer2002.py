@@ -288,7 +288,10 @@ def _plot(path: str, result: dict, material: dict, camera) -> None:
         histograms,
         _row(result["outdoor"]["table"], "normalized"),
         result["margin"],
-        reference={0: (0.78, 0.80), len(groups) - 1: (0.34, 0.65)},
+        reference={
+            index: tuple(PAPER[f"{world}_{feature}_success"] for feature in FEATURES)
+            for index, world in ((0, "indoor"), (len(groups) - 1, "outdoor"))
+        },
         success_title=f"success, L1 (dashed: the paper; chance {chance})",
         candidate_title="candidate sets (normalised, L1)",
         title="Blaer & Allen 2002 in simulation: colour-histogram topological localization",

@@ -1,5 +1,6 @@
 """``experiment=calibrate_beam``: sensor and motion parameters learned on a simulated tour
-whose "true" parameters are known (papers/calibration/README.md, section 2).
+whose "true" parameters are known (papers/calibration/README.md, "Beam-model intrinsics
+on simulated data").
 
 The default experiment's world and tour (:func:`jaxloc.sim.simulate_laser_tour`), scans
 drawn from ``true_beam``, odometry from ``true_motion_alphas``. From deliberately wrong

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -50,7 +51,7 @@ def build_laser_odometry(cfg: DictConfig) -> solvers.LaserOdometry:
     laser = cfg.motion.laser
     windows = {}
     for name in ("window", "wide_window"):
-        if len(laser[name]) != 3:
+        if not isinstance(laser[name], Sequence) or len(laser[name]) != 3:
             raise ConfigError(
                 f"motion.laser.{name} must be (x m, y m, theta deg), got {laser[name]}"
             )
@@ -105,7 +106,10 @@ def carmen_motion(cfg: DictConfig, log, motion, ranges=None) -> CarmenMotion:
 
     The wheel increments get ``experiment.odometry_faults``
     (:func:`jaxloc.sim.log_faults.corrupt_increments`, seeded by ``seed``), then
-    ``experiment.odometry_dropout`` (:func:`jaxloc.motion.drop_increments`).
+    ``experiment.odometry_dropout`` (:func:`jaxloc.motion.drop_increments`); with
+    ``missing_odometry.constant_velocity`` a missing one is guessed as the last one read
+    (for ``wheel`` only when the walk is enabled; the laser sources use the
+    guess wherever the scans do not match).
 
     - ``wheel``: the increments, with the missing-odometry random walk when
       ``missing_odometry.enabled``.
@@ -115,6 +119,7 @@ def carmen_motion(cfg: DictConfig, log, motion, ranges=None) -> CarmenMotion:
       :func:`jaxloc.motion.motion_priors` (``gate``) for a
       :class:`~jaxloc.motion.FusedMotionModel` (``inflation``, ``floor_std``) around the
       :class:`~jaxloc.motion.MissingOdometryMotionModel` of ``missing_odometry``.
+      ``stats["laser_odometry_time_s"]`` is the matching's wall time, compilation included.
     """
     source, exp, laser = motion_source(cfg), cfg.experiment, cfg.motion.get("laser")
     increments, stats = log.odometry_increments, {}

@@ -244,6 +244,12 @@ def run_global(cfg, pf, key, controls, observations, world, num_seeds, num_parti
 def global_on_log(cfg, log, grid, num_seeds: int, label: str):
     """Batched global localization over a recorded log (``ranges``, ``beam_angles``,
     ``odometry_increments``); returns the chunked run, the sensor and the scans."""
+    if motion_source(cfg) != "wheel":
+        raise ConfigError(
+            f"motion.source={motion_source(cfg)} is for pose tracking (experiment=carmen, "
+            "calibrate_carmen); global localization moves the particles by the wheels: "
+            "leave motion.source=wheel"
+        )
     motion, sensor = build_models(cfg)
     observations = laser_observations(log.ranges, log.beam_angles, cfg, sensor)
     sensor = prepare_sensor(sensor, grid)

@@ -32,8 +32,15 @@ import optax
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from experiments.common import Constant, Outputs
-from experiments.config import ExperimentConfig, register_experiment
-from experiments.rules import ConfigError, config_errors, key_path, require, rule
+from experiments.config import (
+    ConfigError,
+    ExperimentConfig,
+    config_errors,
+    key_path,
+    register_experiment,
+    require,
+    rule,
+)
 from jaxloc import calibration, filters, io, metrics, plotting, sensors, sim
 from jaxloc.batching import Stages, progress_bar
 from jaxloc.filters import Soft

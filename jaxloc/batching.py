@@ -235,6 +235,22 @@ def merge_static(arrays: Sequence, static: Static) -> Any:
     return jax.tree_util.tree_unflatten(static._treedef, leaves)
 
 
+def _value_key(leaf):
+    """A hashable stand-in for a :class:`Constant` leaf, equal for equal values: an
+    array's dtype, shape and bytes (a typed PRNG key's by its key data), else the leaf
+    (by identity if it is unhashable, as in :class:`Static`)."""
+    if not _is_array(leaf):
+        return _hashable(leaf)
+    if isinstance(leaf, jax.core.Tracer):
+        raise ValueError(
+            "Constant holds concrete values (build it outside jax.jit, vmap or grad), "
+            f"got a traced array of shape {leaf.shape}"
+        )
+    if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+        return (str(leaf.dtype), leaf.shape, np.asarray(jax.random.key_data(leaf)).tobytes())
+    return (np.dtype(leaf.dtype).str, leaf.shape, np.asarray(leaf).tobytes())
+
+
 class Constant:
     """A pytree handed to ``jax.jit`` as compile-time constants, compared by value.
 
@@ -258,15 +274,7 @@ class Constant:
 
     def __init__(self, tree):
         self.leaves, self.treedef = jax.tree_util.tree_flatten(tree)
-        self._key = (
-            self.treedef,
-            tuple(
-                (np.dtype(x.dtype).str, x.shape, np.asarray(x).tobytes())
-                if isinstance(x, jax.Array | np.ndarray)
-                else x
-                for x in self.leaves
-            ),
-        )
+        self._key = (self.treedef, tuple(_value_key(x) for x in self.leaves))
 
     def __hash__(self):
         return hash(self._key)

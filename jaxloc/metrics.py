@@ -29,6 +29,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxloc import geometry
+from jaxloc._validation import check_shape, static_number
 
 __all__ = [
     "position_errors",
@@ -727,6 +728,16 @@ __all__ += ["run_pose_statistics", "pose_statistics_by_level", "paired_runs_belo
 # ------------------------------------------------------------------ runs of global localization
 
 
+def _check_runs(estimates, reference, name: str = "reference", shape: str = "T 3") -> None:
+    """``estimates [B, T, 3]`` (``B >= 1``) and ``reference`` of ``shape`` with the same
+    ``B`` and ``T``; a one-line ``ValueError`` otherwise."""
+    sizes: dict = {}
+    runs = check_shape("estimates", estimates, "B T 3", dtype="real", sizes=sizes)[0]
+    if runs < 1:
+        raise ValueError(f"estimates must hold at least one run, got shape {np.shape(estimates)}")
+    check_shape(name, reference, shape, dtype="real", sizes=sizes)
+
+
 def success_summary(steps) -> dict:
     """Success statistics of ``B`` runs from their convergence steps ``steps [B]``
     (:func:`convergence_step`, ``-1``: not converged at the end).
@@ -742,6 +753,8 @@ def success_summary(steps) -> dict:
         (3, 0.75, 4.0)
     """
     steps = np.asarray(steps)
+    if steps.ndim != 1 or steps.size == 0:
+        raise ValueError(f"steps must be [B] with at least one run, got shape {steps.shape}")
     success = steps >= 0
     count, runs = int(success.sum()), int(steps.shape[0])
     low, high = wilson_interval(count, runs)
@@ -771,6 +784,7 @@ def global_localization_summary(
         >>> summary["success_rate"], summary["steps_to_converge_per_seed"]
         (0.5, [0, -1])
     """
+    _check_runs(estimates, reference)
     steps = np.asarray(jax.vmap(convergence_step, in_axes=(0, None))(estimates, reference))
     outcome = success_summary(steps)
     final = position_errors(estimates[:, -1], reference[-1][None])
@@ -801,6 +815,7 @@ def convergence_outcomes(
         >>> convergence_outcomes(estimates, truth)["steps_to_converge"].tolist()
         [0, 2]
     """
+    _check_runs(estimates, truth, "truth", "B T 3")
     estimates, truth = jnp.asarray(estimates), jnp.asarray(truth)
 
     def steps(e, r):
@@ -826,6 +841,7 @@ def per_run_errors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Position errors ``[B, T]`` (m) and heading errors ``[B, T]`` (degrees, absolute)
     of ``B`` runs against one ``reference`` trajectory (NumPy)."""
+    _check_runs(estimates, reference)
     positions = jax.vmap(position_errors, in_axes=(0, None))(estimates, reference)
     headings = jax.vmap(heading_errors, in_axes=(0, None))(estimates, reference)
     return np.asarray(positions), np.degrees(np.asarray(headings))
@@ -833,6 +849,7 @@ def per_run_errors(
 
 def position_spread(covariances: Float[Array, "... 3 3"]) -> np.ndarray:
     """The particle spread ``sqrt(var_x + var_y)`` (m) of pose covariances ``[..., 3, 3]``."""
+    check_shape("covariances", covariances, "... 3 3", dtype="real")
     covariances = np.asarray(covariances)
     return np.sqrt(np.trace(covariances[..., :2, :2], axis1=-2, axis2=-1))
 
@@ -857,18 +874,19 @@ def agreement_summary(
         >>> summary["steps_to_converge_per_seed"], summary["median_steps_to_converge"]
         ([1, 2], 1.5)
     """
+    _check_runs(estimates, spreads, "spreads", "B T")
+    converged_spread = static_number("converged_spread", converged_spread, low=0.0)
     spreads = np.asarray(spreads)
-    converged = spreads <= float(converged_spread)
+    converged = spreads <= converged_spread
     steps = np.asarray(jax.vmap(first_step_staying)(jnp.asarray(converged)))
+    outcome = success_summary(steps)
     final = np.asarray(estimates)[:, -1]
     agree = np.linalg.norm(final[:, None, :2] - final[None, :, :2], axis=-1)
     return {
         "steps_to_agreement": int(agreement_step(jnp.asarray(estimates))),
         "steps_to_agreement_1m": int(agreement_step(jnp.asarray(estimates), 1.0)),
-        "converged_fraction": float((steps >= 0).mean()),
-        "median_steps_to_converge": float(np.median(steps[steps >= 0]))
-        if (steps >= 0).any()
-        else None,
+        "converged_fraction": outcome["success_rate"],
+        "median_steps_to_converge": outcome["median_steps_to_converge"],
         "steps_to_converge_per_seed": [int(s) for s in steps],
         "final_spread_m_per_seed": [float(s) for s in spreads[:, -1]],
         "final_seed_disagreement_m": float(agree.max()),
@@ -933,7 +951,16 @@ def mean_over_levels(
     Example:
         >>> mean_over_levels({"0.0": {"e": 1.0}, "0.5": {"e": 2.0}}, ["e"])
         {'e': 1.5}
+
+    Raises:
+        ValueError: ``table`` without a level, or a key missing from a level's row.
     """
+    if not table:
+        raise ValueError("table must hold at least one level, got none")
+    for level, row in table.items():
+        missing = [key for key in keys if key not in row]
+        if missing:
+            raise ValueError(f"keys {missing} are not in the row of level {level!r} of table")
     return {key: float(np.mean([row[key] for row in table.values()])) for key in keys}
 
 
@@ -954,6 +981,7 @@ def mean_seed_summary(estimates: Float[Array, "S T 3"], reference: Float[Array, 
         >>> round(summary["position_rmse_m"], 3)
         0.262
     """
+    _check_runs(estimates, reference)
     runs = [
         {name: float(value) for name, value in tracking_summary(e, reference).items()}
         for e in estimates

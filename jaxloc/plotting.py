@@ -952,6 +952,9 @@ def plot_level_error_curves(
     ``styles`` gives one matplotlib format per estimator (default ``C0-``, ``C1-``, ...)
     and ``hline`` an optional ``(y, label)`` reference line.
 
+    Raises:
+        ValueError: no panel, poses of neither shape, or fewer styles than estimators.
+
     Example:
         >>> truth = np.zeros((2, 5, 3))
         >>> levels = 0.1 * np.arange(1, 3)[:, None, None, None] * np.ones((2, 2, 5, 3))
@@ -961,9 +964,17 @@ def plot_level_error_curves(
     """
     from jaxloc.metrics import host_pose_errors
 
+    if len(xlabels) == 0:
+        raise ValueError("xlabels must name at least one level, got none")
     truth, curves = np.asarray(truth), {}
     for label, poses in estimates.items():
-        errors = host_pose_errors(np.asarray(poses), truth)[0]
+        poses = np.asarray(poses)
+        if poses.shape not in (truth.shape, (len(xlabels), *truth.shape)):
+            raise ValueError(
+                f"estimates[{label!r}] must be [L, B, T, 3] with L = {len(xlabels)} (the "
+                f"xlabels) or [B, T, 3] as truth {truth.shape}, got shape {poses.shape}"
+            )
+        errors = host_pose_errors(poses, truth)[0]
         curves[label] = errors.mean(-2) if errors.ndim == 3 else errors.mean(0)[None]
     styles = list(styles or [f"C{i}-" for i in range(len(curves))])
     if len(styles) < len(curves):

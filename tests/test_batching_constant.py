@@ -1,9 +1,11 @@
-"""jaxloc.batching.Constant: compared and hashed by value, traced as compile-time constants
-(one compilation per value, the same numbers as a program that closes over the values)."""
+"""jaxloc.batching.Constant: compared and hashed by value (PRNG keys by their key data),
+traced as compile-time constants (one compilation per value, the same numbers as a program
+that closes over the values); a traced value is refused with a one-line error."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxloc.batching import Constant
 
@@ -40,3 +42,13 @@ def test_one_compilation_per_value_and_the_closed_over_numbers():
     np.testing.assert_array_equal(first, closed)
     affine(x, Constant((weights, bias + 1)))
     assert len(traces) == 2
+
+
+def test_keys_by_their_data_and_traced_values_refused():
+    key = jax.random.key(3)
+    assert Constant((key, 1.0)) == Constant((jax.random.key(3), 1.0))
+    assert Constant((key, 1.0)) != Constant((jax.random.key(4), 1.0))
+    draw = jax.jit(lambda c: jax.random.normal(c[0], (2,)) * c[1])
+    np.testing.assert_array_equal(draw(Constant((key, 2.0))), jax.random.normal(key, (2,)) * 2.0)
+    with pytest.raises(ValueError, match=r"Constant holds concrete values .*shape \(2,\)"):
+        jax.jit(lambda x: Constant(x).value)(jnp.ones(2))

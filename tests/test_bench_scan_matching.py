@@ -35,39 +35,15 @@ def test_numpy_score_volume_matches_jaxloc(yaw, gather):
         np.asarray(axis) for axis in matcher.candidate_offsets(score_grid)
     )
     expected = np.asarray(jax.jit(matcher.score_volume)(score_grid, ranges, beam_angles, prior))
-    actual = baselines.np_scan_score_volume(
-        cells,
-        origin,
-        -6.5,
-        0.05,
-        ranges,
-        beam_angles,
-        prior,
-        headings,
-        shift_x,
-        shift_y,
-        4.0,
-        gather=gather,
-    )
+    args = (cells, origin, -6.5, 0.05, ranges, beam_angles, prior, headings, shift_x, shift_y)
+    actual = baselines.np_scan_score_volume(*args, 4.0, gather=gather)
     assert actual.shape == expected.shape == (len(headings), 13, 11)
     # End points leave the grid at some candidates: the outside score is exercised.
     assert np.ptp(expected) > 1.0
     np.testing.assert_allclose(actual, expected, rtol=1e-5, atol=1e-5)
     assert np.argmax(actual) == np.argmax(expected)
     with pytest.raises(ValueError, match="gather must be 'patches' or 'cells', got 'rows'"):
-        baselines.np_scan_score_volume(
-            cells,
-            origin,
-            -6.5,
-            0.05,
-            ranges,
-            beam_angles,
-            prior,
-            headings,
-            shift_x,
-            shift_y,
-            gather="rows",
-        )
+        baselines.np_scan_score_volume(*args, gather="rows")
 
 
 def test_quick_run_reports_its_keys():

@@ -12,6 +12,7 @@ import numpy as np
 import optax
 import pytest
 from flax import struct
+from scipy.special import logsumexp
 
 from jaxloc import calibration
 from jaxloc.sensors import WallTextureModel
@@ -55,7 +56,15 @@ def test_report_is_the_texture_parameters_then_the_summary():
     assert report["texture_outlier"] == pytest.approx(1 / (1 + math.exp(-logit)), rel=1e-6)
     assert report["texture_outlier"] == pytest.approx(0.15, rel=1e-5)
     assert summary["measured_fraction"] == pytest.approx(2 / 3)
-    assert np.isfinite(summary["nll"])
+    # NumPy: log p_tc = -(x_tc - centre_t)^2 / (2 0.3^2) normalised over the candidates;
+    # nll_t = -log p_t at the centre offset, soft_t = sum_c p_tc offsets_c; frames 0 and 2.
+    x = np.asarray(candidates, np.float64)[..., 0]
+    log_p = -((x - np.asarray(frames.centre, np.float64)[:, None]) ** 2) / (2 * 0.3**2)
+    log_p = log_p - logsumexp(log_p, axis=1, keepdims=True)
+    nll = -log_p[[0, 2], len(offsets) // 2]
+    soft = np.exp(log_p[[0, 2]]) @ np.asarray(offsets, np.float64)
+    assert summary["nll"] == pytest.approx(nll.mean(), rel=1e-5)
+    assert summary["soft_argmin_rms_m"] == pytest.approx(np.sqrt(np.mean(soft**2)), rel=1e-4)
 
 
 def test_texture_parameters_are_fields_of_the_model():

@@ -76,6 +76,18 @@ def test_track_seeds_is_run_tracking_per_key_combined(corridor):
     assert loose["tracked_seeds"] == int(diverged[0] < 0.5)
 
 
+def test_track_seeds_bad_keys_and_reference_raise_one_line(corridor):
+    pf, grid, start, controls, scans, truth = corridor
+    args = (start, 16, (0.1, 0.1, 0.05), controls, scans, grid)
+    key = [jax.random.key(0)]
+    with pytest.raises(ValueError, match="keys must hold one key per seed, got none"):
+        calibration.track_seeds(pf, [], *args, truth, progress=False)
+    with pytest.raises(ValueError, match=r"reference must have shape \[T, 3\] with T = 8 "):
+        calibration.track_seeds(pf, key, *args, truth[:5], progress=False)
+    with pytest.raises(ValueError, match=r"reference must have shape \[T, 3\].*got \(8, 2\)"):
+        calibration.track_seeds(pf, key, *args, truth[:, :2], progress=False)
+
+
 def test_mean_seed_summary_matches_numpy():
     rng = np.random.default_rng(0)
     reference = rng.normal(size=(20, 3))
@@ -94,3 +106,11 @@ def test_mean_seed_summary_matches_numpy():
         "diverged_fraction",
         "position_rmse_m_per_seed",
     }
+
+
+def test_mean_seed_summary_bad_shapes_raise_one_line():
+    reference = np.zeros((4, 3))
+    with pytest.raises(ValueError, match=r"estimates must hold at least one run"):
+        metrics.mean_seed_summary(np.zeros((0, 4, 3)), reference)
+    with pytest.raises(ValueError, match=r"reference must have shape \[T, 3\] with T = 5"):
+        metrics.mean_seed_summary(np.zeros((2, 5, 3)), reference)

@@ -239,3 +239,17 @@ def test_faults_that_do_not_fit_the_log_raise_one_line(
     with pytest.raises(ConfigError, match=message) as error:
         run_experiment(_carmen(data_dir, *overrides), str(tmp_path))
     assert "\n" not in str(error.value)
+
+
+def test_global_localization_refuses_the_laser_prior(data_dir, tmp_path):
+    cfg = compose_config(
+        [
+            "experiment=carmen_global",
+            "dataset=intel",
+            f"data_root={data_dir}",
+            "motion.source=fused",
+        ]
+    )
+    with pytest.raises(ConfigError, match="motion.source=fused is for pose tracking") as error:
+        run_experiment(cfg, str(tmp_path))
+    assert "\n" not in str(error.value)

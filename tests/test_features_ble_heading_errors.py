@@ -1,7 +1,8 @@
 """The ble_aoa pieces in the library: leave-one-out heading offsets and AoA errors
 (jaxloc.features.ble_snapshots) against brute-force loops, the pose fix summary
 (jaxloc.solvers.compass_pose) against solve_pose, and the split and cell file choice
-(jaxloc.io.ble_uca) on a folder of empty files."""
+(jaxloc.io.ble_uca) on a folder of empty files; bad input (a missing beacon, azimuths that
+do not pair with the beacons) is a ValueError, not "no fix"."""
 
 import math
 
@@ -70,6 +71,35 @@ def test_pose_fix_summary_reports_solve_pose_against_the_truth():
     assert summary["position_error_m"] == pytest.approx(0.5, abs=1e-3)
     assert summary["rms_residual_deg"] == pytest.approx(0.0, abs=1e-3)
     assert pose_fix_summary(measured[:2], beacons[:2], (4.5, 7.0)) is None
+    # Noisy azimuths: every field is solve_pose's, in degrees, with a non-zero residual.
+    noisy = measured + np.array([0.02, -0.03, 0.01, 0.04])
+    summary, pose = pose_fix_summary(noisy, beacons, (4.5, 7.0)), solve_pose(noisy, beacons)
+    assert summary == {
+        "x": pose["x"],
+        "y": pose["y"],
+        "heading_deg": math.degrees(pose["heading"]),
+        "rms_residual_deg": math.degrees(pose["rms_residual"]),
+        "position_error_m": math.hypot(pose["x"] - 4.5, pose["y"] - 7.0),
+    }
+    assert summary["rms_residual_deg"] > 0.5
+
+
+def test_bad_input_is_not_no_fix():
+    beacons = ble_uca.beacon_positions([1, 2, 4, 5])
+    with pytest.raises(
+        ValueError, match=r"^measured \[K\] and beacon_xy \[K, 2\] must hold one azimuth per "
+        r"beacon, got shapes \(3,\) and \(4, 2\)$",
+    ):  # fmt: skip
+        pose_fix_summary(np.zeros(3), beacons, (1.0, 1.0))
+    with pytest.raises(ValueError, match=r"^true_position must be \(x, y\), got \(1.0,\)$"):
+        pose_fix_summary(np.zeros(4), beacons, (1.0,))
+    with pytest.raises(ValueError, match=r"^truth must hold every beacon of found \[1, 2, 4, 5\], "
+                       r"missing \[2, 5\]$"):  # fmt: skip
+        leave_one_out_headings(FOUND, {1: 0.4, 4: 3.0})
+    with pytest.raises(
+        ValueError, match=r"^headings must hold every beacon of found .*, missing \[1\]$"
+    ):
+        aoa_errors(FOUND, TRUTH, {2: 0.0, 4: 0.0, 5: 0.0})
 
 
 def test_split_and_cell_files(tmp_path):
@@ -88,3 +118,5 @@ def test_split_and_cell_files(tmp_path):
     (tmp_path / "mapSmall_x1y1.csv").unlink()
     with pytest.raises(ValueError, match="no eval files in"):
         ble_uca.split_files(str(tmp_path), "eval")
+    with pytest.raises(ValueError, match="^ble_uca_aoa folder not found: "):
+        ble_uca.split_files(str(tmp_path / "missing"), "dev")

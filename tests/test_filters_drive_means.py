@@ -85,5 +85,14 @@ def test_bad_arguments_raise_one_line():
     runs = drives(2)
     with pytest.raises(ValueError, match=r"keys must have one key per drive \(2\), got 1"):
         filters.mean_trajectories(PF, [jax.random.key(0)], START, 16, STD, runs)
+    keys = [jax.random.key(0)] * 2
     with pytest.raises(ValueError, match=r"init_std must have 3 entries \(m, m, rad\), got"):
-        filters.mean_trajectories(PF, [jax.random.key(0)] * 2, START, 16, (0.1, 0.1), runs)
+        filters.mean_trajectories(PF, keys, START, 16, (0.1, 0.1), runs)
+    with pytest.raises(ValueError, match=r"init_std must be finite and >= 0 .*nan"):
+        filters.mean_trajectories(PF, keys, START, 16, (0.1, float("nan"), 0.1), runs)
+    with pytest.raises(ValueError, match=r"num_particles must be an int >= 1 .*got 0"):
+        filters.mean_trajectories(PF, keys, START, 0, STD, runs)
+    with pytest.raises(
+        ValueError, match=r"start must have shape \[3\] \(x, y, theta\), got \(2,\)"
+    ):
+        filters.mean_trajectories(PF, keys, START[:2], 16, STD, runs)

@@ -5,17 +5,21 @@
 - ``kalman_evidence_gradient``: a NumPy float64 Kalman filter's log-likelihood,
   differentiated by central finite differences in ``log q``;
 - ``gaussian_moments``: NumPy's weighted mean and covariance;
-- ``evidence_gradients``: shape, determinism, and stop-gradient resampling's mean within
+- ``evidence_gradients``: each seed's gradient equal to ``jax.grad`` of one run built by
+  hand with the documented keys; determinism, and stop-gradient resampling's mean within
   a few standard errors of the exact gradient;
-- ``gradient_bias_summary``: NumPy's mean, standard error and bias.
+- ``gradient_bias_summary``: NumPy's mean, standard error and bias;
+- bad counts raise one-line errors.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxloc import filters
 from jaxloc.filters import StopGradient
 from jaxloc.filters.gradient_bias import (
     evidence_gradients,
@@ -84,6 +88,26 @@ def test_gaussian_moments_match_numpy():
     np.testing.assert_allclose(np.asarray(covariance), expected_covariance, rtol=1e-4, atol=1e-6)
 
 
+def test_each_gradient_is_the_documented_run_differentiated():
+    motion, sensor, observations = problem = linear_gaussian_problem(6, seed=1)
+    grads, exact = evidence_gradients(StopGradient(), 32, 3, seed=9, problem=problem)
+
+    def log_evidence(log_std, key):  # one run: particles from fold_in(k_s, 1), run with k_s
+        model = motion.replace(log_noise_std=log_std)
+        pf = filters.particle_filter(
+            model, sensor, StopGradient(), ess_threshold=1.0, estimator=gaussian_moments
+        )
+        particles = jax.random.normal(jax.random.fold_in(key, 1), (32, 1))
+        final, _, _ = filters.run(pf, key, pf.init(key, particles), jnp.zeros((6, 1)), observations)
+        return final.log_evidence
+
+    keys = jax.random.split(jax.random.key(9), 3)
+    expected = [float(jax.grad(log_evidence)(motion.log_noise_std, k)[0]) for k in keys]
+    np.testing.assert_allclose(grads, expected, rtol=1e-5, atol=1e-6)
+    assert len(set(expected)) == 3  # the seeds differ
+    assert exact == kalman_evidence_gradient(problem)
+
+
 def test_stop_gradient_estimate_is_near_the_kalman_gradient():
     grads, exact = evidence_gradients(StopGradient(), 256, 24, seed=5)
     assert grads.shape == (24,) and grads.dtype == np.float64
@@ -105,3 +129,14 @@ def test_gradient_bias_summary_matches_numpy():
         "bias": 0.5,
         "bias_standard_errors": pytest.approx(0.5 / error),
     }
+
+
+def test_bad_counts_raise_one_line():
+    with pytest.raises(ValueError, match=r"gradients must be \[S\] with S >= 2, got shape \(1,\)"):
+        gradient_bias_summary([1.0], exact=0.0)
+    with pytest.raises(ValueError, match=r"num_seeds must be an int >= 1 .*got 0"):
+        evidence_gradients(StopGradient(), 16, 0)
+    with pytest.raises(ValueError, match=r"num_particles must be an int >= 1 .*got 0"):
+        evidence_gradients(StopGradient(), 0, 2)
+    with pytest.raises(ValueError, match=r"num_steps must be an int >= 1 .*got 0"):
+        linear_gaussian_problem(0)

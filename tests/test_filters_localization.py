@@ -1,26 +1,18 @@
 """jaxloc.filters.run_tracking and run_global_localization: equal to a step-by-step loop of
 the filter with the documented keys (whatever chunk_size), the global runs start on free
-cells and differ, and a tracked run follows an accurate position sensor."""
+cells and differ, a tracked run follows an accurate position sensor, and bad counts,
+spreads and start poses raise one-line errors."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
+import pytest
 
 from jaxloc import filters, maps, sim
 from jaxloc.motion import OdometryMotionModel
+from jaxloc.sensors import LinearGaussianSensor
 
 T, N, STD = 9, 128, (0.2, 0.2, 0.05)
-
-
-@struct.dataclass
-class PositionSensor:  # z = (x, y) + N(0, sigma^2 I)
-    sigma: jax.Array
-
-    def log_likelihood(self, observation, particles, world):
-        return (
-            -0.5 * jnp.sum((particles[:, :2] - observation[None, :]) ** 2, axis=1) / self.sigma**2
-        )
 
 
 def drive():
@@ -33,7 +25,8 @@ def drive():
 
 def make_filter():
     motion = OdometryMotionModel.create(alphas=(0.01, 0.01, 0.01, 0.01))
-    return filters.particle_filter(motion, PositionSensor(jnp.float32(0.1)), "systematic", 0.5)
+    position = LinearGaussianSensor.create(jnp.eye(2, 3), noise_std=0.1)  # z = (x, y) + noise
+    return filters.particle_filter(motion, position, "systematic", 0.5)
 
 
 def loop(pf, key, state, increments, observations, world):
@@ -83,3 +76,27 @@ def test_run_global_localization_equals_the_per_member_loop():
             np.testing.assert_allclose(found.infos.mean[t, b], info.mean, atol=1e-4)
         np.testing.assert_allclose(found.state.particles[b], state.particles, atol=1e-4)
     assert len({float(x) for x in found.infos.mean[0, :, 0]}) == runs  # independent members
+
+
+def test_bad_counts_spreads_and_start_poses_raise_one_line():
+    truth, increments, observations = drive()
+    pf, key, grid = make_filter(), jax.random.key(0), sim.corridor_grid(10.0, 4.0, 0.1)
+    run = dict(progress=False)
+    cases = [
+        ((truth[0], -1, STD), r"num_particles must be an int >= 1 .*got -1"),
+        ((truth[0], 64.0, STD), r"num_particles must be an int >= 1 .*got 64.0"),
+        (
+            (truth[0], N, (0.2, 0.2)),
+            r"init_std must have 3 entries \(m, m, rad\), got \[0.2, 0.2\]",
+        ),
+        ((truth[0], N, (0.2, -0.2, 0.05)), r"init_std must be finite and >= 0 .*-0.2"),
+        ((truth[0], N, "abc"), r"init_std must be 3 numbers"),
+        ((truth[0, :2], N, STD), r"start_pose must have shape \[3\] \(x, y, theta\), got \(2,\)"),
+    ]
+    for (start, count, spread), message in cases:
+        with pytest.raises(ValueError, match=message):
+            filters.run_tracking(pf, key, start, count, spread, increments, observations, **run)
+    with pytest.raises(ValueError, match=r"num_runs must be an int >= 1 .*got 0"):
+        filters.run_global_localization(pf, key, 0, N, increments, observations, grid, **run)
+    with pytest.raises(ValueError, match=r"num_particles must be an int >= 1 .*got 0"):
+        filters.run_global_localization(pf, key, 2, 0, increments, observations, grid, **run)

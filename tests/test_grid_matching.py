@@ -187,6 +187,7 @@ def test_ncc_invariant_to_affine_intensity(world, local):
     a, b = rng.normal(size=(6, 7)), rng.normal(size=(6, 7))
     reference = float(ncc(a, b).value)
     assert abs(reference) > 0.05
+    np.testing.assert_allclose(reference, numpy_ncc(a, b)[0], atol=1e-6)
     np.testing.assert_allclose(
         float(ncc(3.0 * a + 7.0, 0.2 * b - 40.0).value), reference, atol=1e-5
     )
@@ -204,7 +205,8 @@ def test_ncc_invariant_to_affine_intensity(world, local):
 def test_identical_grids_cmad_zero_and_recovered(world):
     grid = np.asarray(world.cells)
     assert float(cmad(grid, grid).value) == 0.0
-    assert float(cmad(grid, grid + 0.1).value) > 0.09
+    # Every cell 0.1 off: both directed means are 0.1.
+    np.testing.assert_allclose(float(cmad(grid, grid + 0.1).value), 0.1, rtol=1e-5)
     # A block of the map as the local grid: placed where it was cut, CMAD is 0 and NCC 1.
     row, col = 7, 5
     local = ValueGrid(world.cells[row : row + 8, col : col + 10], jnp.zeros(3), jnp.float32(0), RES)
@@ -270,6 +272,12 @@ def test_empty_local_grid_is_flagged_never_nan(world):
             assert bool(match.no_match) and bool(match.empty)
             np.testing.assert_array_equal(np.asarray(match.pose), np.asarray(prior))
         assert bool(jnp.all(VOLUME["ncc"](world, local, prior).value == 0.0))
+    # A scan whose every beam is NaN rasterises to a blank grid: empty, no match.
+    blank = rasterize_points(jnp.full((30, 2), jnp.nan), LOCAL_SHAPE, RES)
+    for metric in ("ncc", "cmad"):
+        match = MATCH[metric](world, blank, prior)
+        assert bool(match.empty) and bool(match.no_match)
+        np.testing.assert_array_equal(np.asarray(match.pose), np.asarray(prior))
     # Below the threshold but not constant: empty, yet NCC still correlates.
     faint = random_local()
     faint = ValueGrid(0.4 * faint.cells, faint.origin, faint.outside, RES)
@@ -312,10 +320,16 @@ def test_window_off_the_map_reads_outside(world, local):
 
 
 def test_non_finite_prior_is_no_match(world, local):
-    for prior in ([np.nan, 1.0, 0.0], [1.0, np.inf, 0.0]):
-        match = MATCH["ncc"](world, local, jnp.asarray(prior, jnp.float32))
-        assert bool(match.no_match) and bool(match.flat)
-        assert bool(jnp.all(jnp.isfinite(match.scores)))
+    """A NaN or infinite prior, or local grid origin, places the grid nowhere: no match, and
+    the prior comes back as it was."""
+    nan_origin = ValueGrid(local.cells, jnp.array([0.0, jnp.nan, 0.0]), local.outside, RES)
+    cases = [(local, [np.nan, 1.0, 0.0]), (local, [1.0, np.inf, 0.0]), (nan_origin, PRIOR)]
+    for grid, prior in cases:
+        for metric in ("ncc", "cmad"):
+            match = MATCH[metric](world, grid, jnp.asarray(prior, jnp.float32))
+            assert bool(match.no_match) and bool(match.flat) and not bool(match.empty)
+            assert bool(jnp.all(jnp.isfinite(match.scores)))
+            np.testing.assert_array_equal(np.asarray(match.pose), np.float32(prior))
 
 
 def test_best_skips_flat_candidates():
@@ -401,31 +415,96 @@ def test_chunked_volume_matches_one_shot(world, local, monkeypatch):
     np.testing.assert_array_equal(np.asarray(chunked.flat), np.asarray(whole.flat))
 
 
-def test_bad_input_raises_value_error(world, local):
-    pose = jnp.zeros(3)
-    with pytest.raises(ValueError, match="metric must be one of ncc, cmad, got 'sad'"):
-        GridMatcher.create(metric="sad")
-    with pytest.raises(ValueError, match="window must be"):
-        GridMatcher.create(window=(0.1, 0.1))
-    with pytest.raises(ValueError, match="angular_step must be a positive number"):
-        GridMatcher.create(angular_step=0.0)
-    with pytest.raises(ValueError, match="world must be a ValueGrid"):
-        NCC.match(maps.OccupancyGrid.create(np.zeros((4, 4), np.int8), RES), local, pose)
-    with pytest.raises(ValueError, match=r"world.cells must have shape \[H, W\]"):
-        NCC.match(ValueGrid(jnp.zeros(16), jnp.zeros(3), jnp.float32(0), RES), local, pose)
-    with pytest.raises(ValueError, match=r"local.origin must have shape \[3\]"):
-        NCC.match(world, ValueGrid(local.cells, jnp.zeros(2), local.outside, RES), pose)
-    with pytest.raises(ValueError, match=r"pose must have shape \[3\]"):
-        NCC.score_volume(world, local, jnp.zeros(2))
-    with pytest.raises(ValueError, match="must hold at least one cell"):
-        NCC.match(world, ValueGrid(jnp.zeros((0, 3)), jnp.zeros(3), jnp.float32(0), RES), pose)
-    with pytest.raises(ValueError, match=r"map_values must have shape \[D0, D1\] with D0 = 3"):
-        ncc(np.zeros((3, 4)), np.zeros((4, 3)))
-    with pytest.raises(ValueError, match="threshold must be finite"):
-        cmad(np.zeros(3), np.zeros(3), threshold=math.nan)
-    with pytest.raises(ValueError, match=r"points must have shape \[P, 2\]"):
-        rasterize_points(np.zeros((5, 3)), (4, 4), RES)
-    with pytest.raises(ValueError, match=r"weights must have shape \[P\] with P = 5"):
-        rasterize_points(np.zeros((5, 2)), (4, 4), RES, weights=np.ones(4))
-    with pytest.raises(ValueError, match="shape\\[0\\] must be an int >= 1"):
-        rasterize_points(np.zeros((5, 2)), (0, 4), RES)
+WORLD, LOCAL = random_map(), random_local()
+POSE = jnp.zeros(3)
+NO_CELLS = ValueGrid(jnp.zeros((0, 3)), jnp.zeros(3), jnp.float32(0), RES)
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: GridMatcher.create(metric="sad"), "metric must be one of ncc, cmad, got 'sad'"),
+        (lambda: GridMatcher.create(window=(0.1, 0.1)), "window must be"),
+        (lambda: GridMatcher.create(window=(np.nan, 0.1, 0.1)), r"window\[0\] must be finite"),
+        (
+            lambda: GridMatcher.create(window=(0.1, -0.1, 0.1)),
+            r"window\[1\] must be a non-negative number, got -0.1",
+        ),
+        (lambda: GridMatcher.create(window=(0.1, 0.1, 4.0)), r"window\[2\] must be a number in"),
+        (lambda: GridMatcher.create(angular_step=0.0), "angular_step must be a positive number"),
+        (lambda: GridMatcher.create(threshold=np.inf), "threshold must be finite"),
+        (
+            lambda: NCC.match(
+                maps.OccupancyGrid.create(np.zeros((4, 4), np.int8), RES), LOCAL, POSE
+            ),
+            "world must be a ValueGrid",
+        ),
+        (
+            lambda: NCC.match(
+                ValueGrid(jnp.zeros(16), jnp.zeros(3), jnp.float32(0), RES), LOCAL, POSE
+            ),
+            r"world.cells must have shape \[H, W\]",
+        ),
+        (
+            lambda: NCC.match(
+                ValueGrid(WORLD.cells, WORLD.origin, WORLD.outside, -RES), LOCAL, POSE
+            ),
+            "world.resolution must be a positive number, got -0.1",
+        ),
+        (
+            lambda: CMAD.score(
+                WORLD, ValueGrid(LOCAL.cells, LOCAL.origin, LOCAL.outside, 0.0), POSE
+            ),
+            "local.resolution must be a positive number, got 0.0",
+        ),
+        (
+            lambda: NCC.candidate_offsets(
+                ValueGrid(WORLD.cells, WORLD.origin, WORLD.outside, -RES)
+            ),
+            "world.resolution must be a positive number",
+        ),
+        (
+            lambda: NCC.match(
+                WORLD, ValueGrid(LOCAL.cells, jnp.zeros(2), LOCAL.outside, RES), POSE
+            ),
+            r"local.origin must have shape \[3\]",
+        ),
+        (lambda: NCC.score_volume(WORLD, LOCAL, jnp.zeros(2)), r"pose must have shape \[3\]"),
+        (lambda: NCC.place(WORLD, LOCAL, jnp.zeros(3, complex)), "pose must be real numbers"),
+        (lambda: NCC.match(WORLD, NO_CELLS, POSE), "must hold at least one cell"),
+        (
+            lambda: ncc(np.zeros((3, 4)), np.zeros((4, 3))),
+            r"map_values must have shape \[D0, D1\] with D0 = 3",
+        ),
+        (lambda: ncc(1.0, 2.0), r"local_values must hold at least one cell, got shape \(\)"),
+        (lambda: cmad(np.zeros(3), np.zeros(3), threshold=math.nan), "threshold must be finite"),
+        (
+            lambda: rasterize_points(np.zeros((5, 3)), (4, 4), RES),
+            r"points must have shape \[P, 2\]",
+        ),
+        (
+            lambda: rasterize_points(np.zeros((5, 2)), (4, 4), RES, weights=np.ones(4)),
+            r"weights must have shape \[P\] with P = 5",
+        ),
+        (
+            lambda: rasterize_points(np.zeros((5, 2)), (0, 4), RES),
+            r"shape\[0\] must be an int >= 1",
+        ),
+        (lambda: rasterize_points(np.zeros((5, 2)), 4, RES), "shape must be \\(height, width\\)"),
+        (
+            lambda: rasterize_points(np.zeros((5, 2)), (4, 4), -RES),
+            "resolution must be a positive number, got -0.1",
+        ),
+        (lambda: rasterize_points(np.zeros((5, 2)), (4, 4), np.nan), "resolution must be finite"),
+        (
+            lambda: ValueGrid.from_occupancy(
+                maps.OccupancyGrid.create(np.zeros((4, 4), np.int8), RES), unknown=2.0
+            ),
+            r"unknown must be a number in \[0, 1\], got 2.0",
+        ),
+    ],
+)
+def test_bad_input_raises_one_line_value_error(call, message):
+    with pytest.raises(ValueError, match=message) as error:
+        call()
+    assert "\n" not in str(error.value)

@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from jaxloc import geometry, io, maps, sim
-from jaxloc.solvers import LaserOdometry, local_score_grid, relative_pose_errors, score_pyramid
+from jaxloc.solvers import (
+    LaserOdometry,
+    better_matches,
+    local_score_grid,
+    relative_pose_errors,
+    score_pyramid,
+)
 
 RES = 0.05
 STEP = math.radians(1.0)
@@ -217,7 +223,8 @@ def test_without_odometry_every_scan_is_searched_around_zero_motion():
 
 @pytest.mark.parametrize("margin", [0.0, 1.0])
 def test_search_both_keeps_the_better_scoring_match_per_scan(margin):
-    """``search="both"`` against the two searches run separately and merged by hand: a
+    """``search="both"`` against the two searches run separately and merged by hand, and
+    :func:`better_matches` against the same merge: a
     wheel increment reversed on scans 2 and 5 puts the true motion outside the window
     around it, and the wide search around zero motion finds it there."""
     truth, ranges, wheel = simulated_log()
@@ -234,11 +241,13 @@ def test_search_both_keeps_the_better_scoring_match_per_scan(margin):
     )
     # The margin keeps the wheel window's match where the wide one wins by little.
     assert better[[2, 5]].all() if margin == 0 else better[[2, 5]].any() and better.sum() <= 2
+    merged = better_matches(around_wheel, around_zero, margin)
     for name, got in both._asdict().items():
         first = np.asarray(getattr(around_wheel, name))
         second = np.asarray(getattr(around_zero, name))
         expected = np.where(better.reshape((-1,) + (1,) * (first.ndim - 1)), second, first)
         np.testing.assert_array_equal(np.asarray(got), expected, err_msg=name)
+        np.testing.assert_array_equal(np.asarray(getattr(merged, name)), expected, err_msg=name)
     error = np.asarray(relative_pose_errors(both.increments, truth))
     assert error[np.flatnonzero(better) - 1, 0].max() <= math.sqrt(2) * RES, error
     with pytest.raises(ValueError, match="search must be one of wheel, both, got 'x'"):

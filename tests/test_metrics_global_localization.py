@@ -126,3 +126,29 @@ def test_agreement_summary_equals_the_loop():
     assert summary["steps_to_agreement"] == 6
     assert summary["final_seed_disagreement_m"] == pytest.approx(worst[-1], rel=1e-5)
     assert summary["final_spread_m_per_seed"] == pytest.approx(list(spreads[:, -1]))
+
+
+def test_bad_shapes_raise_one_line():
+    estimates, reference = runs()
+    spreads = np.ones((B, T))
+    cases = [
+        (metrics.global_localization_summary, (estimates, reference[:-1]), r"reference .*T = 12"),
+        (
+            metrics.global_localization_summary,
+            (estimates[0], reference),
+            r"estimates .*\[B, T, 3\]",
+        ),
+        (metrics.per_run_errors, (estimates[:0], reference), r"estimates must hold at least one"),
+        (
+            metrics.convergence_outcomes,
+            (estimates, reference),
+            r"truth must have shape \[B, T, 3\]",
+        ),
+        (metrics.agreement_summary, (estimates, spreads[:, 1:], 0.5), r"spreads .*T = 12"),
+        (metrics.agreement_summary, (estimates, spreads, -1.0), r"converged_spread must be a non-"),
+        (metrics.position_spread, (np.eye(2),), r"covariances must have shape \[\.\.\., 3, 3\]"),
+        (metrics.success_summary, (np.array([], int),), r"steps must be \[B\] with at least one"),
+    ]
+    for function, args, message in cases:
+        with pytest.raises(ValueError, match=message):
+            function(*args)

@@ -20,3 +20,10 @@ def test_mean_over_levels_of_a_pose_table():
     assert means["mcl_heading_error_deg"] == pytest.approx(np.degrees(heading).mean(), rel=1e-12)
     odometry = metrics.mean_over_levels(table, ["odometry_position_error_m"])
     assert odometry == {"odometry_position_error_m": pytest.approx(np.sqrt(2.0))}
+
+
+def test_an_empty_table_or_a_missing_key_raises_one_line():
+    with pytest.raises(ValueError, match="table must hold at least one level, got none"):
+        metrics.mean_over_levels({})
+    with pytest.raises(ValueError, match=r"keys \['f'\] are not in the row of level '0.5'"):
+        metrics.mean_over_levels({"0.0": {"e": 1.0, "f": 2.0}, "0.5": {"e": 2.0}}, ["e", "f"])

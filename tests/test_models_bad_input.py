@@ -410,3 +410,15 @@ def test_an_empty_scan_selects_no_beam_and_scores_zero():
     invalid = select_beams(jnp.full((6,), jnp.nan), jnp.linspace(-1, 1, 6), 4, 0.0, 10.0)
     assert np.array_equal(np.asarray(scan.mask), np.asarray(invalid.mask))
     assert np.array_equal(np.asarray(LF.log_likelihood(scan, POSES, GRID)), np.zeros(N))
+
+
+def test_calibration_entries_refuse_what_would_give_nan_or_ascent():
+    """An along-wall fit with a learning rate that is not positive (Adam would climb the
+    loss or stand still) and a field fit on no logs (a NaN per-beam NLL)."""
+    from jaxloc import calibration
+
+    for rate in (0.0, -0.05, "fast"):
+        with pytest.raises(ValueError, match="^learning_rate must be"):
+            calibration.fit_along_wall(WallTextureModel.create(), [], rate, 5)
+    with pytest.raises(ValueError, match=r"^logs must hold at least one \(observations, poses"):
+        calibration.fit_field_at_poses(LF, [], None, 5)

@@ -15,6 +15,7 @@ from jaxloc.motion import (
     MissingOdometryMotionModel,
     MotionPrior,
     OdometryMotionModel,
+    agreeing_steps,
     motion_priors,
     odometry_covariance,
 )
@@ -90,6 +91,27 @@ def test_fused_priors_follow_the_rules_against_numpy():
     np.testing.assert_array_equal(np.asarray(prior.increment[3]), np.asarray(wheel[3]))
     assert prior.gaussian.tolist() == [True, True, True, False]
     assert prior.missing.tolist() == missing.tolist()
+
+
+def test_agreeing_steps_is_the_mahalanobis_gate_against_numpy():
+    """Step 0 agrees at its own squared Mahalanobis distance (NumPy) and not just below it;
+    step 1 disagrees, step 2 has no wheel reading, step 3 no match."""
+    wheel, missing, laser, laser_cov, no_match = _inputs()
+    difference = np.asarray(laser[0] - wheel[0], np.float64)
+    combined = np.asarray(odometry_covariance(WHEEL, wheel[0]), np.float64) + np.asarray(
+        laser_cov[0], np.float64
+    )
+    distance = float(difference @ np.linalg.solve(combined, difference))
+    args = (wheel, missing, laser, laser_cov, no_match, WHEEL)
+    assert agreeing_steps(*args, gate=distance * 1.001).tolist() == [True, False, False, False]
+    assert not bool(agreeing_steps(*args, gate=distance * 0.999).any())
+    # motion_priors fuses exactly there.
+    fused = motion_priors(*args, gate=distance * 1.001, agreed="wheel")
+    assert fused.gaussian.tolist() == [False, True, True, False]
+    with pytest.raises(ValueError, match=r"laser_covariances must have shape \[T, 3, 3\]"):
+        agreeing_steps(wheel, missing, laser, laser_cov[:, :2], no_match, WHEEL)
+    with pytest.raises(ValueError, match="gate must be a positive number"):
+        agreeing_steps(*args, gate=0.0)
 
 
 def test_wheel_and_laser_sources():

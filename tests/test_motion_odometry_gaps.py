@@ -1,6 +1,8 @@
-"""jaxloc.motion.drop_increments and last_read_increments against loops over the steps."""
+"""jaxloc.motion.drop_increments and last_read_increments against loops over the steps;
+an empty log passes through, bad arguments raise one-line errors."""
 
 import numpy as np
+import pytest
 
 from jaxloc.motion import drop_increments, last_read_increments
 
@@ -34,3 +36,18 @@ def test_last_read_increments_holds_the_last_reading():
         if not missing[t]:
             last = t
         np.testing.assert_array_equal(guessed[t], increments[last])
+
+
+def test_empty_log_and_bad_arguments():
+    empty, none = np.zeros((0, 3)), np.zeros(0, bool)
+    for array in (*drop_increments(empty, none, 0.5, seed=0), last_read_increments(empty, none)):
+        assert array.shape[0] == 0
+    increments, missing = np.ones((5, 3)), np.zeros(5, bool)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match=r"fraction must be"):
+            drop_increments(increments, missing, bad, seed=0)
+    for function, args in ((drop_increments, (0.5, 0)), (last_read_increments, ())):
+        with pytest.raises(ValueError, match=r"missing must have shape \[T\] with T = 5"):
+            function(increments, missing[:4], *args)
+        with pytest.raises(ValueError, match=r"increments must be \[T, \.\.\.\], got shape \(\)"):
+            function(1.0, missing, *args)

@@ -240,15 +240,19 @@ def test_score_pyramid_is_the_block_max():
 def test_multi_resolution_finds_the_exhaustive_optimum(room, room_grid, jitted):
     ranges, priors = scans_and_priors(room_grid)
     rng = np.random.default_rng(1)
-    priors = np.concatenate([priors, priors + rng.uniform(-0.1, 0.1, priors.shape)]).astype(
-        np.float32
-    )
-    ranges = np.concatenate([ranges, ranges])
+    # The last two priors put the truth 7 cells off along x or y, beyond the window's 6: the
+    # last coarse block's shifts 7 and 8 lie outside it and must not be taken.
+    beyond = TRUTHS[:1] - np.array([[7 * RES, 0.0, 0.0], [0.0, 7 * RES, 0.0]])
+    priors = np.concatenate([priors, priors + rng.uniform(-0.1, 0.1, priors.shape), beyond])
+    priors = priors.astype(np.float32)
+    ranges = np.concatenate([ranges, ranges, ranges[:1], ranges[:1]])
     certified = 0
     for scan, prior in zip(ranges, priors, strict=True):
         exhaustive = jitted["match"](room, scan, prior)
         for name in ("fast", "fast_all"):
             fast = jitted[name](room, scan, prior)
+            moved = np.abs(np.asarray(fast.pose) - prior)
+            assert np.all(moved <= np.array(MATCHER.window) + 1e-5), (name, moved)
             if name == "fast_all":
                 assert bool(fast.optimal)  # every coarse candidate refined
             if bool(fast.optimal):
@@ -375,18 +379,29 @@ def test_featureless_scans_give_no_match_and_no_nan(room, jitted, case):
         prior = np.array([40.0, -30.0, 0.1], np.float32)  # every candidate scores the same
     else:
         prior[1] = np.nan
+    # Beams scored: none but for the thin scan's 9 and the whole scan outside the map.
+    scored = {"too few beams": 9, "outside the map": len(ANGLES)}.get(case, 0)
     for name in ("match", "fast"):
         match = jitted[name](room, ranges, prior)
         assert bool(match.no_match), name
+        assert int(match.num_valid) == scored, (name, int(match.num_valid))
         np.testing.assert_array_equal(np.asarray(match.pose), prior)
         for field in ("score", "covariance"):
             assert np.all(np.isfinite(np.asarray(getattr(match, field)))), (name, field)
 
 
 def test_empty_scan_gives_no_match(room):
-    match = MATCHER.match(room, jnp.zeros(0), jnp.zeros(0), jnp.array([3.0, 1.5, 0.1]))
-    assert bool(match.no_match) and int(match.num_valid) == 0
-    assert np.all(np.isfinite(np.asarray(match.covariance)))
+    prior = jnp.array([3.0, 1.5, 0.1])
+    for match in (
+        MATCHER.match(room, jnp.zeros(0), jnp.zeros(0), prior),
+        MATCHER.match_multi_resolution(
+            score_pyramid(room, FACTOR), jnp.zeros(0), jnp.zeros(0), prior
+        ),
+    ):
+        assert bool(match.no_match) and int(match.num_valid) == 0
+        np.testing.assert_array_equal(np.asarray(match.pose), np.asarray(prior))
+        assert float(match.score) == 0.0
+        assert np.all(np.isfinite(np.asarray(match.covariance)))
 
 
 @pytest.mark.parametrize(
@@ -419,6 +434,65 @@ def test_empty_scan_gives_no_match(room):
         ),
         (lambda g: CorrelativeScanMatcher.create(top_k=0), "top_k must be an int >= 1"),
         (lambda g: score_pyramid(g, 0), "factor must be an int >= 1"),
+        (
+            lambda g: MATCHER.match(
+                g.replace(resolution=-RES), jnp.zeros(181), ANGLES, jnp.zeros(3)
+            ),
+            "score_grid.resolution must be a positive number, got -0.05",
+        ),
+        (
+            lambda g: MATCHER.candidate_offsets(g.replace(resolution=0.0)),
+            "score_grid.resolution must be a positive number, got 0.0",
+        ),
+        (
+            lambda g: score_pyramid(g.replace(resolution=math.nan)),
+            "score_grid.resolution must be finite, got nan",
+        ),
+        (
+            lambda g: MATCHER.match_multi_resolution(
+                score_pyramid(g, FACTOR).replace(factor=FACTOR + 1),
+                jnp.zeros(181),
+                ANGLES,
+                jnp.zeros(3),
+            ),
+            r"pyramid.coarse must have shape \(83, 163\) .*, got \(82, 162\)",
+        ),
+        (
+            lambda g: CorrelativeScanMatcher.create(window=(0.3, math.nan, 0.1)),
+            r"window\[1\] must be finite, got nan",
+        ),
+        (
+            lambda g: CorrelativeScanMatcher.create(window=(-0.3, 0.3, 0.1)),
+            r"window\[0\] must be a non-negative number, got -0.3",
+        ),
+        (
+            lambda g: CorrelativeScanMatcher.create(min_range=2.0, max_range=1.0),
+            "min_range must be below max_range 1.0, got 2.0",
+        ),
+        (
+            lambda g: local_score_grid(
+                jnp.zeros((1, 181)),
+                ANGLES,
+                jnp.zeros((1, 3)),
+                MODEL,
+                SHAPE,
+                RES,
+                max_range=math.nan,
+            ),
+            "max_range must be finite, got nan",
+        ),
+        (
+            lambda g: local_score_grid(
+                jnp.zeros((1, 181)), ANGLES, jnp.zeros((1, 3)), MODEL, SHAPE, RES, min_range=-1.0
+            ),
+            "min_range must be a non-negative number, got -1.0",
+        ),
+        (
+            lambda g: local_score_grid(
+                jnp.zeros((1, 181)), ANGLES, jnp.zeros((1, 3)), MODEL, SHAPE, -RES
+            ),
+            "resolution must be a positive number, got -0.05",
+        ),
         (
             lambda g: local_score_grid(
                 jnp.zeros(181), ANGLES, jnp.zeros((1, 3)), MODEL, SHAPE, RES

@@ -4,10 +4,17 @@ its config errors."""
 import json
 import os
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 
+from experiments.carmen_motion import build_laser_odometry
+from experiments.common import load_carmen
 from experiments.config import ConfigError, compose_config
 from experiments.run import run_experiment
+from jaxloc import solvers
+from jaxloc.motion import drop_increments
 
 KEYS = {
     "rpe_translation_median_m",
@@ -45,6 +52,23 @@ def test_intel_slice_writes_metrics_and_the_figure(data_dir, tmp_path):
     assert metrics["rpe_rotation_median_deg"] < 1.0
     assert metrics["rpe_rotation_median_deg"] < 0.5 * metrics["wheel_rpe_rotation_median_deg"]
     assert metrics["rpe_translation_p95_m"] < metrics["wheel_rpe_translation_p95_m"]
+    # The metrics are the library's: match_log of motion.laser, relative_pose_errors.
+    log, _ = load_carmen(cfg)
+    wheel, missing, _ = drop_increments(
+        log.odometry_increments[:40], log.odometry_missing[:40], 0.2, cfg.seed
+    )
+    found = jax.jit(build_laser_odometry(cfg).match_log)(
+        jnp.asarray(log.ranges[:40]), jnp.asarray(log.beam_angles), wheel, missing
+    )
+    errors = np.asarray(
+        solvers.relative_pose_errors(np.asarray(found.increments, np.float64), log.poses[:40])
+    )
+    np.testing.assert_allclose(
+        metrics["rpe_translation_median_m"], np.median(errors[:, 0]), rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        metrics["rpe_rotation_median_deg"], np.degrees(np.median(errors[:, 1])), rtol=1e-6
+    )
 
 
 @pytest.mark.parametrize(

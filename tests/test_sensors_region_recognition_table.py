@@ -105,3 +105,29 @@ def test_per_region_fields_are_what_the_summary_adds():
     full = metrics.region_recognition_summary(*args, per_region=True)
     plain = metrics.region_recognition_summary(*args, per_region=False)
     assert tuple(key for key in full if key not in plain) == metrics.PER_REGION_FIELDS
+
+
+def test_bad_input_names_the_argument(study):
+    _, _, truth, queries, databases = study
+    truth = jnp.asarray(truth)
+    l1 = {"l1": sensors.summed_l1_distance}
+    table = sensors.region_recognition_table
+    cases = [
+        (lambda: table(queries, databases, truth, {}), r"^distances must hold at least one"),
+        (lambda: table(queries, databases, truth, l1, per_region="L1"),
+         r"^per_region must be None or one of \['l1'\], got 'L1'$"),
+        (lambda: table({"raw": queries["raw"]}, databases, truth, l1),
+         r"^queries must hold every kind of databases \['raw', 'sqrt'\], got \['raw'\]$"),
+        (lambda: table(queries, databases, truth[:-1], l1),
+         rf"^queries\['raw'\] must have Q = {QUERIES - 1} queries \(as truth\), got shape "),
+        (lambda: table(queries, databases, truth[:, None], l1), r"^truth must have shape \[Q\]"),
+        (lambda: sensors.region_recognition_ablation({"calm": queries}, databases, truth, l1,
+                                                     main="dark"),
+         r"^main must be one of the conditions \['calm'\], got 'dark'$"),
+        (lambda: sensors.region_recognition_ablation({"calm": queries}, databases, truth, {},
+                                                     main="calm"),
+         r"^distances must hold at least one"),
+    ]  # fmt: skip
+    for call, message in cases:
+        with pytest.raises(ValueError, match=message):
+            call()

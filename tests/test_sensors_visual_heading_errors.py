@@ -6,6 +6,7 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxloc.sensors import VisualMap, nearest_reference_heading_errors
 
@@ -62,3 +63,18 @@ def test_heading_errors_equal_a_brute_force_search():
     assert expected.max() > 30 and expected.min() < 10  # errors of both kinds are covered
     flat = nearest_reference_heading_errors(visual_map, jnp.asarray(queries), jnp.asarray(truth))
     np.testing.assert_array_equal(np.asarray(errors).reshape(-1), np.asarray(flat))
+
+
+def test_poses_and_columns_must_pair_up():
+    columns = jnp.ones((2, W, BINS))
+    visual_map = VisualMap.create(jnp.zeros((2, 3)), columns, BINS, 6)
+    cases = [
+        (columns[None], jnp.zeros((1, 3, 3)),
+         r"^query_columns must have the leading axes of poses \(1, 3\) \(one histogram set per "
+         r"pose\), got shape \(1, 2, 24, 8\)"),
+        (columns, jnp.zeros((2, 2)), r"^poses must have shape \[\.\.\., 3\] \(x, y, theta\), got"),
+        (columns[0, 0], jnp.zeros(3), r"^query_columns must have shape \[\.\.\., W, B\], got"),
+    ]  # fmt: skip
+    for queries, poses, message in cases:
+        with pytest.raises(ValueError, match=message):
+            nearest_reference_heading_errors(visual_map, queries, poses)

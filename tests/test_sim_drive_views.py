@@ -4,6 +4,7 @@ against one sample_lighting per drive."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxloc import sim
 
@@ -36,3 +37,12 @@ def test_drive_lighting_is_one_sample_per_drive():
         for field, value in zip(conditions, expected, strict=True):
             np.testing.assert_allclose(field[b], value, rtol=1e-6)
     assert len(set(np.asarray(conditions.gain).tolist())) == 3
+
+
+def test_bad_poses_and_counts_name_the_argument():
+    scene = sim.building_world(jax.random.key(0), region_size=20.0, buildings_per_region=2)
+    with pytest.raises(ValueError, match=r"^poses must have shape \[\.\.\., 3\] \(x, y, theta\)"):
+        sim.render_drive_views(scene.world, jnp.zeros((2, 4, 2)), HEIGHT, WIDTH)
+    for num in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match=rf"^num must be an int >= 1 .*, got {num!r}$"):
+            sim.drive_lighting(jax.random.key(0), num)

@@ -50,3 +50,10 @@ def test_each_drive_is_drifting_odometry_and_the_rig_observations(setting):
     travelled = np.hypot(*np.asarray(drives[0].controls)[:, :2].T).sum()
     truth = np.hypot(*np.diff(np.asarray(poses)[:, :2], axis=0).T).sum()
     assert 1.0 < travelled / truth < 1.12
+
+
+def test_num_drives_below_one_raises_one_line(setting):
+    rig, poses = setting
+    for bad in (0, 2.0):
+        with pytest.raises(ValueError, match=rf"num_drives must be an int >= 1 .*got {bad}"):
+            sim.rig_drives(jax.random.key(0), rig, poses, MOTION, bad, window=WINDOW)

@@ -23,13 +23,13 @@ What is measured:
   factor 4, 16 coarse candidates refined) per scan.
 * **A peer on the same pairs.** The first ``P`` consecutive scan pairs of the log.
   jaxloc: :meth:`jaxloc.solvers.LaserOdometry.match_log` (scan-to-scan, one jitted
-  ``lax.scan`` over the log, with the search of ``motion.laser`` in ``configs/``: +-0.5 m,
-  +-30 deg around the wheel increment, multi-resolution, 3 Gauss-Newton steps, beams up
-  to 15 m). small_gicp: ``small_gicp.align(..., registration_type="GICP")`` of each pair,
-  the two scans' end points (the same beams) as ``z = 0`` point clouds, the wheel
-  increment as the initial guess, one thread, 5 cm downsampling and a 0.3 m
-  correspondence distance (small_gicp's default of 1 m about doubles its error on these
-  scans); its preprocessing (downsampling, covariances, k-d tree) is timed with it, as
+  ``lax.scan`` over the log, the search around the wheel increment of ``motion.laser`` in
+  ``configs/config.yaml``, beams up to its ``reach``). small_gicp:
+  ``small_gicp.align(..., registration_type="GICP")`` of each pair, the two scans' end
+  points (the same beams) as ``z = 0`` point clouds, the wheel increment as the initial
+  guess, one thread, 5 cm downsampling and a 0.3 m correspondence distance (``GICP``;
+  tighter than small_gicp's default of 1 m); its
+  preprocessing (downsampling, covariances, k-d tree) is timed with it, as
   jaxloc's local grid is. Reported: the relative pose error of both (and of the wheel
   odometry) against the corrected poses, :func:`jaxloc.solvers.relative_pose_errors`,
   and the time per pair, the two timed alternately. Without small_gicp installed its row

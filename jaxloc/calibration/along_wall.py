@@ -45,6 +45,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import jax
@@ -53,6 +54,7 @@ import numpy as np
 import optax
 from jaxtyping import Array, Bool, Float, Scalar
 
+from jaxloc._validation import static_number
 from jaxloc.calibration.fit import fit
 
 __all__ = [
@@ -156,9 +158,19 @@ def fit_along_wall(model, data: Sequence[tuple], learning_rate: float, steps: in
 
     Returns:
         :class:`jaxloc.calibration.FitResult` (``params``: the fitted model, ``losses``).
+        A second call with the same ``learning_rate`` and ``steps`` and data of the same
+        shapes reuses the compiled update.
+
+    Raises:
+        ValueError: ``learning_rate`` not a positive number, ``steps`` not a positive
+            integer (:func:`jaxloc.calibration.fit`).
     """
-    optimizer = optax.adam(learning_rate)
+    optimizer = _adam(static_number("learning_rate", learning_rate, low=0.0, low_open=True))
     return fit(model, along_wall_nll, data, optimizer, steps, trainable=TEXTURE_PARAMETERS)
+
+
+# One optax transformation per learning rate, so that fit's compiled update is reused.
+_adam = functools.lru_cache(maxsize=16)(optax.adam)
 
 
 def along_wall_report(

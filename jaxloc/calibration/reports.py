@@ -25,7 +25,17 @@ def parameter_values(models: Mapping[str, Any], names: Sequence[str]) -> dict[st
         >>> values = parameter_values({"start": start, "learned": learned}, ["temperature"])
         >>> {label: round(value, 4) for label, value in values.items()}
         {'start_temperature': 0.1, 'learned_temperature': 0.2}
+
+    Raises:
+        ValueError: ``names`` a single string, or a name that a model does not have.
     """
+    if isinstance(names, str):
+        raise ValueError(f"names must be a sequence of names, got the string {names!r}")
+    for label, model in models.items():
+        missing = [name for name in names if not hasattr(model, name)]
+        if missing:
+            kind = type(model).__name__
+            raise ValueError(f"names {missing} are not parameters of {label!r} ({kind})")
     return {
         f"{label}_{name}": np.asarray(getattr(model, name)).tolist()
         for name in names

@@ -7,22 +7,17 @@ reference poses by :func:`~jaxloc.metrics.tracking_summary` and combines the see
 seeds), with the filter's degenerate steps and its timing.
 
 Example:
-    >>> from jaxloc import maps, sim
     >>> from jaxloc.filters import particle_filter
-    >>> from jaxloc.motion import OdometryMotionModel
-    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
-    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)                    # a 10 x 4 m room
-    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
-    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]  # [T, 3]
-    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
-    >>> ranges = maps.raycast(grid, truth, angles, 8.0)              # [T, 19]
-    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
-    >>> pf = particle_filter(OdometryMotionModel.create(),
-    ...                      LikelihoodFieldModel.create(max_range=8.0))
+    >>> from jaxloc.motion import LinearGaussianMotionModel
+    >>> from jaxloc.sensors import LinearGaussianSensor
+    >>> pf = particle_filter(LinearGaussianMotionModel.create(jnp.eye(3), noise_std=0.05),
+    ...                      LinearGaussianSensor.create(jnp.eye(2, 3), noise_std=0.1))
+    >>> step = jnp.array([0.2, 0.0, 0.0])                   # the control; (x, y) observed
+    >>> poses = jnp.array([[2.0, 2.0, 0.0]]) + step[None] * jnp.arange(7.0)[:, None]  # start, T = 6
     >>> keys = [jax.random.key(s) for s in range(2)]
-    >>> result = track_seeds(pf, keys, start, 200, (0.1, 0.1, 0.05), jnp.tile(step, (6, 1)),
-    ...                      scans, grid, truth, progress=False)
-    >>> result["seeds"], result["steps"], len(result["position_rmse_m_per_seed"])
+    >>> result = track_seeds(pf, keys, poses[0], 200, (0.1, 0.1, 0.05), jnp.tile(step, (6, 1)),
+    ...                      poses[1:, :2], None, poses[1:], progress=False)
+    >>> result["seeds"], result["steps"], result["tracked_seeds"]
     (2, 6, 2)
 """
 
@@ -34,7 +29,8 @@ from typing import Any
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
-from jaxloc import metrics
+from jaxloc import batching, metrics
+from jaxloc._validation import check_shape
 from jaxloc.filters.localization import run_tracking
 
 __all__ = ["track_seeds"]
@@ -75,7 +71,15 @@ def track_seeds(
         whose weights all underflowed), ``seeds``, ``steps`` (``T``),
         ``num_particles``, ``wall_time_s`` and ``compile_time_s`` summed over the seeds
         and ``ms_per_step`` (the mean wall time per step).
+
+    Raises:
+        ValueError: no key, ``reference`` not ``[T, 3]`` with the ``T`` of ``controls``;
+            the checks of :func:`~jaxloc.filters.run_tracking`.
     """
+    if len(keys) == 0:
+        raise ValueError("keys must hold one key per seed, got none")
+    steps = batching.leading_size(controls, "controls")
+    check_shape("reference", reference, "T 3", dtype="real", sizes={"T": (steps, "controls")})
     runs, wall, compile_time = [], [], []
     for seed, key in enumerate(keys):
         tracked = run_tracking(
@@ -99,7 +103,6 @@ def track_seeds(
         )
         wall.append(float(tracked.wall_time_s))
         compile_time.append(float(tracked.compile_time_s))
-    steps = int(reference.shape[0])
     return {
         **metrics.seed_summary(runs, tracked_below),
         "seeds": len(runs),

@@ -191,7 +191,12 @@ def fit_field_at_poses(
         ``final_nll_per_scan``, ``final_nll_per_beam`` (over the mean number of scored
         beams per scan of the logs), ``wall_time_s``, ``compile_time_s``, ``iterations``
         and ``skipped_steps``.
+
+    Raises:
+        ValueError: ``logs`` is empty, or from :func:`~jaxloc.calibration.fit`.
     """
+    if len(logs) == 0:
+        raise ValueError("logs must hold at least one (observations, poses, world), got none")
     start = uncached(field).replace(temperature=1.0)
     result = fit(start, pooled_measurement_nll, logs, optimizer, steps, progress=progress)
     beams = np.mean([float(np.sum(s.mask)) / s.mask.shape[0] for s, _, _ in logs])

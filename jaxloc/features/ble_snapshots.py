@@ -537,6 +537,15 @@ def choose_aliases(
     return {b: max(scores, key=scores.get) for b, scores in totals.items()}
 
 
+def _check_beacons(name: str, values: Mapping[int, float], found: Mapping[int, dict]) -> None:
+    """A ValueError naming ``name`` unless it has a value for every beacon of ``found``."""
+    missing = sorted(set(found) - set(values))
+    if missing:
+        raise ValueError(
+            f"{name} must hold every beacon of found {sorted(found)}, missing {missing}"
+        )
+
+
 def leave_one_out_headings(
     found: Mapping[int, dict], truth: Mapping[int, float]
 ) -> dict[int, float]:
@@ -555,7 +564,11 @@ def leave_one_out_headings(
         >>> headings = leave_one_out_headings(found, {1: 0.5, 2: 1.5})
         >>> {b: round(h, 3) for b, h in headings.items()}  # 1.5 - 1.0; mean of 0.4 and 0.2
         {1: 0.5, 2: 0.3}
+
+    Raises:
+        ValueError: ``truth`` lacks a beacon of ``found``.
     """
+    _check_beacons("truth", truth, found)
     beacons = sorted(found)
     headings = {}
     for beacon in beacons:
@@ -583,7 +596,12 @@ def aoa_errors(
         >>> errors = aoa_errors(found, {1: 0.5}, {1: 0.25})
         >>> [round(float(e), 2) for e in errors[1]["heading_free"]], round(errors[1]["pooled"], 2)
         ([-0.15, 0.05], -0.3)
+
+    Raises:
+        ValueError: ``truth`` or ``headings`` lacks a beacon of ``found``.
     """
+    _check_beacons("truth", truth, found)
+    _check_beacons("headings", headings, found)
     errors = {}
     for beacon, item in found.items():
         true, heading = truth[beacon], headings[beacon]

@@ -9,23 +9,18 @@ argument of the compiled program, so filters with the same structure (a sensor m
 before and after calibration) share one compilation.
 
 Example:
-    >>> from jaxloc import maps, sim
     >>> from jaxloc.filters import particle_filter
-    >>> from jaxloc.motion import OdometryMotionModel
-    >>> from jaxloc.sensors import LaserScan, LikelihoodFieldModel
-    >>> grid = sim.corridor_grid(10.0, 4.0, 0.1)
-    >>> start, step = jnp.array([2.0, 2.0, 0.0]), jnp.array([0.2, 0.0, 0.0])
-    >>> truth = start[None] + step[None] * jnp.arange(1.0, 7.0)[:, None]   # [T, 3]
-    >>> angles = jnp.linspace(-jnp.pi / 2, jnp.pi / 2, 19)
-    >>> ranges = maps.raycast(grid, truth, angles, 8.0)
-    >>> scans = LaserScan(ranges, jnp.broadcast_to(angles, ranges.shape), ranges < 8.0)
-    >>> pf = particle_filter(OdometryMotionModel.create(),
-    ...                      LikelihoodFieldModel.create(max_range=8.0))
-    >>> drives = [(jnp.tile(step, (6, 1)), scans)] * 2                    # R = 2
+    >>> from jaxloc.motion import LinearGaussianMotionModel
+    >>> from jaxloc.sensors import LinearGaussianSensor
+    >>> motion = LinearGaussianMotionModel.create(jnp.eye(3), noise_std=0.05)   # x' = x + u
+    >>> pf = particle_filter(motion, LinearGaussianSensor.create(jnp.eye(2, 3), noise_std=0.1))
+    >>> start = jnp.array([2.0, 2.0, 0.0])
+    >>> moves = [jnp.tile(jnp.array([0.2, 0.0, 0.0]), (6, 1)), jnp.zeros((6, 3))]   # R = 2
+    >>> drives = [(u, (start[None] + jnp.cumsum(u, axis=0))[:, :2]) for u in moves]   # (x, y) seen
     >>> keys = list(jax.random.split(jax.random.key(0), 2))
-    >>> means = mean_trajectories(pf, keys, start, 200, (0.1, 0.1, 0.05), drives, grid)
-    >>> len(means), means[0].shape
-    (2, (6, 3))
+    >>> means = mean_trajectories(pf, keys, start, 200, (0.1, 0.1, 0.05), drives)
+    >>> [m.shape for m in means], [round(float(m[-1, 0]), 1) for m in means]   # final x
+    ([(6, 3), (6, 3)], [3.2, 2.0])
 """
 
 from __future__ import annotations
@@ -38,6 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from jaxloc._validation import check_shape
+from jaxloc.filters.localization import _check_cloud
 from jaxloc.filters.tracking import mean_trajectory
 
 __all__ = ["mean_trajectories"]
@@ -67,13 +64,14 @@ def mean_trajectories(
         One ``[T, 3]`` NumPy array per drive.
 
     Raises:
-        ValueError: ``len(keys) != len(drives)``, or ``init_std`` not three numbers.
+        ValueError: ``len(keys) != len(drives)``, ``start`` not ``[3]``,
+            ``num_particles`` below 1, or ``init_std`` not three numbers ``>= 0``.
     """
     if len(keys) != len(drives):
         raise ValueError(f"keys must have one key per drive ({len(drives)}), got {len(keys)}")
-    if len(init_std) != 3:
-        raise ValueError(f"init_std must have 3 entries (m, m, rad), got {list(init_std)}")
-    spread = jnp.asarray(list(init_std))[None, :]
+    check_shape("start", start, "3", dtype="real", note="(x, y, theta)")
+    num_particles, init_std = _check_cloud(num_particles, init_std)
+    spread = jnp.asarray(init_std)[None, :]
     estimates = []
     for key, (controls, observations) in zip(keys, drives, strict=True):
         key_init, key_run = jax.random.split(key)

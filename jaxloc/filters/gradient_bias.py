@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxloc._validation import static_int
 from jaxloc.batching import Constant
 from jaxloc.filters.kalman import kalman_filter_from_models
 from jaxloc.filters.particle_filter import particle_filter, run
@@ -53,7 +54,11 @@ def linear_gaussian_problem(num_steps: int = 10, seed: int = 0) -> tuple[Any, An
         ``(motion, sensor, observations [T, 1])``: a
         :class:`~jaxloc.motion.linear.LinearGaussianMotionModel`, a
         :class:`~jaxloc.sensors.linear.LinearGaussianSensor` and float32 observations.
+
+    Raises:
+        ValueError: ``num_steps`` below 1.
     """
+    num_steps = static_int("num_steps", num_steps)
     from jaxloc.motion.linear import LinearGaussianMotionModel
     from jaxloc.sensors.linear import LinearGaussianSensor
 
@@ -130,7 +135,12 @@ def evidence_gradients(
     Returns:
         ``(gradients [num_seeds] float64, exact)``, exact from
         :func:`kalman_evidence_gradient`.
+
+    Raises:
+        ValueError: ``num_particles`` or ``num_seeds`` below 1.
     """
+    num_particles = static_int("num_particles", num_particles)
+    num_seeds = static_int("num_seeds", num_seeds)
     motion, sensor, observations = problem or linear_gaussian_problem()
     keys = jax.random.split(jax.random.key(seed), num_seeds)
     grads = _gradients(
@@ -147,8 +157,14 @@ def evidence_gradients(
 def gradient_bias_summary(gradients, exact: float) -> dict[str, float]:
     """``mean`` and ``standard_error`` (sample standard deviation over ``sqrt(S)``) of
     ``gradients [S]`` (``S >= 2``), ``bias = mean - exact`` and ``bias_standard_errors =
-    |bias| / standard_error``, as Python floats."""
+    |bias| / standard_error``, as Python floats.
+
+    Raises:
+        ValueError: ``gradients`` not one-dimensional with at least two values.
+    """
     gradients = np.asarray(gradients, np.float64)
+    if gradients.ndim != 1 or gradients.size < 2:
+        raise ValueError(f"gradients must be [S] with S >= 2, got shape {gradients.shape}")
     error = gradients.std(ddof=1) / np.sqrt(len(gradients))
     bias = float(gradients.mean() - exact)
     return {

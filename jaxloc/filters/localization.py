@@ -17,7 +17,8 @@ member ``b`` uses ``jax.random.split(step_key_t, B)[b]``, where ``step_key_t`` i
 
 Both return the :class:`~jaxloc.filters.ChunkedRun` of :func:`run_chunked`, whose other
 keyword options (``chunk_size``, ``progress``, ``description``, ``snapshot_every``) they
-pass on; the result does not depend on ``chunk_size``.
+pass on; the result does not depend on ``chunk_size``. Their counts, spreads and start
+pose are checked first (a one-line ``ValueError``).
 
 Example:
     >>> from jaxloc import maps, sim
@@ -51,11 +52,27 @@ import jax
 from jaxtyping import Array, Float, PRNGKeyArray
 
 from jaxloc import maps
+from jaxloc._validation import check_shape, static_int
 from jaxloc.filters.initialization import gaussian_pose_particles
 from jaxloc.filters.particle_filter import batch_filter
 from jaxloc.filters.runner import ChunkedRun, run_chunked
 
 __all__ = ["run_global_localization", "run_tracking"]
+
+
+def _check_cloud(num_particles: int, init_std: Sequence[float]) -> tuple[int, tuple]:
+    """``num_particles`` (``>= 1``) and ``init_std`` (three spreads ``>= 0``, m, m, rad) as
+    an ``int`` and a tuple of floats; a one-line ``ValueError`` naming the bad one."""
+    num_particles = static_int("num_particles", num_particles)
+    try:
+        spread = tuple(float(s) for s in init_std)
+    except (TypeError, ValueError):
+        raise ValueError(f"init_std must be 3 numbers (m, m, rad), got {init_std!r}") from None
+    if len(spread) != 3:
+        raise ValueError(f"init_std must have 3 entries (m, m, rad), got {list(spread)}")
+    if not all(0.0 <= s < float("inf") for s in spread):
+        raise ValueError(f"init_std must be finite and >= 0 (m, m, rad), got {list(spread)}")
+    return num_particles, spread
 
 
 def run_tracking(
@@ -85,7 +102,13 @@ def run_tracking(
 
     Returns:
         The :class:`~jaxloc.filters.ChunkedRun` (``infos`` with a leading ``T`` axis).
+
+    Raises:
+        ValueError: ``start_pose`` not ``[3]``, ``num_particles`` below 1, ``init_std``
+            not three numbers ``>= 0``; the checks of :func:`~jaxloc.filters.run_chunked`.
     """
+    check_shape("start_pose", start_pose, "3", dtype="real", note="(x, y, theta)")
+    num_particles, _ = _check_cloud(num_particles, init_std)
     key_init, key_run = jax.random.split(key)
     particles = gaussian_pose_particles(key_init, start_pose, num_particles, init_std)
     state = pf.init(key_init, particles)
@@ -118,7 +141,13 @@ def run_global_localization(
     Returns:
         The :class:`~jaxloc.filters.ChunkedRun` of the batch: ``infos`` fields
         ``[T, B, ...]``, ``state`` fields ``[B, ...]``.
+
+    Raises:
+        ValueError: ``num_runs`` or ``num_particles`` below 1; the checks of
+            :func:`~jaxloc.maps.sample_free_poses` and :func:`~jaxloc.filters.run_chunked`.
     """
+    num_runs = static_int("num_runs", num_runs)
+    num_particles = static_int("num_particles", num_particles)
     batched = batch_filter(pf)
     key_init, key_run = jax.random.split(key)
     init_keys = jax.random.split(key_init, num_runs)

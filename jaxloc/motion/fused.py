@@ -164,19 +164,15 @@ def motion_priors(
         )
     if agreed not in AGREED_STEPS:
         raise ValueError(f"agreed must be one of {', '.join(AGREED_STEPS)}, got {agreed!r}")
-    if not (isinstance(gate, int | float) and math.isfinite(gate) and gate > 0):
-        raise ValueError(f"motion_priors gate must be a positive number, got {gate!r}")
-    sizes = {}
-    check_shape("wheel_increments", wheel_increments, "T 3", sizes=sizes, dtype="float")
-    check_shape("wheel_missing", wheel_missing, "T", sizes=sizes, dtype="bool")
-    check_shape("laser_increments", laser_increments, "T 3", sizes=sizes, dtype="float")
-    check_shape("laser_covariances", laser_covariances, "T 3 3", sizes=sizes, dtype="float")
-    check_shape("laser_no_match", laser_no_match, "T", sizes=sizes, dtype="bool")
-    wheel = jnp.asarray(wheel_increments)
-    laser = jnp.asarray(laser_increments, wheel.dtype)
-    laser_cov = jnp.asarray(laser_covariances, wheel.dtype)
-    missing, no_match = jnp.asarray(wheel_missing), jnp.asarray(laser_no_match)
-    wheel_cov = odometry_covariance(wheel_model, wheel)
+    wheel, missing, laser, laser_cov, no_match, wheel_cov = _inputs(
+        wheel_increments,
+        wheel_missing,
+        laser_increments,
+        laser_covariances,
+        laser_no_match,
+        wheel_model,
+        gate,
+    )
     if source == "wheel":
         return MotionPrior(wheel, wheel_cov, jnp.zeros_like(missing), missing)
     matched = ~no_match
@@ -203,6 +199,28 @@ def motion_priors(
     return MotionPrior(increment, covariance, matched, missing)
 
 
+def _inputs(wheel, missing, laser, laser_cov, no_match, wheel_model, gate):
+    """The checked arguments of :func:`motion_priors` as arrays of the wheels' dtype, and
+    the wheels' covariance."""
+    if not (isinstance(gate, int | float) and math.isfinite(gate) and gate > 0):
+        raise ValueError(f"motion_priors gate must be a positive number, got {gate!r}")
+    sizes = {}
+    check_shape("wheel_increments", wheel, "T 3", sizes=sizes, dtype="float")
+    check_shape("wheel_missing", missing, "T", sizes=sizes, dtype="bool")
+    check_shape("laser_increments", laser, "T 3", sizes=sizes, dtype="float")
+    check_shape("laser_covariances", laser_cov, "T 3 3", sizes=sizes, dtype="float")
+    check_shape("laser_no_match", no_match, "T", sizes=sizes, dtype="bool")
+    wheel = jnp.asarray(wheel)
+    return (
+        wheel,
+        jnp.asarray(missing),
+        jnp.asarray(laser, wheel.dtype),
+        jnp.asarray(laser_cov, wheel.dtype),
+        jnp.asarray(no_match),
+        odometry_covariance(wheel_model, wheel),
+    )
+
+
 def _disagreement(wheel, wheel_cov, laser, laser_cov):
     """``d = l - w`` (heading wrapped), ``S_w + S_l``, ``(S_w + S_l)^-1 d`` and the squared
     Mahalanobis distance ``d^T (S_w + S_l)^-1 d``, per step."""
@@ -225,12 +243,17 @@ def agreeing_steps(
     """``[T]`` the steps where both increments exist and agree within ``gate`` (the squared
     Mahalanobis distance of module doc): where :func:`motion_priors` with
     ``source="fused"`` applies ``agreed``. Arguments as :func:`motion_priors`."""
-    wheel = jnp.asarray(wheel_increments)
-    laser = jnp.asarray(laser_increments, wheel.dtype)
-    laser_cov = jnp.asarray(laser_covariances, wheel.dtype)
-    wheel_cov = odometry_covariance(wheel_model, wheel)
+    wheel, missing, laser, laser_cov, no_match, wheel_cov = _inputs(
+        wheel_increments,
+        wheel_missing,
+        laser_increments,
+        laser_covariances,
+        laser_no_match,
+        wheel_model,
+        gate,
+    )
     distance = _disagreement(wheel, wheel_cov, laser, laser_cov)[3]
-    return ~jnp.asarray(laser_no_match) & ~jnp.asarray(wheel_missing) & (distance <= gate)
+    return ~no_match & ~missing & (distance <= gate)
 
 
 @struct.dataclass

@@ -25,7 +25,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
 from jaxloc import geometry
-from jaxloc._validation import check_shape
+from jaxloc._validation import check_shape, static_number
 from jaxloc.motion.odometry import check_move, check_poses
 
 __all__ = ["MissingOdometryMotionModel", "drop_increments", "last_read_increments"]
@@ -121,6 +121,15 @@ class MissingOdometryMotionModel:
         return jnp.where(missing, walk, self.base.log_prob(new_poses, poses, increment))
 
 
+def _host_increments(increments, missing) -> tuple[np.ndarray, np.ndarray]:
+    """``increments [T, ...]`` and ``missing [T]`` as new NumPy arrays (``missing`` bool)."""
+    increments = np.array(increments)
+    if increments.ndim < 1:
+        raise ValueError(f"increments must be [T, ...], got shape {increments.shape}")
+    check_shape("missing", missing, "T", dtype=None, sizes={"T": (len(increments), "increments")})
+    return increments, np.array(missing, dtype=bool)
+
+
 def drop_increments(
     increments: Float[Array, "T 3"], missing: Bool[Array, "T"], fraction: float, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -132,16 +141,19 @@ def drop_increments(
     Returns:
         ``(increments [T, 3], missing [T], dropped [T])`` as new NumPy arrays.
 
+    Raises:
+        ValueError: ``missing`` not ``[T]``, or ``fraction`` not in ``[0, 1]``.
+
     Example:
         >>> increments, missing, dropped = drop_increments(
         ...     np.ones((6, 3)), np.zeros(6, bool), 0.5, seed=0)
         >>> bool(np.all(increments[dropped] == 0) and np.all(missing == dropped))
         True
     """
-    increments = np.array(increments)
-    missing = np.array(missing, dtype=bool)
+    increments, missing = _host_increments(increments, missing)
+    fraction = static_number("fraction", fraction, low=0.0, high=1.0)
     dropped = np.random.default_rng(seed).random(len(increments)) < fraction
-    dropped[0] = False
+    dropped[:1] = False
     increments[dropped] = 0.0
     missing |= dropped
     return increments, missing, dropped
@@ -151,11 +163,14 @@ def last_read_increments(increments: Float[Array, "T 3"], missing: Bool[Array, "
     """The constant-velocity guess for missing odometry: each missing increment replaced
     by the last one that was read (steps before the first reading take step 0's).
 
+    Raises:
+        ValueError: ``missing`` not ``[T]``.
+
     Example:
         >>> last_read_increments(np.array([[1.0], [2.0], [0.0], [0.0], [5.0]]),
         ...                      np.array([False, False, True, True, False])).ravel()
         array([1., 2., 2., 2., 5.])
     """
-    missing = np.asarray(missing, dtype=bool)
+    increments, missing = _host_increments(increments, missing)
     last_read = np.maximum.accumulate(np.where(missing, 0, np.arange(len(missing))))
-    return np.asarray(increments)[last_read]
+    return increments[last_read]

@@ -38,11 +38,12 @@ class LaserScan:
     mask: Bool[Array, "M"]
 
 
-def check_scan(observation, sizes: dict | None = None) -> None:
+def check_scan(observation, sizes: dict | None = None, name: str = "observation") -> None:
     """Check a laser model's ``observation`` at trace time: a :class:`LaserScan` whose
     ``ranges``, ``beam_angles`` and ``mask`` are ``[M]`` (floats, floats, booleans).
 
     ``sizes``: a dict shared with the caller's other shape checks; it receives ``M``.
+    ``name``: the argument, as the caller's user knows it (it starts the messages).
 
     Raises:
         ValueError: naming the field, e.g. ``observation.beam_angles must have shape [M]
@@ -50,13 +51,13 @@ def check_scan(observation, sizes: dict | None = None) -> None:
     """
     if not isinstance(observation, LaserScan):
         raise ValueError(
-            "observation must be a LaserScan (select_beams(ranges, beam_angles, max_beams)), "
+            f"{name} must be a LaserScan (select_beams(ranges, beam_angles, max_beams)), "
             f"got {type(observation).__name__}"
         )
     sizes = {} if sizes is None else sizes
-    check_shape("observation.ranges", observation.ranges, "M", sizes=sizes)
-    check_shape("observation.beam_angles", observation.beam_angles, "M", sizes=sizes)
-    check_shape("observation.mask", observation.mask, "M", dtype="bool", sizes=sizes)
+    check_shape(f"{name}.ranges", observation.ranges, "M", sizes=sizes)
+    check_shape(f"{name}.beam_angles", observation.beam_angles, "M", sizes=sizes)
+    check_shape(f"{name}.mask", observation.mask, "M", dtype="bool", sizes=sizes)
 
 
 def valid_beams(

@@ -340,6 +340,12 @@ def mean_endpoint_distances(
     Returns:
         ``[P]`` NumPy mean distances over the beams where ``scan.mask`` holds.
 
+    Raises:
+        ValueError: ``grid`` not one :class:`~jaxloc.maps.OccupancyGrid`, ``poses`` not
+            ``[P, 3]``, ``laser_pose`` not three numbers, ``scan`` not a
+            :class:`LaserScan` of ``[M]`` fields, or no valid beam in ``scan.mask`` (a
+            mean over no end point).
+
     Example:
         >>> data = np.zeros((40, 40), np.int8); data[:, 30] = 100     # a wall at x = 3 m
         >>> grid = maps.OccupancyGrid.create(data, resolution=0.1)
@@ -348,10 +354,16 @@ def mean_endpoint_distances(
         >>> [round(float(d), 1) for d in mean_endpoint_distances(grid, poses, scan)]
         [0.0, 0.5]
     """
+    check_grid(grid)
+    check_shape("poses", poses, "P 3", note="(x, y, theta)")
+    check_laser_pose(laser_pose)
+    check_scan(scan, name="scan")
+    mask = np.asarray(scan.mask)
+    if not mask.any():
+        raise ValueError("scan.mask must select at least one beam, got none")
     sensor_poses = geometry.compose(jnp.asarray(poses), jnp.asarray(laser_pose)[None, :])
     ends = beam_endpoints(sensor_poses, jnp.where(scan.mask, scan.ranges, 0.0), scan.beam_angles)
     distance = np.asarray(maps.lookup_distance(grid, ends))
-    mask = np.asarray(scan.mask)
     return np.array([d[mask].mean() for d in distance])
 
 

@@ -450,7 +450,29 @@ def region_recognition_table(
         >>> [(row["feature"], row["distance"], row["success"], row["per_region_success"])
         ...  for row in rows]
         [('raw', 'l1', 0.5, [1.0, 0.0])]
+
+    Raises:
+        ValueError: ``distances`` is empty, ``per_region`` is not one of its labels, a
+            kind of ``databases`` has no ``queries``, or the queries of a kind are not
+            ``Q = len(truth)``.
     """
+    if not distances:
+        raise ValueError("distances must hold at least one {label: distance}, got {}")
+    if per_region is not None and per_region not in distances:
+        raise ValueError(f"per_region must be None or one of {list(distances)}, got {per_region!r}")
+    if np.ndim(truth) != 1:
+        raise ValueError(f"truth must have shape [Q], got {np.shape(truth)}")
+    num_queries = np.shape(truth)[0]
+    for kind in databases:
+        if kind not in queries:
+            raise ValueError(
+                f"queries must hold every kind of databases {list(databases)}, got {list(queries)}"
+            )
+        if np.shape(queries[kind])[:1] != (num_queries,):
+            raise ValueError(
+                f"queries[{kind!r}] must have Q = {num_queries} queries (as truth), got shape "
+                f"{np.shape(queries[kind])}"
+            )
     rows = []
     for kind, database in databases.items():
         for label, distance in distances.items():
@@ -492,7 +514,15 @@ def region_recognition_ablation(
         [('dark', 'l1', 0.0)]
         >>> len(tables["calm"]), "confusion" in tables["calm"][0]
         (2, True)
+
+    Raises:
+        ValueError: ``main`` is not a condition of ``queries``, ``distances`` is empty, or
+            from :func:`region_recognition_table`.
     """
+    if main not in queries:
+        raise ValueError(f"main must be one of the conditions {list(queries)}, got {main!r}")
+    if not distances:
+        raise ValueError("distances must hold at least one {label: distance}, got {}")
     first = next(iter(distances))
     tables = {}
     for condition, features in queries.items():

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jaxloc._validation import check_shape
 from jaxloc.geometry import angle_difference
 from jaxloc.sensors.appearance import VisualMap, estimate_rotation
 
@@ -76,8 +77,19 @@ def nearest_reference_heading_errors(
         >>> errors = nearest_reference_heading_errors(visual_map, queries, truth)
         >>> errors.shape, round(float(errors[0, 0]), 2)
         ((1, 1), 32.7)
+
+    Raises:
+        ValueError: ``poses`` not ``[*F, 3]``, or ``query_columns`` not ``[*F, W, B]``
+            with the same leading axes.
     """
+    check_shape("poses", poses, "... 3", note="(x, y, theta)")
+    check_shape("query_columns", query_columns, "... W B")
     leading, (width, bins) = poses.shape[:-1], query_columns.shape[-2:]
+    if query_columns.shape[:-2] != leading:
+        raise ValueError(
+            f"query_columns must have the leading axes of poses {leading} (one histogram set "
+            f"per pose), got shape {query_columns.shape}"
+        )
     flat_poses = poses.reshape(-1, 3)
     headings = nearest_reference_headings(
         visual_map, query_columns.reshape(-1, width, bins), flat_poses[:, :2], window=window

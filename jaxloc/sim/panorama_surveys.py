@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from jaxloc._validation import check_shape, static_int
 from jaxloc.sim.panorama import (
     LightingCondition,
     PanoramaScene,
@@ -122,7 +123,12 @@ def render_drive_views(
     axes (``[B, T, 3]``: ``B`` drives of ``T`` frames), for
     :func:`paired_revisit_features`: :func:`render_views` of the flattened poses,
     ``batch_size`` at a time (one compiled shape whatever ``P``); the module's example
-    renders two drives."""
+    renders two drives.
+
+    Raises:
+        ValueError: ``poses`` is not ``[*P, 3]``.
+    """
+    check_shape("poses", poses, "... 3", note="(x, y, theta)")
     views = render_views(world, poses.reshape(-1, 3), height, width, batch_size=batch_size)
     return views.reshape(poses.shape[:-1] + views.shape[1:])
 
@@ -130,7 +136,12 @@ def render_drive_views(
 def drive_lighting(key: PRNGKeyArray, num: int, strength: float = 1.0) -> LightingCondition:
     """``num`` random lighting conditions, one per drive: :func:`sample_lighting` with
     ``strength`` and the keys ``jax.random.split(key, num)`` (fields ``[num]``,
-    ``[num, 3]``, ``[num]``)."""
+    ``[num, 3]``, ``[num]``).
+
+    Raises:
+        ValueError: ``num`` is not a positive int.
+    """
+    num = static_int("num", num)
     sample = functools.partial(sample_lighting, strength=strength)
     return jax.vmap(sample)(jax.random.split(key, num))
 

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import jax
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from jaxloc._validation import static_int
 from jaxloc.sensors import WallTextureObservation, WallWindow
 from jaxloc.sensors.wall_texture import DEFAULT_WINDOW
 from jaxloc.sim.laser_camera import LaserCameraRig
@@ -71,9 +72,13 @@ def rig_drives(
 
     Returns:
         ``(drives, filter_keys)``: ``R`` :class:`RigDrive` and their ``R`` filter keys.
+
+    Raises:
+        ValueError: ``num_drives`` below 1; the checks of
+            :func:`~jaxloc.sim.drifting_odometry` and :meth:`LaserCameraRig.observe`.
     """
     drives, filter_keys = [], []
-    for index in range(int(num_drives)):
+    for index in range(static_int("num_drives", num_drives)):
         key_odometry, key_observe, key_filter = jax.random.split(jax.random.fold_in(key, index), 3)
         controls = drifting_odometry(
             key_odometry, poses, motion, scale_error, heading_drift_rad_per_m

@@ -1,8 +1,10 @@
 """Closed-form and least-squares fixes from sensor data: wall lines from laser scans
 (:mod:`jaxloc.solvers.lines`), pose fixes from bearings (angles of arrival) to known
 anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
-:mod:`jaxloc.solvers.compass_pose`), and correlative scan matching of a laser scan against
-a map or earlier scans (:mod:`jaxloc.solvers.scan_matching`).
+:mod:`jaxloc.solvers.compass_pose`), correlative scan matching of a laser scan against a
+map or earlier scans (:mod:`jaxloc.solvers.scan_matching`), NCC and CMAD matching of a
+local grid against a map grid (:mod:`jaxloc.solvers.grid_matching`), and laser odometry
+over a whole log (:mod:`jaxloc.solvers.laser_odometry`).
 
 Example:
     >>> from jaxloc import solvers
@@ -14,14 +16,37 @@ Example:
     (True, 1.0)
 """
 
-from jaxloc.solvers.bearings import (
+# The public names are each module's __all__, imported by name (F401: re-exported here).
+from jaxloc.solvers import bearings, grid_matching, laser_odometry, lines, scan_matching, twist_pose
+from jaxloc.solvers.bearings import (  # noqa: F401
     BearingFix,
     bearing_pose_fix,
     bearing_pose_fix_candidates,
     bearing_residuals,
     bearings_from_pose,
 )
-from jaxloc.solvers.lines import (
+
+# NCC and CMAD matching of a local grid against a map grid over a window of poses.
+from jaxloc.solvers.grid_matching import (  # noqa: F401
+    GridMatch,
+    GridMatcher,
+    GridScore,
+    GridScores,
+    ValueGrid,
+    cmad,
+    ncc,
+    rasterize_points,
+)
+
+# Laser odometry: scan-to-scan or scan-to-local-map increments over a whole log.
+from jaxloc.solvers.laser_odometry import (  # noqa: F401
+    LASER_SEARCHES,
+    LaserIncrements,
+    LaserOdometry,
+    better_matches,
+    relative_pose_errors,
+)
+from jaxloc.solvers.lines import (  # noqa: F401
     HoughLines,
     WallLines,
     assign_inliers,
@@ -37,34 +62,8 @@ from jaxloc.solvers.lines import (
     wall_heading_and_distance,
 )
 
-__all__ = [
-    "BearingFix",
-    "bearing_pose_fix",
-    "bearing_pose_fix_candidates",
-    "bearing_residuals",
-    "bearings_from_pose",
-    "HoughLines",
-    "WallLines",
-    "assign_inliers",
-    "fit_line",
-    "fit_wall_lines",
-    "hough_accumulator",
-    "hough_lines",
-    "line_residuals",
-    "lines_to_sensor",
-    "lines_to_world",
-    "normalize_lines",
-    "scan_points",
-    "wall_heading_and_distance",
-]
-
-# Pose of a twisted two-antenna device from SAR peaks, and the static-pair baseline.
-from jaxloc.solvers.twist_pose import SarPoseFix, sar_pose_fix, static_pair_pose_fix  # noqa: E402
-
-__all__ += ["SarPoseFix", "sar_pose_fix", "static_pair_pose_fix"]
-
 # Correlative scan matching of laser scans against a map's or earlier scans' score grid.
-from jaxloc.solvers.scan_matching import (  # noqa: E402
+from jaxloc.solvers.scan_matching import (  # noqa: F401
     CorrelativeScanMatcher,
     ScanMatch,
     ScoreGrid,
@@ -74,52 +73,14 @@ from jaxloc.solvers.scan_matching import (  # noqa: E402
     score_pyramid,
 )
 
-__all__ += [
-    "CorrelativeScanMatcher",
-    "ScanMatch",
-    "ScoreGrid",
-    "ScorePyramid",
-    "local_score_grid",
-    "map_score_grid",
-    "score_pyramid",
-]
+# Pose of a twisted two-antenna device from SAR peaks, and the static-pair baseline.
+from jaxloc.solvers.twist_pose import SarPoseFix, sar_pose_fix, static_pair_pose_fix  # noqa: F401
 
-# NCC and CMAD matching of a local grid against a map grid over a window of poses.
-from jaxloc.solvers.grid_matching import (  # noqa: E402
-    GridMatch,
-    GridMatcher,
-    GridScore,
-    GridScores,
-    ValueGrid,
-    cmad,
-    ncc,
-    rasterize_points,
-)
-
-__all__ += [
-    "GridMatch",
-    "GridMatcher",
-    "GridScore",
-    "GridScores",
-    "ValueGrid",
-    "cmad",
-    "ncc",
-    "rasterize_points",
-]
-
-# Laser odometry: scan-to-scan or scan-to-local-map increments over a whole log.
-from jaxloc.solvers.laser_odometry import (  # noqa: E402
-    LASER_SEARCHES,
-    LaserIncrements,
-    LaserOdometry,
-    better_matches,
-    relative_pose_errors,
-)
-
-__all__ += [
-    "LASER_SEARCHES",
-    "LaserIncrements",
-    "LaserOdometry",
-    "better_matches",
-    "relative_pose_errors",
+__all__ = [
+    *bearings.__all__,
+    *lines.__all__,
+    *twist_pose.__all__,
+    *scan_matching.__all__,
+    *grid_matching.__all__,
+    *laser_odometry.__all__,
 ]

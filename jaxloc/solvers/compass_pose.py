@@ -81,10 +81,16 @@ def solve_pose(measured, beacon_xy, weights=None, min_beacons: int = 3) -> dict:
 
 
 def pose_fix_summary(measured, beacon_xy, true_position) -> dict | None:
-    """:func:`solve_pose` reported against the receiver's true ``(x, y)``, in degrees and
-    metres: ``{"x", "y", "heading_deg", "rms_residual_deg", "position_error_m"}`` (the
-    position error ``hypot(x - x_true, y - y_true)``); ``None`` where ``solve_pose``
-    finds no fix (fewer than three usable beacons, or no well-posed fix).
+    """:func:`solve_pose` of the compass azimuths ``measured [K]`` (radians) of beacons at
+    ``beacon_xy [K, 2]``, reported against the receiver's true ``(x, y)``
+    ``true_position``, in degrees and metres: ``{"x", "y", "heading_deg",
+    "rms_residual_deg", "position_error_m"}`` (the position error
+    ``hypot(x - x_true, y - y_true)``); ``None`` where ``solve_pose`` finds no fix (fewer
+    than three usable beacons, or no well-posed fix).
+
+    Raises:
+        ValueError: ``measured`` and ``beacon_xy`` do not hold one azimuth per beacon, or
+            ``true_position`` is not two numbers (bad input, not "no fix").
 
     Example:
         >>> beacon_xy = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])
@@ -94,6 +100,13 @@ def pose_fix_summary(measured, beacon_xy, true_position) -> dict | None:
         >>> print(pose_fix_summary(compass[:2], beacon_xy[:2], (3.0, 2.5)))
         None
     """
+    if np.size(beacon_xy) != 2 * np.size(measured):
+        raise ValueError(
+            f"measured [K] and beacon_xy [K, 2] must hold one azimuth per beacon, got shapes "
+            f"{np.shape(measured)} and {np.shape(beacon_xy)}"
+        )
+    if np.shape(true_position) != (2,):
+        raise ValueError(f"true_position must be (x, y), got {true_position!r}")
     try:
         pose = solve_pose(measured, beacon_xy)
     except ValueError:

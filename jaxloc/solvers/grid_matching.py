@@ -79,6 +79,15 @@ from jaxtyping import Array, Bool, Float, Int
 from jaxloc import geometry
 from jaxloc._validation import check_shape, static_int, static_number
 from jaxloc.maps.grid import FREE, OCCUPIED, OccupancyGrid, check_grid
+from jaxloc.solvers.scan_matching import (
+    _CELL_BOUND,
+    _DEGREE,
+    _MAX_GATHER,
+    _WINDOW,
+    _as_float,
+    _candidate_offsets,
+    _check_window,
+)
 
 __all__ = [
     "GridMatch",
@@ -92,10 +101,6 @@ __all__ = [
 ]
 
 _METRICS = ("ncc", "cmad")
-_CELL_BOUND = float(1 << 22)  # cell coordinates are clipped here: far outside any grid
-_MAX_GATHER = 1 << 24  # map values gathered at once; larger volumes go a few headings at a time
-_WINDOW = (0.5, 0.5, math.radians(10.0))
-_DEGREE = math.radians(1.0)
 
 
 @struct.dataclass
@@ -180,11 +185,6 @@ class GridMatch(NamedTuple):
     empty: Bool[Array, ""]
     flat: Bool[Array, ""]
     no_match: Bool[Array, ""]
-
-
-def _as_float(x) -> Array:
-    x = jnp.asarray(x)
-    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.float32)
 
 
 def _check_value_grid(grid, name: str) -> ValueGrid:
@@ -290,7 +290,7 @@ def _cmad(local: Float[Array, "K"], patch: Float[Array, "K ..."], threshold: flo
     directions = (scan_count > 0).astype(patch.dtype) + (map_count > 0).astype(patch.dtype)
     value = (scan_mean + map_mean) / jnp.maximum(directions, 1.0)
     flat = _constant(local) | _constant(patch)
-    return GridScore(value.astype(patch.dtype), scan_count.reshape(-1)[0] == 0, flat)
+    return GridScore(value.astype(patch.dtype), ~jnp.any(in_scan), flat)
 
 
 _SCORES = {"ncc": _ncc, "cmad": _cmad}
@@ -432,12 +432,7 @@ class GridMatcher:
             threshold: a cell is occupied when its value is above this (CMAD's sets and the
                 ``empty`` flag).
         """
-        if not (isinstance(window, tuple | list) and len(window) == 3):
-            raise ValueError(f"window must be (x, y, theta) half-widths, got {window!r}")
-        window = tuple(
-            static_number(f"window[{i}]", value, low=0.0, high=None if i < 2 else math.pi)
-            for i, value in enumerate(window)
-        )
+        window = _check_window(window)
         if metric not in _METRICS:
             raise ValueError(f"metric must be one of {', '.join(_METRICS)}, got {metric!r}")
         return cls(
@@ -450,14 +445,9 @@ class GridMatcher:
     def candidate_offsets(self, world: ValueGrid):
         """The window's offsets from the prior: headings ``[A]`` (radians) and shifts ``[X]``,
         ``[Y]`` (int32, whole map cells along the map's axes), centred on 0."""
-        half_x, half_y = (round(half / world.resolution) for half in self.window[:2])
-        half_a = round(self.window[2] / self.angular_step)
-        dtype = _as_float(world.cells).dtype
-        step = jnp.asarray(self.angular_step, dtype)
-        return (
-            jnp.arange(-half_a, half_a + 1, dtype=dtype) * step,
-            jnp.arange(-half_x, half_x + 1, dtype=jnp.int32),
-            jnp.arange(-half_y, half_y + 1, dtype=jnp.int32),
+        world = _check_value_grid(world, "world")
+        return _candidate_offsets(
+            self.window, self.angular_step, world.resolution, world.cells.dtype
         )
 
     def place(self, world: ValueGrid, local: ValueGrid, pose) -> Float[Array, "h w"]:
@@ -484,7 +474,38 @@ class GridMatcher:
     def score_volume(self, world: ValueGrid, local: ValueGrid, prior) -> GridScores:
         """The score of every candidate around ``prior`` (axes as :meth:`candidate_offsets`;
         arguments as :meth:`place`)."""
+        return self._volume(*self._prepare(world, local, prior))
+
+    def match(self, world: ValueGrid, local: ValueGrid, prior) -> GridMatch:
+        """The best candidate of the window around ``prior`` (module doc), with the whole
+        volume of scores; arguments as :meth:`place`."""
         world, local, prior = self._prepare(world, local, prior)
+        scores = self._volume(world, local, prior)
+        headings, shift_x, shift_y = self.candidate_offsets(world)
+        every_flat = jnp.all(scores.flat)
+        ranked = scores.value if self.metric == "ncc" else -scores.value
+        ranked = jnp.where(scores.flat & ~every_flat, -jnp.inf, ranked).reshape(-1)
+        best = jnp.argmax(ranked)
+        heading, index_x, index_y = jnp.unravel_index(best, scores.value.shape)
+        shift = jnp.stack([shift_x[index_x], shift_y[index_y]]).astype(prior.dtype)
+        yaw = jnp.zeros(3, prior.dtype).at[2].set(world.origin[2])
+        moved = geometry.transform_points(yaw, (shift * world.resolution)[None, :])[0]
+        found = prior + jnp.concatenate([moved, headings[heading][None]])
+        found = found.at[2].set(geometry.wrap_angle(found[2]))
+        finite = jnp.all(jnp.isfinite(prior)) & jnp.all(jnp.isfinite(local.origin))
+        no_match = scores.empty | every_flat | ~finite
+        return GridMatch(
+            pose=jnp.where(no_match, prior, found),
+            score=scores.value.reshape(-1)[best],
+            index=jnp.stack([heading, index_x, index_y]).astype(jnp.int32),
+            scores=scores.value,
+            empty=scores.empty,
+            flat=every_flat,
+            no_match=no_match,
+        )
+
+    def _volume(self, world: ValueGrid, local: ValueGrid, prior) -> GridScores:
+        """:meth:`score_volume` of checked arguments (:meth:`_prepare`)."""
         headings, shift_x, shift_y = self.candidate_offsets(world)
         cols, rows = _base_cells(world, local, prior, headings)
         size = (len(shift_x), len(shift_y))
@@ -504,34 +525,6 @@ class GridMatcher:
         else:
             value, flat = lax.map(lambda args: one_heading(*args), (cols, rows), batch_size=batch)
         return GridScores(value, ~jnp.any(values > self.threshold), flat)
-
-    def match(self, world: ValueGrid, local: ValueGrid, prior) -> GridMatch:
-        """The best candidate of the window around ``prior`` (module doc), with the whole
-        volume of scores; arguments as :meth:`place`."""
-        scores = self.score_volume(world, local, prior)
-        world, local, prior_value = self._prepare(world, local, prior)
-        headings, shift_x, shift_y = self.candidate_offsets(world)
-        every_flat = jnp.all(scores.flat)
-        ranked = scores.value if self.metric == "ncc" else -scores.value
-        ranked = jnp.where(scores.flat & ~every_flat, -jnp.inf, ranked).reshape(-1)
-        best = jnp.argmax(ranked)
-        heading, index_x, index_y = jnp.unravel_index(best, scores.value.shape)
-        shift = jnp.stack([shift_x[index_x], shift_y[index_y]]).astype(prior_value.dtype)
-        yaw = jnp.zeros(3, prior_value.dtype).at[2].set(world.origin[2])
-        moved = geometry.transform_points(yaw, (shift * world.resolution)[None, :])[0]
-        found = prior_value + jnp.concatenate([moved, headings[heading][None]])
-        found = found.at[2].set(geometry.wrap_angle(found[2]))
-        finite = jnp.all(jnp.isfinite(prior_value)) & jnp.all(jnp.isfinite(local.origin))
-        no_match = scores.empty | every_flat | ~finite
-        return GridMatch(
-            pose=jnp.where(no_match, prior_value, found),
-            score=scores.value.reshape(-1)[best],
-            index=jnp.stack([heading, index_x, index_y]).astype(jnp.int32),
-            scores=scores.value,
-            empty=scores.empty,
-            flat=every_flat,
-            no_match=no_match,
-        )
 
     def _prepare(self, world, local, pose):
         world = _check_value_grid(world, "world")

@@ -89,12 +89,14 @@ class LaserIncrements(NamedTuple):
         increments: ``[S, 3]`` pose ``(dx, dy, dtheta)`` of scan ``k`` in the frame of scan
             ``k - 1``; the prior where ``no_match``.
         covariances: ``[S, 3, 3]`` of each increment (module doc).
-        no_match: ``[S]`` bool, too few valid beams or no distinct peak.
+        no_match: ``[S]`` bool, too few valid beams (in the scan or in scan ``k - 1``) or
+            no distinct peak.
         scores: ``[S]`` mean log-score per valid beam of the best candidate.
         num_valid: ``[S]`` int32, beams scored.
         optimal: ``[S]`` bool, the best candidate is provably the window's best
             (:attr:`~jaxloc.solvers.ScanMatch.optimal`; always for the exhaustive search).
-        wide: ``[S]`` bool, searched over ``wide_window`` around zero motion (no odometry).
+        wide: ``[S]`` bool, the match is the wide window's around zero motion (no
+            odometry there, or ``search="both"`` kept it).
     """
 
     increments: Float[Array, "S 3"]

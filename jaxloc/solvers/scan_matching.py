@@ -176,6 +176,38 @@ def _check_score_grid(score_grid, name: str = "score_grid") -> None:
     check_shape(f"{name}.cells", score_grid.cells, "H W")
     check_shape(f"{name}.origin", score_grid.origin, "3", note="(x, y, yaw)")
     check_shape(f"{name}.outside", score_grid.outside, "")
+    static_number(f"{name}.resolution", score_grid.resolution, low=0.0, low_open=True)
+
+
+def _check_window(window) -> tuple[float, float, float]:
+    """Half-widths ``(x, y, theta)`` of a search window: non-negative, ``theta <= pi``."""
+    if not (isinstance(window, tuple | list) and len(window) == 3):
+        raise ValueError(f"window must be (x, y, theta) half-widths, got {window!r}")
+    return tuple(
+        static_number(f"window[{i}]", value, low=0.0, high=None if i < 2 else math.pi)
+        for i, value in enumerate(window)
+    )
+
+
+def _check_range_limits(min_range, max_range) -> tuple[float, float]:
+    max_range = static_number("max_range", max_range, low=0.0, low_open=True, allow_inf=True)
+    min_range = static_number("min_range", min_range, low=0.0)
+    if min_range >= max_range:
+        raise ValueError(f"min_range must be below max_range {max_range}, got {min_range}")
+    return min_range, max_range
+
+
+def _candidate_offsets(window, angular_step: float, resolution: float, dtype):
+    """Headings ``[A]`` (``dtype``) and whole-cell shifts ``[X]``, ``[Y]`` (int32) of a
+    window of half-widths ``window``, centred on 0."""
+    half_x, half_y = (round(half / resolution) for half in window[:2])
+    half_a = round(window[2] / angular_step)
+    step = jnp.asarray(angular_step, dtype)
+    return (
+        jnp.arange(-half_a, half_a + 1, dtype=dtype) * step,
+        jnp.arange(-half_x, half_x + 1, dtype=jnp.int32),
+        jnp.arange(-half_y, half_y + 1, dtype=jnp.int32),
+    )
 
 
 def map_score_grid(grid: OccupancyGrid, model: LikelihoodFieldModel) -> ScoreGrid:
@@ -242,6 +274,7 @@ def local_score_grid(
     height, width = (static_int(f"shape[{i}]", size) for i, size in enumerate(shape))
     resolution = static_number("resolution", resolution, low=0.0, low_open=True)
     max_distance = static_number("max_distance", max_distance, low=0.0, low_open=True)
+    min_range, max_range = _check_range_limits(min_range, max_range)
     ranges, beam_angles, poses = _as_float(ranges), _as_float(beam_angles), _as_float(poses)
     valid = valid_beams(ranges, min_range, max_range, False) & jnp.isfinite(beam_angles)[None, :]
     valid = valid & jnp.all(jnp.isfinite(poses), axis=-1, keepdims=True)
@@ -460,16 +493,8 @@ class CorrelativeScanMatcher:
                 :meth:`match_multi_resolution`.
             refine_steps: Gauss-Newton steps of sub-cell refinement (0: none).
         """
-        if not (isinstance(window, tuple | list) and len(window) == 3):
-            raise ValueError(f"window must be (x, y, theta) half-widths, got {window!r}")
-        window = tuple(
-            static_number(f"window[{i}]", value, low=0.0, high=None if i < 2 else math.pi)
-            for i, value in enumerate(window)
-        )
-        max_range = static_number("max_range", max_range, low=0.0, low_open=True, allow_inf=True)
-        min_range = static_number("min_range", min_range, low=0.0)
-        if min_range >= max_range:
-            raise ValueError(f"min_range must be below max_range {max_range}, got {min_range}")
+        window = _check_window(window)
+        min_range, max_range = _check_range_limits(min_range, max_range)
         return cls(
             window=window,
             angular_step=static_number("angular_step", angular_step, low=0.0, low_open=True),
@@ -485,14 +510,9 @@ class CorrelativeScanMatcher:
     def candidate_offsets(self, score_grid: ScoreGrid):
         """The window's offsets from the prior: headings ``[A]`` (radians) and shifts ``[X]``,
         ``[Y]`` (int32, whole cells along the grid's axes), centred on 0."""
-        half_x, half_y = (round(half / score_grid.resolution) for half in self.window[:2])
-        half_a = round(self.window[2] / self.angular_step)
-        dtype = score_grid.cells.dtype
-        step = jnp.asarray(self.angular_step, dtype)
-        return (
-            jnp.arange(-half_a, half_a + 1, dtype=dtype) * step,
-            jnp.arange(-half_x, half_x + 1, dtype=jnp.int32),
-            jnp.arange(-half_y, half_y + 1, dtype=jnp.int32),
+        _check_score_grid(score_grid)
+        return _candidate_offsets(
+            self.window, self.angular_step, score_grid.resolution, score_grid.cells.dtype
         )
 
     def score_volume(self, score_grid, ranges, beam_angles, prior) -> Float[Array, "A X Y"]:
@@ -524,9 +544,14 @@ class CorrelativeScanMatcher:
             raise ValueError(
                 f"pyramid must be a ScorePyramid (score_pyramid), got {type(pyramid).__name__}"
             )
-        fine, factor = pyramid.fine, pyramid.factor
-        check_shape("pyramid.coarse", pyramid.coarse, "H W")
+        fine, factor = pyramid.fine, static_int("pyramid.factor", pyramid.factor)
         scan = self._prepare(fine, ranges, beam_angles, prior)
+        coarse = tuple(size + factor - 1 for size in fine.cells.shape)
+        if check_shape("pyramid.coarse", pyramid.coarse, "H W") != coarse:
+            raise ValueError(
+                f"pyramid.coarse must have shape {coarse} (score_pyramid of pyramid.fine), "
+                f"got {tuple(pyramid.coarse.shape)}"
+            )
         headings, shift_x, shift_y = self.candidate_offsets(fine)
         cols, rows = _base_cells(fine, scan, headings)
         coarse_x, coarse_y = shift_x[::factor], shift_y[::factor]
