@@ -22,15 +22,15 @@ run: $(STAMP)
 	$(PY) -m experiments.run $(ARGS)
 
 # Two pytest workers (pytest-xdist): the suite is dominated by XLA compilation, which
-# is mostly single-threaded, so two processes use both cores; work stealing keeps the
-# long end-to-end tests from piling up on one worker. `make test WORKERS=0` runs in
-# one process. Lint runs first; the suite includes the docstring examples
+# is mostly single-threaded, so two processes use both cores. Each test file runs in one
+# worker (--dist loadfile): its module fixtures, and the eager operations of its shapes,
+# compile once instead of in both workers. `make test WORKERS=0` runs in one process. Lint runs first; the suite includes the docstring examples
 # (tests/test_doctests.py; the slowest ones under CI=true or JAXLOC_SLOW_DOCTESTS=1) and
 # the README's code blocks (tests/test_readme.py).
 WORKERS ?= 2
 
 test: $(STAMP) lint
-	$(PY) -m pytest tests -n $(WORKERS) --dist worksteal $(ARGS)
+	$(PY) -m pytest tests -n $(WORKERS) --dist loadfile $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m experiments.bench $(ARGS)

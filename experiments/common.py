@@ -85,15 +85,8 @@ def build_filter(cfg: DictConfig, motion, sensor, global_localization: bool = Fa
                 bin_size=tuple(float(b) for b in cfg.kld.bin_size),
                 min_particles=int(cfg.kld.min_particles),
             )
-    estimator = None
-    if global_localization:
-        # Multi-modal sets: report the heaviest mode, not the average of the modes.
-        def estimator(particles, log_weights):
-            return (
-                filters.heaviest_cluster_mean(particles, log_weights),
-                filters.weighted_covariance(particles, log_weights),
-            )
-
+    # Multi-modal sets: report the heaviest mode, not the average of the modes.
+    estimator = filters.heaviest_cluster_estimator() if global_localization else None
     with config_errors("filter"):
         return filters.particle_filter(
             motion,

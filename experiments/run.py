@@ -33,6 +33,7 @@ from experiments import (  # noqa: F401  (imported to register their experiments
     ble_aoa,
     calibrate_carmen,
     calibration,
+    carmen,
     gradient_bias,
     kumar2014,
     mcl,

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import experiments.mcl as mcl
+import experiments.carmen as carmen
 from experiments.carmen_motion import build_laser_odometry, carmen_controls, carmen_motion
 from experiments.common import build_models, load_carmen
 from experiments.config import ConfigError, compose_config
@@ -89,7 +89,7 @@ def short_intel(monkeypatch):
         }
         return dataclasses.replace(log, **sliced), grid
 
-    monkeypatch.setattr(mcl, "load_carmen", load)
+    monkeypatch.setattr(carmen, "load_carmen", load)
 
 
 @pytest.mark.parametrize("source", ["laser", "fused"])
@@ -125,7 +125,7 @@ def test_laser_priors_are_the_library_calls(data_dir, short_intel, source):
     """carmen_motion against the library calls it stands for: dropout, the laser odometry
     of motion.laser around the wheel increments, the wide-window floor, motion_priors."""
     cfg = _carmen(data_dir, f"motion.source={source}", "experiment.odometry_dropout=0.3")
-    log, _ = mcl.load_carmen(cfg)
+    log, _ = carmen.load_carmen(cfg)
     motion, _ = build_models(cfg)
     moved = carmen_motion(cfg, log, motion)
     increments, missing, dropped = drop_increments(
@@ -182,7 +182,7 @@ def test_unknown_source_is_one_line_before_any_work(data_dir, monkeypatch, tmp_p
     def fail(*_):
         raise AssertionError("the log was loaded")
 
-    monkeypatch.setattr(mcl, "load_carmen", fail)
+    monkeypatch.setattr(carmen, "load_carmen", fail)
     message = "motion.source must be one of wheel, laser, fused, got 'x'"
     with pytest.raises(ConfigError) as error:
         run_experiment(_carmen(data_dir, "motion.source=x"), str(tmp_path / "run"))

@@ -3,12 +3,15 @@
 import json
 import os
 
+import jax.numpy as jnp
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
 import experiments.run  # noqa: F401  (registers every experiment)
 from experiments import carmen_motion, common, mcl
 from experiments.config import ConfigError, check_config, compose_config
+from jaxloc import filters
 
 CONFIGS = os.path.join(os.path.dirname(__file__), "..", "configs")
 
@@ -66,6 +69,25 @@ def test_bad_recovery_and_kld_values_raise():
     with pytest.raises(ValueError, match="epsilon"):
         cfg = config("kld.enabled=true", "kld.epsilon=2.0")
         common.build_filter(cfg, *common.build_models(cfg))
+
+
+def test_global_filters_report_the_heaviest_mode_and_share_one_program():
+    """The global-localization filter's estimate is the library's heaviest-cluster
+    estimator (mean of the heaviest mode, covariance about it); two filters built from
+    one config have equal estimators, so a jitted step compiled for one serves the other."""
+    cfg = config()
+    first, second = (
+        common.build_filter(cfg, *common.build_models(cfg), global_localization=True)
+        for _ in range(2)
+    )
+    assert first.estimator == second.estimator == filters.heaviest_cluster_estimator()
+    assert hash(first.estimator) == hash(second.estimator)  # jit's static-field cache key
+    # Two modes: 3 particles at x = 0 (weight 0.2 each), 2 at x = 10 (weight 0.2 each).
+    particles = jnp.array([[0.0, 0, 0], [0.2, 0, 0], [0.1, 0, 0], [10.0, 0, 0], [10.2, 0, 0]])
+    mean, covariance = first.estimator(particles, jnp.zeros(5))
+    np.testing.assert_allclose(mean, [0.1, 0.0, 0.0], atol=1e-6)
+    residuals = np.asarray(particles[:, 0]) - 0.1
+    np.testing.assert_allclose(covariance[0, 0], np.mean(residuals**2), rtol=1e-5)
 
 
 def test_unknown_dataset_lists_known_ones(data_dir):
