@@ -1,7 +1,8 @@
 """Closed-form and least-squares fixes from sensor data: wall lines from laser scans
 (:mod:`jaxloc.solvers.lines`), pose fixes from bearings (angles of arrival) to known
 anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
-:mod:`jaxloc.solvers.compass_pose`), correlative scan matching of a laser scan against a
+:mod:`jaxloc.solvers.compass_pose`), position fixes from ranges to anchors
+(:mod:`jaxloc.solvers.ranges`), correlative scan matching of a laser scan against a
 map or earlier scans (:mod:`jaxloc.solvers.scan_matching`), NCC and CMAD matching of a
 local grid against a map grid (:mod:`jaxloc.solvers.grid_matching`), and laser odometry
 over a whole log (:mod:`jaxloc.solvers.laser_odometry`).
@@ -17,7 +18,15 @@ Example:
 """
 
 # The public names are each module's __all__, imported by name (F401: re-exported here).
-from jaxloc.solvers import bearings, grid_matching, laser_odometry, lines, scan_matching, twist_pose
+from jaxloc.solvers import (
+    bearings,
+    grid_matching,
+    laser_odometry,
+    lines,
+    ranges,
+    scan_matching,
+    twist_pose,
+)
 from jaxloc.solvers.bearings import (  # noqa: F401
     BearingFix,
     bearing_pose_fix,
@@ -62,6 +71,22 @@ from jaxloc.solvers.lines import (  # noqa: F401
     wall_heading_and_distance,
 )
 
+# Position fixes from ranges: two-range closed form, multilateration, robust least squares.
+from jaxloc.solvers.ranges import (  # noqa: F401
+    LOSSES,
+    RANGE_BIASES,
+    LinearFix,
+    RangeFix,
+    TwoRangeFix,
+    gdop,
+    linear_multilateration,
+    nearest_solution,
+    range_fix,
+    range_residuals,
+    third_anchor_solution,
+    two_range_fix,
+)
+
 # Correlative scan matching of laser scans against a map's or earlier scans' score grid.
 from jaxloc.solvers.scan_matching import (  # noqa: F401
     CorrelativeScanMatcher,
@@ -80,6 +105,7 @@ __all__ = [
     *bearings.__all__,
     *lines.__all__,
     *twist_pose.__all__,
+    *ranges.__all__,
     *scan_matching.__all__,
     *grid_matching.__all__,
     *laser_odometry.__all__,
