@@ -7,19 +7,23 @@ import pytest
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-# Compiled programs are cached on disk for the test run (and later runs in this checkout;
-# a fresh clone starts empty): the two xdist workers compile many of the same programs
-# (session fixtures, shared jitted helpers), and each compile is paid once. The cache
-# holds exact executables, so results are unchanged. The environment variable reaches
-# the experiments that tests start as subprocesses.
-_CACHE = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
-jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update(
-    "jax_persistent_cache_min_compile_time_secs",
-    float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
-)
+# JAX's persistent compilation cache is off by default: with this jax (0.10.2) on CPU,
+# XLA has crashed the test process (a segmentation fault, or an abort) while writing and
+# while reading a cached executable, in runs with an empty cache and with a warm one.
+# `JAXLOC_TEST_CACHE=DIR` turns it on for a run (programs that take at least 0.1 s to
+# compile are kept in DIR); the environment variables reach the experiments that tests
+# start as subprocesses.
+if os.environ.get("JAXLOC_TEST_CACHE"):
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.abspath(os.environ["JAXLOC_TEST_CACHE"])
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update(
+        "jax_persistent_cache_min_compile_time_secs",
+        float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+    )
+else:
+    os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+    jax.config.update("jax_enable_compilation_cache", False)
 
 DATA = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
 DATA = os.path.abspath(DATA)

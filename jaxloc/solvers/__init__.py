@@ -2,7 +2,8 @@
 (:mod:`jaxloc.solvers.lines`), pose fixes from bearings (angles of arrival) to known
 anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
 :mod:`jaxloc.solvers.compass_pose`), position fixes from ranges to anchors
-(:mod:`jaxloc.solvers.ranges`), correlative scan matching of a laser scan against a
+(:mod:`jaxloc.solvers.ranges`) and the kernels of robust-quadrilateral network
+localization (:mod:`jaxloc.solvers.quads`), correlative scan matching of a laser scan against a
 map or earlier scans (:mod:`jaxloc.solvers.scan_matching`), NCC and CMAD matching of a
 local grid against a map grid (:mod:`jaxloc.solvers.grid_matching`), and laser odometry
 over a whole log (:mod:`jaxloc.solvers.laser_odometry`).
@@ -23,6 +24,7 @@ from jaxloc.solvers import (
     grid_matching,
     laser_odometry,
     lines,
+    quads,
     ranges,
     scan_matching,
     twist_pose,
@@ -71,6 +73,17 @@ from jaxloc.solvers.lines import (  # noqa: F401
     wall_heading_and_distance,
 )
 
+# Robust quadrilaterals (Moore et al. 2004): the robust-triangle test, quad coordinates,
+# registration of clusters.
+from jaxloc.solvers.quads import (  # noqa: F401
+    Registration,
+    quad_coordinates,
+    register_points,
+    robust_quad,
+    robust_triangle,
+    triangle_robustness,
+)
+
 # Position fixes from ranges: two-range closed form, multilateration, robust least squares.
 from jaxloc.solvers.ranges import (  # noqa: F401
     LOSSES,
@@ -106,6 +119,7 @@ __all__ = [
     *lines.__all__,
     *twist_pose.__all__,
     *ranges.__all__,
+    *quads.__all__,
     *scan_matching.__all__,
     *grid_matching.__all__,
     *laser_odometry.__all__,
