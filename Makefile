@@ -24,13 +24,18 @@ run: $(STAMP)
 # Two pytest workers (pytest-xdist): the suite is dominated by XLA compilation, which
 # is mostly single-threaded, so two processes use both cores. Each test file runs in one
 # worker (--dist loadfile): its module fixtures, and the eager operations of its shapes,
-# compile once instead of in both workers. `make test WORKERS=0` runs in one process. Lint runs first; the suite includes the docstring examples
-# (tests/test_doctests.py; the slowest ones under CI=true or JAXLOC_SLOW_DOCTESTS=1) and
-# the README's code blocks (tests/test_readme.py).
+# compile once instead of in both workers. `make test WORKERS=0` runs in one process.
+# XLA's CPU compiler (jax 0.10.2) now and then crashes a worker with a segmentation fault
+# while it compiles; a test whose worker crashed is run again, up to twice, in a fresh
+# worker (pytest-rerunfailures). Only crashes are rerun: a test that fails is a failure.
+# Lint runs first; the suite includes the docstring examples (tests/test_doctests.py; the
+# slowest ones under CI=true or JAXLOC_SLOW_DOCTESTS=1) and the README's code blocks
+# (tests/test_readme.py).
 WORKERS ?= 2
 
 test: $(STAMP) lint
-	$(PY) -m pytest tests -n $(WORKERS) --dist loadfile $(ARGS)
+	$(PY) -m pytest tests -n $(WORKERS) --dist loadfile \
+		--reruns 2 --only-rerun "crashed while running" $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m experiments.bench $(ARGS)

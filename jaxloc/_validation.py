@@ -25,6 +25,7 @@ import numpy as np
 from jaxtyping import Array
 
 __all__ = [
+    "as_float",
     "check_key",
     "check_shape",
     "concrete",
@@ -33,6 +34,13 @@ __all__ = [
     "static_int",
     "static_number",
 ]
+
+
+def as_float(x) -> Array:
+    """``x`` as a JAX array of a floating dtype: floats keep theirs, integers and bools
+    become float32."""
+    x = jnp.asarray(x)
+    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.float32)
 
 
 def is_traced(*values) -> bool:

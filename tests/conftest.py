@@ -7,12 +7,13 @@ import pytest
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-# JAX's persistent compilation cache is off by default: with this jax (0.10.2) on CPU,
-# XLA has crashed the test process (a segmentation fault, or an abort) while writing and
-# while reading a cached executable, in runs with an empty cache and with a warm one.
-# `JAXLOC_TEST_CACHE=DIR` turns it on for a run (programs that take at least 0.1 s to
-# compile are kept in DIR); the environment variables reach the experiments that tests
-# start as subprocesses.
+# JAX's persistent compilation cache is off by default. With this jax (0.10.2) on CPU,
+# XLA now and then crashes a test process (a segmentation fault, or an abort) while it
+# compiles, and also while it writes or reads a cached executable. `make test` runs a
+# test whose worker crashed again in a fresh worker; without the cache that rerun cannot
+# meet the same bad entry twice. `JAXLOC_TEST_CACHE=DIR` turns the cache on for a run
+# (programs that take at least 0.1 s to compile are kept in DIR); the environment
+# variables reach the experiments that tests start as subprocesses.
 if os.environ.get("JAXLOC_TEST_CACHE"):
     os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.abspath(os.environ["JAXLOC_TEST_CACHE"])
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")

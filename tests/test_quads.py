@@ -53,6 +53,11 @@ def test_a_quad_is_robust_when_its_four_sub_triangles_are():
     assert 0 < got.sum() < len(got)  # both kinds occur in the sample
     flat = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.05], [1.0, 2.0]])  # a near-collinear triple
     assert not bool(quads.robust_quad(_distances(flat), d_min))
+    # Nodes 1, 2, 3 nearly on a line, node 0 well off it: only the last sub-triangle fails.
+    last = np.array([[2.0, 3.0], [0.0, 0.0], [2.0, 0.05], [4.0, 0.0]])
+    others = [_robustness_numpy(last[list(t)]) > d_min for t in [(0, 1, 2), (0, 1, 3), (0, 2, 3)]]
+    assert all(others) and _robustness_numpy(last[[1, 2, 3]]) < d_min
+    assert not bool(quads.robust_quad(_distances(last), d_min))
 
 
 def _canonical(points):
@@ -117,6 +122,7 @@ def test_registration_vmaps_over_networks():
         (lambda: quads.robust_quad(np.zeros((3, 3)), 0.1), "distances"),
         (lambda: quads.quad_coordinates(np.zeros((4, 3))), "distances"),
         (lambda: quads.register_points(np.zeros((4, 2)), np.zeros((5, 2))), "target"),
+        (lambda: quads.register_points(np.zeros((2, 2)), np.zeros((2, 2))), "at least 3"),
     ],
 )
 def test_bad_input_raises_one_line(call, match):

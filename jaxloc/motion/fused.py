@@ -42,7 +42,7 @@ from flax import struct
 from jaxtyping import Array, Bool, Float, PRNGKeyArray
 
 from jaxloc import geometry
-from jaxloc._validation import check_shape
+from jaxloc._validation import check_shape, static_number
 from jaxloc.motion.odometry import OdometryMotionModel, check_move, check_poses, decompose_odometry
 
 __all__ = [
@@ -180,8 +180,7 @@ def motion_priors(
         increment = jnp.where(matched[:, None], laser, wheel)
         covariance = jnp.where(matched[:, None, None], laser_cov, wheel_cov)
         return MotionPrior(increment, covariance, matched, missing)
-    difference, combined, solved, distance = _disagreement(wheel, wheel_cov, laser, laser_cov)
-    fuse = matched & ~missing & (distance <= gate)
+    combined, solved, fuse = _agreement(wheel, missing, laser, laser_cov, no_match, wheel_cov, gate)
     # S = S_w (S_w + S_l)^-1 S_l and S S_l^-1 d = S_w (S_w + S_l)^-1 d: one solve each,
     # no inverse of a near-singular laser covariance.
     fused_cov = wheel_cov @ jnp.linalg.solve(combined, laser_cov)
@@ -202,8 +201,7 @@ def motion_priors(
 def _inputs(wheel, missing, laser, laser_cov, no_match, wheel_model, gate):
     """The checked arguments of :func:`motion_priors` as arrays of the wheels' dtype, and
     the wheels' covariance."""
-    if not (isinstance(gate, int | float) and math.isfinite(gate) and gate > 0):
-        raise ValueError(f"motion_priors gate must be a positive number, got {gate!r}")
+    static_number("gate", gate, low=0.0, low_open=True)
     sizes = {}
     check_shape("wheel_increments", wheel, "T 3", sizes=sizes, dtype="float")
     check_shape("wheel_missing", missing, "T", sizes=sizes, dtype="bool")
@@ -221,14 +219,15 @@ def _inputs(wheel, missing, laser, laser_cov, no_match, wheel_model, gate):
     )
 
 
-def _disagreement(wheel, wheel_cov, laser, laser_cov):
-    """``d = l - w`` (heading wrapped), ``S_w + S_l``, ``(S_w + S_l)^-1 d`` and the squared
-    Mahalanobis distance ``d^T (S_w + S_l)^-1 d``, per step."""
+def _agreement(wheel, missing, laser, laser_cov, no_match, wheel_cov, gate):
+    """``S_w + S_l``, ``(S_w + S_l)^-1 d`` with ``d = l - w`` (heading wrapped), and the
+    steps where both increments exist and ``d^T (S_w + S_l)^-1 d <= gate``."""
     difference = laser - wheel
     difference = difference.at[:, 2].set(geometry.wrap_angle(difference[:, 2]))
     combined = wheel_cov + laser_cov
     solved = jnp.linalg.solve(combined, difference[..., None])[..., 0]
-    return difference, combined, solved, jnp.einsum("ti,ti->t", difference, solved)
+    distance = jnp.einsum("ti,ti->t", difference, solved)
+    return combined, solved, ~no_match & ~missing & (distance <= gate)
 
 
 def agreeing_steps(
@@ -252,8 +251,7 @@ def agreeing_steps(
         wheel_model,
         gate,
     )
-    distance = _disagreement(wheel, wheel_cov, laser, laser_cov)[3]
-    return ~no_match & ~missing & (distance <= gate)
+    return _agreement(wheel, missing, laser, laser_cov, no_match, wheel_cov, gate)[2]
 
 
 @struct.dataclass

@@ -77,14 +77,13 @@ from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxloc import geometry
-from jaxloc._validation import check_shape, static_int, static_number
+from jaxloc._validation import as_float, check_shape, static_int, static_number
 from jaxloc.maps.grid import FREE, OCCUPIED, OccupancyGrid, check_grid
 from jaxloc.solvers.scan_matching import (
     _CELL_BOUND,
     _DEGREE,
     _MAX_GATHER,
     _WINDOW,
-    _as_float,
     _candidate_offsets,
     _check_window,
 )
@@ -197,11 +196,11 @@ def _check_value_grid(grid, name: str) -> ValueGrid:
     check_shape(f"{name}.origin", grid.origin, "3", dtype="real", note="(x, y, yaw)")
     check_shape(f"{name}.outside", grid.outside, "", dtype="real")
     static_number(f"{name}.resolution", grid.resolution, low=0.0, low_open=True)
-    cells = _as_float(grid.cells)
+    cells = as_float(grid.cells)
     return ValueGrid(
         cells,
-        _as_float(grid.origin).astype(cells.dtype),
-        _as_float(grid.outside).astype(cells.dtype),
+        as_float(grid.origin).astype(cells.dtype),
+        as_float(grid.outside).astype(cells.dtype),
         grid.resolution,
     )
 
@@ -242,10 +241,10 @@ def rasterize_points(
         raise ValueError(f"shape must be (height, width), got {shape!r}")
     height, width = (static_int(f"shape[{i}]", size) for i, size in enumerate(shape))
     resolution = static_number("resolution", resolution, low=0.0, low_open=True)
-    points = _as_float(points)
+    points = as_float(points)
     dtype = points.dtype
-    weights = jnp.ones(points.shape[0], dtype) if weights is None else _as_float(weights)
-    corner = _as_float(center).astype(dtype) - jnp.array([width, height], dtype) * (resolution / 2)
+    weights = jnp.ones(points.shape[0], dtype) if weights is None else as_float(weights)
+    corner = as_float(center).astype(dtype) - jnp.array([width, height], dtype) * (resolution / 2)
     cells = jnp.floor((jnp.where(jnp.isfinite(points), points, 0.0) - corner[None, :]) / resolution)
     inside = jnp.all(jnp.isfinite(points), -1) & jnp.isfinite(weights)
     inside = inside & (cells[:, 0] >= 0) & (cells[:, 0] < width)
@@ -304,8 +303,8 @@ def _check_pair(local_values, map_values):
     check_shape("map_values", map_values, names, dtype="real", sizes=sizes)
     if len(shape) == 0 or math.prod(shape) == 0:
         raise ValueError(f"local_values must hold at least one cell, got shape {shape}")
-    local_values = _as_float(local_values)
-    return local_values.reshape(-1), _as_float(map_values).astype(local_values.dtype).reshape(-1)
+    local_values = as_float(local_values)
+    return local_values.reshape(-1), as_float(map_values).astype(local_values.dtype).reshape(-1)
 
 
 def ncc(local_values, map_values, threshold: float = 0.5) -> GridScore:
@@ -468,7 +467,7 @@ class GridMatcher:
     def score(self, world: ValueGrid, local: ValueGrid, pose) -> GridScore:
         """NCC or CMAD of ``local`` placed at ``pose`` (arguments as :meth:`place`)."""
         values = self.place(world, local, pose).reshape(-1)
-        local_values = _as_float(local.cells).reshape(-1).astype(values.dtype)
+        local_values = as_float(local.cells).reshape(-1).astype(values.dtype)
         return _SCORES[self.metric](local_values, values, self.threshold)
 
     def score_volume(self, world: ValueGrid, local: ValueGrid, prior) -> GridScores:
@@ -542,4 +541,4 @@ class GridMatcher:
             local.outside.astype(dtype),
             local.resolution,
         )
-        return world, local, _as_float(pose).astype(dtype)
+        return world, local, as_float(pose).astype(dtype)

@@ -141,8 +141,10 @@ def register_points(
     """The least-squares rigid motion (and reflection, when allowed) from ``source`` to
     ``target`` points, ``K >= D + 1`` pairs (module doc)."""
     sizes: dict = {}
-    check_shape("source", source, "K D", dtype="real", sizes=sizes)
+    count, dim = check_shape("source", source, "K D", dtype="real", sizes=sizes)
     check_shape("target", target, "K D", dtype="real", sizes=sizes)
+    if count < dim + 1:
+        raise ValueError(f"source must hold at least {dim + 1} points in {dim}-D, got {count}")
     source, target = jnp.asarray(source), jnp.asarray(target)
     mean_s, mean_t = source.mean(0), target.mean(0)
     cross = (source - mean_s[None]).T @ (target - mean_t[None])  # [D, D]

@@ -27,10 +27,10 @@ signal speed: pseudoranges) and scale ``s``, and its residual are
 
 Missing ranges (``mask`` false, or a non-finite range) have zero weight. Too few anchors
 for the unknowns is an error when the function is traced; too few usable ranges, anchors
-all on one line (a plane in 3D), or a fit that does not converge at runtime give a fix
-flagged ``valid=False`` with finite fields, never NaN. Everything is fixed-size: ``jit``
-and ``vmap`` over epochs or devices, and :func:`range_fix` is differentiable in the
-ranges and anchors (through its fixed number of iterations).
+all on one line (a plane in 3D), or an ill-conditioned or non-finite solution at runtime
+give a fix flagged ``valid=False`` with finite fields, never NaN. Everything is
+fixed-size: ``jit`` and ``vmap`` over epochs or devices, and :func:`range_fix` is
+differentiable in the ranges (through its fixed number of iterations).
 
 Example:
     >>> anchors = jnp.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [0.0, 8.0]])
@@ -49,7 +49,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from jaxloc._validation import check_shape, static_int, static_number
+from jaxloc._validation import as_float, check_shape, static_int, static_number
 
 __all__ = [
     "LOSSES",
@@ -135,11 +135,6 @@ class RangeFix(NamedTuple):
 # ------------------------------------------------------------------ checks
 
 
-def _float(x) -> Array:
-    x = jnp.asarray(x)
-    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.float32)
-
-
 def _inputs(anchors, ranges, mask, unknowns: int = 0):
     """Checked ``anchors [M, D]`` (``D`` 2 or 3), ``ranges [M]`` and the weights ``[M]``
     (1 for a usable range: in ``mask`` and finite), as floats of one dtype."""
@@ -152,7 +147,7 @@ def _inputs(anchors, ranges, mask, unknowns: int = 0):
         raise ValueError(
             f"anchors must number at least {unknowns + 1} for {unknowns} unknowns, got {shape[0]}"
         )
-    dtype = jnp.result_type(_float(anchors), _float(ranges))
+    dtype = jnp.result_type(as_float(anchors), as_float(ranges))
     anchors, ranges = jnp.asarray(anchors, dtype), jnp.asarray(ranges, dtype)
     usable = jnp.isfinite(ranges) & jnp.all(jnp.isfinite(anchors), axis=-1)
     if mask is not None:
@@ -180,7 +175,7 @@ def two_range_fix(anchors: Float[Array, "2 2"], ranges: Float[Array, "2"]) -> Tw
     """Both positions in the plane at ``ranges`` from two ``anchors`` (module doc)."""
     check_shape("anchors", anchors, "2 2", dtype="real", note="two (x, y) anchors")
     check_shape("ranges", ranges, "2", dtype="real")
-    dtype = jnp.result_type(_float(anchors), _float(ranges))
+    dtype = jnp.result_type(as_float(anchors), as_float(ranges))
     anchors, ranges = jnp.asarray(anchors, dtype), jnp.asarray(ranges, dtype)
     baseline = anchors[1] - anchors[0]
     a = jnp.linalg.norm(baseline)
@@ -317,7 +312,8 @@ def range_fix(
             are solved for with the position.
         noise_std: the ranges' noise ``sigma`` for the covariance (metres); default the
             weighted residuals' RMS over the degrees of freedom.
-        iterations: Levenberg-Marquardt steps (fixed: ``jit`` and ``grad`` unroll none).
+        iterations: Levenberg-Marquardt steps, a fixed count (one ``lax.scan``; a step
+            that would raise the cost is not taken).
 
     Returns:
         A :class:`RangeFix`.

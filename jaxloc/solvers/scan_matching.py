@@ -77,7 +77,7 @@ from jax import lax
 from jaxtyping import Array, Bool, Float, Int
 
 from jaxloc import geometry
-from jaxloc._validation import check_shape, static_int, static_number
+from jaxloc._validation import as_float, check_shape, static_int, static_number
 from jaxloc.maps.distance import distance_field
 from jaxloc.maps.grid import OccupancyGrid, check_grid
 from jaxloc.sensors.laser import valid_beams
@@ -160,11 +160,6 @@ class _Scan(NamedTuple):
     ranges: Float[Array, "B"]  # 0 where not valid
     beam_angles: Float[Array, "B"]  # 0 where not valid
     prior: Float[Array, "3"]  # 0 where not finite
-
-
-def _as_float(x) -> Array:
-    x = jnp.asarray(x)
-    return x if jnp.issubdtype(x.dtype, jnp.floating) else x.astype(jnp.float32)
 
 
 def _check_score_grid(score_grid, name: str = "score_grid") -> None:
@@ -275,7 +270,7 @@ def local_score_grid(
     resolution = static_number("resolution", resolution, low=0.0, low_open=True)
     max_distance = static_number("max_distance", max_distance, low=0.0, low_open=True)
     min_range, max_range = _check_range_limits(min_range, max_range)
-    ranges, beam_angles, poses = _as_float(ranges), _as_float(beam_angles), _as_float(poses)
+    ranges, beam_angles, poses = as_float(ranges), as_float(beam_angles), as_float(poses)
     valid = valid_beams(ranges, min_range, max_range, False) & jnp.isfinite(beam_angles)[None, :]
     valid = valid & jnp.all(jnp.isfinite(poses), axis=-1, keepdims=True)
     safe = jnp.where(valid, ranges, 0.0)
@@ -600,7 +595,7 @@ class CorrelativeScanMatcher:
         check_shape("ranges", ranges, "B", dtype="real", sizes=sizes)
         check_shape("beam_angles", beam_angles, "B", dtype="real", sizes=sizes)
         check_shape("prior", prior, "3", note="(x, y, theta)")
-        ranges, beam_angles, prior = _as_float(ranges), _as_float(beam_angles), _as_float(prior)
+        ranges, beam_angles, prior = as_float(ranges), as_float(beam_angles), as_float(prior)
         valid = valid_beams(ranges, self.min_range, self.max_range, False)
         valid = valid & jnp.isfinite(beam_angles) & jnp.all(jnp.isfinite(prior))
         return _Scan(
@@ -653,7 +648,7 @@ class CorrelativeScanMatcher:
         found = found.at[2].set(geometry.wrap_angle(found[2]))
         found = self._refine(score_grid, scan, found)
         return ScanMatch(
-            pose=jnp.where(no_match, _as_float(prior).astype(found.dtype), found),
+            pose=jnp.where(no_match, as_float(prior).astype(found.dtype), found),
             score=best_score,
             covariance=covariance,
             no_match=no_match,
