@@ -27,7 +27,8 @@ run: $(STAMP)
 # compile once instead of in both workers. `make test WORKERS=0` runs in one process.
 # XLA's CPU compiler (jax 0.10.2) now and then crashes a worker with a segmentation fault
 # while it compiles; a test whose worker crashed is run again, up to twice, in a fresh
-# worker (pytest-rerunfailures). Only crashes are rerun: a test that fails is a failure.
+# worker (pytest-rerunfailures; tests/_crash_reruns.py lets it reschedule under loadfile).
+# Only crashes are rerun: a test that fails is a failure.
 # Lint runs first; the suite includes the docstring examples (tests/test_doctests.py; the
 # slowest ones under CI=true or JAXLOC_SLOW_DOCTESTS=1) and the README's code blocks
 # (tests/test_readme.py).

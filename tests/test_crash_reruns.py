@@ -13,33 +13,50 @@ CRASHING = """
 import ctypes
 import os
 
+def test_before():
+    pass
+
 def test_crashes_once():
     flag = os.path.join(os.environ["CRASH_FLAG_DIR"], "crashed")
     if not os.path.exists(flag):
         open(flag, "w").close()
         ctypes.string_at(0)  # a segmentation fault
 
+def test_after():
+    pass
+
 def test_fails():
     assert 1 == 2
 """
 
 
-def _makefile_rerun_options() -> list[str]:
+# The suite's scheduler (tests/_crash_reruns.py), loaded as tests/conftest.py loads it.
+CONFTEST = f"""
+import sys
+sys.path.insert(0, {os.path.join(ROOT, "tests")!r})
+from _crash_reruns import pytest_xdist_make_scheduler
+"""
+
+
+def _makefile_options() -> list[str]:
+    """The scheduling and rerun options of `make test`'s pytest command."""
     with open(os.path.join(ROOT, "Makefile")) as f:
         text = f.read().replace("\\\n", " ")
     line = next(line for line in text.splitlines() if "-m pytest tests" in line)
+    dist = re.search(r"--dist (\w+)", line).group(1)
     reruns = re.search(r"--reruns (\d+)", line).group(1)
     only = re.search(r'--only-rerun "([^"]+)"', line).group(1)
-    return ["--reruns", reruns, "--only-rerun", only]
+    return ["--dist", dist, "--reruns", reruns, "--only-rerun", only]
 
 
 def test_a_crashed_test_is_rerun_and_a_failed_one_is_not(tmp_path):
     (tmp_path / "test_crash.py").write_text(CRASHING)
     (tmp_path / "pytest.ini").write_text("[pytest]\n")
+    (tmp_path / "conftest.py").write_text(CONFTEST)
     env = dict(os.environ, CRASH_FLAG_DIR=str(tmp_path))
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "1"]
     result = subprocess.run(
-        [*command, *_makefile_rerun_options(), "test_crash.py"],
+        [*command, *_makefile_options(), "test_crash.py"],
         cwd=tmp_path,
         env=env,
         capture_output=True,
@@ -47,5 +64,5 @@ def test_a_crashed_test_is_rerun_and_a_failed_one_is_not(tmp_path):
         timeout=300,
     )
     summary = result.stdout.strip().splitlines()[-1]
-    assert "1 failed, 1 passed, 1 rerun" in summary, result.stdout[-2000:]
+    assert "1 failed, 3 passed, 1 rerun" in summary, result.stdout[-2000:]
     assert "FAILED test_crash.py::test_fails" in result.stdout
