@@ -61,6 +61,11 @@ __all__ = [
     "waypoint_trajectory",
 ]
 
+# Random sensor networks with noisy pairwise ranges (network localization).
+from jaxloc.sim.networks import RangeNetwork, random_network  # noqa: E402
+
+__all__ += ["RangeNetwork", "random_network"]
+
 # Narrowband RF channels of a twisted device (Kumar et al., "Ubicarse", MobiCom 2014).
 from jaxloc.sim.rf import (  # noqa: E402
     WAVELENGTH_2_4GHZ,

@@ -3,7 +3,8 @@
 anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
 :mod:`jaxloc.solvers.compass_pose`), position fixes from ranges to anchors
 (:mod:`jaxloc.solvers.ranges`) and the kernels of robust-quadrilateral network
-localization (:mod:`jaxloc.solvers.quads`), correlative scan matching of a laser scan against a
+localization (:mod:`jaxloc.solvers.quads`, and the whole network's in
+:mod:`jaxloc.solvers.network`), correlative scan matching of a laser scan against a
 map or earlier scans (:mod:`jaxloc.solvers.scan_matching`), NCC and CMAD matching of a
 local grid against a map grid (:mod:`jaxloc.solvers.grid_matching`), and laser odometry
 over a whole log (:mod:`jaxloc.solvers.laser_odometry`).
@@ -24,6 +25,7 @@ from jaxloc.solvers import (
     grid_matching,
     laser_odometry,
     lines,
+    network,
     quads,
     ranges,
     scan_matching,
@@ -73,6 +75,17 @@ from jaxloc.solvers.lines import (  # noqa: F401
     wall_heading_and_distance,
 )
 
+# Anchor-free network localization with robust quads: host-side searches, JAX numbers.
+from jaxloc.solvers.network import (  # noqa: F401
+    NetworkFix,
+    NetworkPlan,
+    aligned_errors,
+    localize_network,
+    plan_network,
+    refine_positions,
+    stack_plans,
+)
+
 # Robust quadrilaterals (Moore et al. 2004): the robust-triangle test, quad coordinates,
 # registration of clusters.
 from jaxloc.solvers.quads import (  # noqa: F401
@@ -120,6 +133,7 @@ __all__ = [
     *twist_pose.__all__,
     *ranges.__all__,
     *quads.__all__,
+    *network.__all__,
     *scan_matching.__all__,
     *grid_matching.__all__,
     *laser_odometry.__all__,

@@ -137,24 +137,34 @@ def register_points(
     source: Float[Array, "K D"],
     target: Float[Array, "K D"],
     allow_reflection: bool = True,
+    weights: Float[Array, "K"] | None = None,
 ) -> Registration:
     """The least-squares rigid motion (and reflection, when allowed) from ``source`` to
-    ``target`` points, ``K >= D + 1`` pairs (module doc)."""
+    ``target`` points, ``K >= D + 1`` pairs (module doc), each pair weighted by
+    ``weights`` (default 1; a zero weight drops a padded pair). Pairs whose weights
+    sum to zero give the identity."""
     sizes: dict = {}
     count, dim = check_shape("source", source, "K D", dtype="real", sizes=sizes)
     check_shape("target", target, "K D", dtype="real", sizes=sizes)
     if count < dim + 1:
         raise ValueError(f"source must hold at least {dim + 1} points in {dim}-D, got {count}")
     source, target = jnp.asarray(source), jnp.asarray(target)
-    mean_s, mean_t = source.mean(0), target.mean(0)
-    cross = (source - mean_s[None]).T @ (target - mean_t[None])  # [D, D]
+    if weights is None:
+        w = jnp.ones(count, source.dtype)
+    else:
+        check_shape("weights", weights, "K", dtype="real", sizes=sizes)
+        w = jnp.asarray(weights, source.dtype)
+    total = jnp.sum(w)
+    share = w / jnp.where(total > 0, total, 1.0)
+    mean_s, mean_t = share @ source, share @ target
+    cross = (share[:, None] * (source - mean_s[None])).T @ (target - mean_t[None])  # [D, D]
     u, _, vt = jnp.linalg.svd(cross)
     proper = jnp.linalg.det(vt.T @ u.T)
     sign = jnp.ones(source.shape[1], source.dtype)
     if not allow_reflection:
         sign = sign.at[-1].set(jnp.sign(proper))
-    rotation = vt.T @ jnp.diag(sign) @ u.T
-    translation = mean_t - rotation @ mean_s
+    rotation = jnp.where(total > 0, vt.T @ jnp.diag(sign) @ u.T, jnp.eye(dim, dtype=source.dtype))
+    translation = jnp.where(total > 0, mean_t - rotation @ mean_s, 0.0)
     moved = source @ rotation.T + translation[None]
-    rms = jnp.sqrt(jnp.mean(jnp.sum((moved - target) ** 2, axis=-1)))
+    rms = jnp.sqrt(share @ jnp.sum((moved - target) ** 2, axis=-1))
     return Registration(rotation, translation, jnp.linalg.det(rotation) < 0, rms)
