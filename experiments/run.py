@@ -38,6 +38,7 @@ from experiments import (  # noqa: F401  (imported to register their experiments
     kumar2014,
     mcl,
     montecarlo,
+    moore2004,
     olszewski,
     scan_matching,
     schenderlein2007,

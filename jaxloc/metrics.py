@@ -992,3 +992,40 @@ def mean_seed_summary(estimates: Float[Array, "S T 3"], reference: Float[Array, 
 
 
 __all__ += ["mean_seed_summary"]
+
+
+def network_error_summary(errors: Float[Array, "B N"], localized: Bool[Array, "B N"]) -> dict:
+    """Statistics of ``B`` localized networks of ``N`` nodes (host side): per network,
+    ``sigma_p = sqrt(mean e_i^2)`` over its localized nodes and the fraction localized;
+    ``sigma_p`` (the mean over the networks that localized a node), ``sigma_p_median``,
+    ``sigma_p_std`` (their sample standard deviation, 0 for one), ``localized_fraction``
+    (the mean over all networks), ``networks_without_fix`` and the per-network lists
+    ``per_network_sigma_p`` (None: nothing localized) and ``per_network_localized``.
+
+    Example:
+        >>> s = network_error_summary([[3.0, 4.0, 0.0]], [[True, True, False]])
+        >>> round(s["sigma_p"], 3), round(s["localized_fraction"], 3)
+        (3.536, 0.667)
+    """
+    errors, done = np.asarray(errors, np.float64), np.asarray(localized, bool)
+    if errors.ndim != 2 or errors.shape != done.shape or errors.size == 0:
+        raise ValueError(
+            f"errors and localized must be non-empty [B, N] of one shape, got "
+            f"{errors.shape} and {done.shape}"
+        )
+    count = done.sum(1)
+    squared = np.where(done, errors**2, 0.0).sum(1)
+    sigma = np.sqrt(squared / np.maximum(count, 1))
+    fixed = sigma[count > 0]
+    return {
+        "sigma_p": float(fixed.mean()) if fixed.size else None,
+        "sigma_p_median": float(np.median(fixed)) if fixed.size else None,
+        "sigma_p_std": float(fixed.std(ddof=1)) if fixed.size > 1 else 0.0,
+        "localized_fraction": float(done.mean()),
+        "networks_without_fix": int((count == 0).sum()),
+        "per_network_sigma_p": [float(v) if c else None for v, c in zip(sigma, count, strict=True)],
+        "per_network_localized": [float(v) for v in done.mean(1)],
+    }
+
+
+__all__ += ["network_error_summary"]

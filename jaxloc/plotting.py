@@ -1145,3 +1145,29 @@ def plot_odometry_paths(path: str, truth, paths: dict, grid=None, title: str = "
 
 
 __all__ += ["plot_odometry_paths"]
+
+
+def plot_network_fixes(path: str, panels: dict, unit: str = "cm") -> None:
+    """Network localization side by side: per panel (``title -> (truth [N, 2], aligned
+    estimates [N, 2], localized [N])``), the true positions (circles) joined to the
+    estimates of the localized nodes (crosses), and the nodes not localized (grey
+    dots)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 5), squeeze=False)
+    for ax, (title, (truth, estimate, localized)) in zip(axes[0], panels.items(), strict=True):
+        truth, estimate = np.asarray(truth, np.float64), np.asarray(estimate, np.float64)
+        done = np.asarray(localized, bool)
+        ax.scatter(*truth[done].T, facecolors="none", edgecolors="k", s=30, label="truth")
+        ax.scatter(*estimate[done].T, marker="x", c="tab:blue", s=25, label="estimate")
+        for t, p in zip(truth[done], estimate[done], strict=True):
+            ax.plot([t[0], p[0]], [t[1], p[1]], c="tab:red", lw=0.8)
+        ax.scatter(*truth[~done].T, c="0.6", s=12, label="not localized")
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"x [{unit}]")
+        ax.set_ylabel(f"y [{unit}]")
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8)
+    save_figure(fig, path)
+
+
+__all__ += ["plot_network_fixes"]

@@ -8,6 +8,8 @@ import pytest
 # `make test`'s --dist loadfile, with a crashed worker's test rerun (see _crash_reruns).
 from _crash_reruns import pytest_xdist_make_scheduler  # noqa: F401
 
+import experiments  # noqa: F401  (XLA's CPU scheduler flag, before JAX starts its backend)
+
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # JAX's persistent compilation cache is off by default. With this jax (0.10.2) on CPU,

@@ -218,6 +218,9 @@ def test_random_network_ranges_are_noisy_truth_within_range():
     noise = np.asarray(net.distances - truth)[expected]
     assert abs(noise.std() - 0.02) < 0.004 and abs(noise.mean()) < 0.004
     np.testing.assert_array_equal(np.asarray(net.distances)[~expected], 0.0)
+    # Two nodes closer than the noise measure no negative range.
+    close = sim.random_network(jax.random.key(4), 40, side=0.1, max_range=3.0, noise_std=0.5)
+    assert float(close.distances.min()) == 0.0 and bool(close.measured[0, 1])
 
 
 @pytest.mark.parametrize(

@@ -230,3 +230,19 @@ def test_bad_input_raises_one_line(call, match):
     with pytest.raises(ValueError, match=match) as info:
         call()
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 5])
+def test_small_spd_solve_and_eigenvalues_match_numpy(size):
+    from jaxloc.solvers.ranges import _eigen_extremes, _spd_solve
+
+    rng = np.random.default_rng(size)
+    root = rng.normal(size=(size, size))
+    a = root @ root.T + 0.1 * np.eye(size)
+    b = rng.normal(size=(size, 2))
+    np.testing.assert_allclose(
+        _spd_solve(jnp.asarray(a), jnp.asarray(b)), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5
+    )
+    smallest, largest = _eigen_extremes(jnp.asarray(a, jnp.float32))
+    eigen = np.linalg.eigvalsh(a)
+    np.testing.assert_allclose([smallest, largest], [eigen[0], eigen[-1]], rtol=1e-4, atol=1e-5)

@@ -18,12 +18,22 @@ from experiments.bench import (  # noqa: F401
     harness,
     histograms,
     mcl,
+    ranges,
     scan_matching,
     texture,
 )
 
 # The order the areas run in; an area registered but not listed runs after these.
-RUN_ORDER = ("mcl", "calibration", "scan_matching", "dpf", "histograms", "texture", "aoa")
+RUN_ORDER = (
+    "mcl",
+    "calibration",
+    "scan_matching",
+    "ranges",
+    "dpf",
+    "histograms",
+    "texture",
+    "aoa",
+)
 DEFAULT_MARKDOWN = os.path.join("docs", "benchmarks.md")
 
 

@@ -29,7 +29,9 @@ Contents, by area:
   :func:`np_sar_complex_exp`, :func:`np_bartlett_covariance`, :func:`np_bartlett_beams`,
   :func:`np_music`;
 * correlative scan matching (:mod:`experiments.bench.scan_matching`):
-  :func:`np_scan_score_volume`.
+  :func:`np_scan_score_volume`;
+* range fixes (:mod:`experiments.bench.ranges`): :func:`np_linear_multilateration`,
+  :func:`np_huber_range_fixes`.
 """
 
 from __future__ import annotations
@@ -1043,3 +1045,61 @@ def np_scan_score_volume(
     top = np.clip(row + pad + int(shift_y[0]), 0, patches.shape[0] - 1)
     sums = patches[top, left].sum(axis=1, dtype=F32)  # [A, Y, X]
     return (sums.transpose(0, 2, 1) / count).astype(F32)
+
+
+# ============================================================ range fixes
+
+
+def np_linear_multilateration(anchors: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """Linear least-squares positions ``[F, D]`` from ``ranges [F, M]`` to ``anchors
+    [M, D]`` (every range used): the circle differences against the anchors' centroid of
+    :func:`jaxloc.solvers.linear_multilateration`, one ``[D, D]`` solve per fix."""
+    anchors, ranges = np.asarray(anchors, F32), np.asarray(ranges, F32)
+    design = F32(2.0) * (anchors - anchors.mean(0))  # [M, D]
+    squared = np.sum(anchors**2, -1)[None, :] - ranges**2  # [F, M]
+    target = squared - squared.mean(-1, keepdims=True)
+    normal = np.einsum("md,me->de", design, design)
+    normal = normal + np.eye(anchors.shape[1], dtype=F32) * np.finfo(F32).eps
+    return np.linalg.solve(normal, np.einsum("md,fm->df", design, target)).T.astype(F32)
+
+
+def np_huber_range_fixes(
+    anchors: np.ndarray, ranges: np.ndarray, loss_scale: float, iterations: int
+) -> np.ndarray:
+    """Huber-loss Levenberg-Marquardt positions ``[F, D]``, all ``F`` fixes at once: the
+    steps of :func:`jaxloc.solvers.range_fix` (``loss="huber"``, no offset or scale term;
+    IRLS weights ``min(1, c / |r|)``, damping ``lambda diag(J^T W J)``, a step kept when it
+    does not raise the cost, ``lambda`` divided by 3 then, multiplied by 3 otherwise),
+    started from :func:`np_linear_multilateration`."""
+    anchors, ranges = np.asarray(anchors, F32), np.asarray(ranges, F32)
+    c = F32(loss_scale)
+    dim = anchors.shape[1]
+    eye = np.eye(dim, dtype=F32)
+
+    def residuals_and_jacobian(x):
+        delta = x[:, None, :] - anchors[None]  # [F, M, D]
+        norm = np.sqrt(np.einsum("fmd,fmd->fm", delta, delta))
+        unit = delta / np.maximum(norm, np.finfo(F32).tiny)[..., None]
+        return norm - ranges, unit
+
+    def cost(residual):
+        size = np.abs(residual)
+        rho = np.where(size <= c, F32(0.5) * residual**2, c * (size - F32(0.5) * c))
+        return rho.sum(-1)
+
+    x = np_linear_multilateration(anchors, ranges)
+    damping = np.full(len(x), F32(1e-3))
+    for _ in range(iterations):
+        residual, jac = residuals_and_jacobian(x)
+        w = np.minimum(F32(1.0), c / np.maximum(np.abs(residual), F32(1e-30)))
+        normal = np.einsum("fm,fmd,fme->fde", w, jac, jac)
+        gradient = np.einsum("fmd,fm->fd", jac, w * residual)
+        diagonal = np.einsum("fdd->fd", normal)[:, :, None] * eye
+        damped = normal + damping[:, None, None] * (diagonal + F32(1e-12) * eye)
+        candidate = x - np.linalg.solve(damped, gradient[..., None])[..., 0]
+        better = np.isfinite(candidate).all(-1) & (
+            cost(residuals_and_jacobian(candidate)[0]) <= cost(residual)
+        )
+        x = np.where(better[:, None], candidate, x).astype(F32)
+        damping = np.clip(np.where(better, damping / 3, damping * 3), 1e-9, 1e9).astype(F32)
+    return x

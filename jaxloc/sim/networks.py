@@ -3,7 +3,8 @@ localization (:mod:`jaxloc.solvers.network`; Moore, Leonard, Rus and Teller, Sen
 
 ``N`` nodes are placed uniformly in a ``side x side`` square. Two nodes measure a range
 when they are at most ``max_range`` apart; the range is the true distance plus Gaussian
-noise ``N(0, noise_std^2)``, one draw per pair (both nodes share it). The expected degree
+noise ``N(0, noise_std^2)``, one draw per pair (both nodes share it), clipped at 0 (two
+nodes closer than the noise measure no negative range). The expected degree
 away from the edges is ``(N - 1) pi max_range^2 / side^2``; the square's edges lower the
 mean.
 
@@ -55,5 +56,5 @@ def random_network(
     truth = jnp.linalg.norm(positions[:, None] - positions[None], axis=-1)
     upper = jnp.triu(jax.random.normal(noise, (n, n)), 1) * noise_std
     measured = (truth <= max_range) & ~jnp.eye(n, dtype=bool)
-    distances = jnp.where(measured, truth + upper + upper.T, 0.0)
+    distances = jnp.where(measured, jnp.maximum(truth + upper + upper.T, 0.0), 0.0)
     return RangeNetwork(positions, distances, measured)

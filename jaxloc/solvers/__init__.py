@@ -80,6 +80,7 @@ from jaxloc.solvers.network import (  # noqa: F401
     NetworkFix,
     NetworkPlan,
     aligned_errors,
+    aligned_positions,
     localize_network,
     plan_network,
     refine_positions,

@@ -63,6 +63,7 @@ __all__ = [
     "NetworkFix",
     "NetworkPlan",
     "aligned_errors",
+    "aligned_positions",
     "localize_network",
     "plan_network",
     "refine_positions",
@@ -485,14 +486,21 @@ def localize_network(
     return NetworkFix(positions=positions, localized=node_localized, cluster_positions=local)
 
 
+def aligned_positions(
+    estimate: Float[Array, "N D"], truth: Float[Array, "N D"], mask: Bool[Array, "N"]
+) -> Float[Array, "N D"]:
+    """``R p_i + t``: the estimates moved by the least-squares rigid motion and reflection
+    ``(R, t)`` that brings the ``mask``-ed ones onto the truth (an anchor-free network is
+    fixed only up to one)."""
+    move = register_points(estimate, truth, True, jnp.asarray(mask, jnp.float32))
+    return jnp.asarray(estimate) @ move.rotation.T + move.translation[None]
+
+
 def aligned_errors(
     estimate: Float[Array, "N D"], truth: Float[Array, "N D"], mask: Bool[Array, "N"]
 ) -> Float[Array, "N"]:
-    """Position errors ``||R p_i + t - x_i||`` after the least-squares rigid motion and
-    reflection ``(R, t)`` that brings the ``mask``-ed estimates onto the truth (an
-    anchor-free network is fixed only up to one); 0 outside ``mask``."""
-    weights = jnp.asarray(mask, jnp.float32)
-    move = register_points(estimate, truth, True, weights)
-    moved = jnp.asarray(estimate) @ move.rotation.T + move.translation[None]
+    """Position errors ``||R p_i + t - x_i||`` after :func:`aligned_positions`; 0 outside
+    ``mask``."""
+    moved = aligned_positions(estimate, truth, mask)
     errors = jnp.linalg.norm(moved - jnp.asarray(truth, moved.dtype), axis=-1)
     return jnp.where(jnp.asarray(mask), errors, 0.0)

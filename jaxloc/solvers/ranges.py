@@ -163,8 +163,9 @@ def _spread(anchors, weights):
     total = jnp.maximum(jnp.sum(weights), 1.0)
     centroid = weights @ anchors / total
     centred = (anchors - centroid[None, :]) * jnp.sqrt(weights)[:, None]
-    singular = jnp.linalg.svd(centred, compute_uv=False)
-    spans = singular[-1] > _FLAT * jnp.maximum(singular[0], jnp.finfo(anchors.dtype).tiny)
+    smallest, largest = _eigen_extremes(centred.T @ centred)  # the singular values squared
+    tiny = jnp.finfo(anchors.dtype).tiny
+    spans = jnp.sqrt(jnp.maximum(smallest, 0.0)) > _FLAT * jnp.sqrt(jnp.maximum(largest, tiny))
     return spans, centroid
 
 
@@ -227,7 +228,7 @@ def linear_multilateration(
     target = squared - weights @ squared / total
     normal = (design * weights[:, None]).T @ design
     normal = normal + jnp.eye(dim, dtype=anchors.dtype) * jnp.finfo(anchors.dtype).eps
-    position = jnp.linalg.solve(normal, (design * weights[:, None]).T @ target)
+    position = _spd_solve(normal, (design * weights[:, None]).T @ target)
     num_used = jnp.sum(weights).astype(jnp.int32)
     valid = spans & (num_used >= dim + 1) & jnp.all(jnp.isfinite(position))
     return LinearFix(jnp.where(valid, position, centroid), num_used, valid)
@@ -246,6 +247,57 @@ def range_residuals(
     """``r_k = s ||x - a_k|| + b - d_k`` (module doc), ``[M]``."""
     distances = jnp.linalg.norm(jnp.asarray(position)[None] - jnp.asarray(anchors), axis=-1)
     return scale * distances + offset - ranges
+
+
+def _spd_solve(a: Float[Array, "K K"], b: Array) -> Array:
+    """``a^-1 b`` for a small symmetric positive definite ``a`` (``K`` static): Cholesky
+    unrolled into elementwise operations, which fuse under ``vmap`` (LAPACK calls on many
+    tiny matrices are slow on the CPU). A pivot that is not positive (a singular ``a``)
+    is floored at the dtype's smallest normal number, giving a huge, finite step."""
+    k = a.shape[-1]
+    tiny = jnp.finfo(a.dtype).tiny
+    low = [[None] * k for _ in range(k)]
+    for j in range(k):
+        low[j][j] = jnp.sqrt(jnp.maximum(a[j, j] - sum(low[j][m] ** 2 for m in range(j)), tiny))
+        for i in range(j + 1, k):
+            low[i][j] = (a[i, j] - sum(low[i][m] * low[j][m] for m in range(j))) / low[j][j]
+    y: list = []
+    for i in range(k):
+        y.append((b[i] - sum(low[i][m] * y[m] for m in range(i))) / low[i][i])
+    x: list = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum(low[m][i] * x[m] for m in range(i + 1, k))) / low[i][i]
+    return jnp.stack(x)
+
+
+def _eigen_extremes(a: Float[Array, "K K"]) -> tuple[Array, Array]:
+    """The smallest and largest eigenvalues of a small symmetric ``a``: closed forms for
+    ``K <= 3`` (the trigonometric solution of the characteristic cubic for 3), which fuse
+    under ``vmap`` as :func:`_spd_solve` does; ``eigvalsh`` for larger ``K``."""
+    k = a.shape[-1]
+    if k == 1:
+        return a[0, 0], a[0, 0]
+    if k == 2:
+        mean = 0.5 * (a[0, 0] + a[1, 1])
+        radius = jnp.sqrt(0.25 * (a[0, 0] - a[1, 1]) ** 2 + a[0, 1] ** 2)
+        return mean - radius, mean + radius
+    if k == 3:
+        q = jnp.trace(a) / 3.0
+        off = a[0, 1] ** 2 + a[0, 2] ** 2 + a[1, 2] ** 2
+        p = jnp.sqrt(((a[0, 0] - q) ** 2 + (a[1, 1] - q) ** 2 + (a[2, 2] - q) ** 2 + 2 * off) / 6)
+        b = (a - q * jnp.eye(3, dtype=a.dtype)) / jnp.where(p > 0, p, 1.0)
+        det = (
+            b[0, 0] * (b[1, 1] * b[2, 2] - b[1, 2] * b[2, 1])
+            - b[0, 1] * (b[1, 0] * b[2, 2] - b[1, 2] * b[2, 0])
+            + b[0, 2] * (b[1, 0] * b[2, 1] - b[1, 1] * b[2, 0])
+        )
+        half_det = jnp.clip(det / 2.0, -1.0, 1.0)
+        phi = jnp.arccos(half_det) / 3.0
+        largest = q + 2.0 * p * jnp.cos(phi)
+        smallest = q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0)
+        return smallest, largest
+    eigen = jnp.linalg.eigvalsh(a)
+    return eigen[0], eigen[-1]
 
 
 def _irls_weights(residuals, loss: str, c: float):
@@ -359,7 +411,7 @@ def range_fix(
         normal = (jac * w[:, None]).T @ jac
         gradient = jac.T @ (w * residuals)
         damped = normal + damping * (jnp.diag(jnp.diag(normal)) + 1e-12 * eye)
-        candidate = params - jnp.linalg.solve(damped, gradient)
+        candidate = params - _spd_solve(damped, gradient)
         better = jnp.all(jnp.isfinite(candidate)) & (total_cost(candidate) <= total_cost(params))
         params = jnp.where(better, candidate, params)
         damping = jnp.where(better, damping / 3.0, damping * 3.0)
@@ -378,9 +430,9 @@ def range_fix(
         if noise_std is not None
         else jnp.sum(w * residuals**2) / dof
     )
-    eigen = jnp.linalg.eigvalsh(normal)
-    conditioned = eigen[0] > _FLAT * jnp.maximum(eigen[-1], jnp.finfo(dtype).tiny)
-    covariance = variance * jnp.linalg.inv(normal + 1e-30 * eye)[:dim, :dim]
+    smallest, largest = _eigen_extremes(normal)
+    conditioned = smallest > _FLAT * jnp.maximum(largest, jnp.finfo(dtype).tiny)
+    covariance = variance * _spd_solve(normal, eye)[:dim, :dim]
     rms = jnp.sqrt(jnp.sum(weights * residuals**2) / jnp.maximum(jnp.sum(weights), 1.0))
     valid = spans & (num_used >= unknowns + 1) & conditioned
     valid = valid & jnp.all(jnp.isfinite(params)) & jnp.all(jnp.isfinite(covariance))
