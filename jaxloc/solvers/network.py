@@ -225,6 +225,9 @@ def plan_network(
     Returns:
         A :class:`NetworkPlan`; :func:`localize_network` computes its positions.
 
+    The robustness of every measured triangle is computed at once, an ``[N, N, N]``
+    table: about ``N^3 * 13`` bytes, 13 MB for 100 nodes and 13 GB for 1,000.
+
     Raises:
         ValueError: a shape, a measured range that is negative or not finite, ranges
             that are not symmetric, or ``d_min < 0``.
