@@ -1,4 +1,4 @@
-# jaxloc: `make run` (install + default experiment), `make test`, `make bench`, `make report`.
+# jaxloc: `make run` (install + default experiment), `make test` (`test-slow`, `test-all`), `make bench`, `make report`.
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # The exact versions the numbers were produced with; pyproject.toml gives only bounds.
 CONSTRAINTS := .ci/constraints.txt
 
-.PHONY: install run test bench report lint docs clean
+.PHONY: install run test test-slow test-all bench report lint docs clean
 
 # One environment for everything: the library editable, with the experiments, benchmark
 # and test dependencies (the `dev` extra), each at its version in $(CONSTRAINTS).
@@ -29,14 +29,24 @@ run: $(STAMP)
 # while it compiles; a test whose worker crashed is run again, up to twice, in a fresh
 # worker (pytest-rerunfailures; tests/_crash_reruns.py lets it reschedule under loadfile).
 # Only crashes are rerun: a test that fails is a failure.
-# Lint runs first; the suite includes the docstring examples (tests/test_doctests.py; the
-# slowest ones under CI=true or JAXLOC_SLOW_DOCTESTS=1) and the README's code blocks
-# (tests/test_readme.py).
+# The suite includes the docstring examples (tests/test_doctests.py) and the README's code
+# blocks (tests/test_readme.py). Tests marked `slow` (end-to-end experiment runs, whole
+# pipelines, anything that compiles for more than a few seconds) are left out of
+# `make test`, which runs lint first and then the rest in under 10 minutes; `make
+# test-slow` runs only them, `make test-all` everything in one run. CI (.ci/run) runs
+# `make test`, then `make test-slow`.
 WORKERS ?= 2
+PYTEST := $(PY) -m pytest tests -n $(WORKERS) --dist loadfile \
+	--reruns 2 --only-rerun "crashed while running"
 
 test: $(STAMP) lint
-	$(PY) -m pytest tests -n $(WORKERS) --dist loadfile \
-		--reruns 2 --only-rerun "crashed while running" $(ARGS)
+	$(PYTEST) -m "not slow" $(ARGS)
+
+test-slow: $(STAMP)
+	$(PYTEST) -m slow $(ARGS)
+
+test-all: $(STAMP) lint
+	$(PYTEST) $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m experiments.bench $(ARGS)

@@ -65,6 +65,7 @@ def test_candidates_shift_each_pose_along_the_wall():
     np.testing.assert_allclose(diagonal[0, 4], [1.6, 1.3, 0.1], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_terms_loss_and_summary_match_numpy_loops(toy):
     poses, frames, model = toy
     candidates, offsets = calibration.along_wall_candidates(poses, 1.0, 41)
@@ -109,6 +110,7 @@ def test_no_measuring_frame_gives_a_zero_loss_and_none(toy):
     assert summary == {"nll": None, "soft_argmin_rms_m": None, "measured_fraction": 0.0}
 
 
+@pytest.mark.slow
 def test_fit_lowers_the_loss_of_a_wall_texture_model():
     scene = sim.corridor_world(jax.random.key(1), length=8.0)
     rig = sim.LaserCameraRig.create(

@@ -211,6 +211,7 @@ def test_simulated_relative_channel_matches_far_field_model():
 # --------------------------------------------------------------------------- Ubicarse claims
 
 
+@pytest.mark.slow
 def test_relative_channels_resist_translation(azimuths):
     ap = jnp.asarray([8.0, 5.0])
     offsets = jnp.asarray([[0.0, 0.0], [0.1, 0.0]])
@@ -318,6 +319,7 @@ def test_phase_difference_baseline_single_path():
         assert float(theta) == pytest.approx(expected, abs=5e-3)
 
 
+@pytest.mark.slow
 def test_sar_beats_two_antenna_baseline_under_multipath(azimuths):
     errors = np.degrees(
         np.array(
@@ -423,6 +425,7 @@ def _drift_estimate(measured, times, channels, azimuths, method):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed,drift", [(0, 0.05), (1, -0.08)])
 def test_gyro_drift_recovered_by_grid_and_gradient(seed, drift):
     azimuths = jnp.linspace(-jnp.pi, jnp.pi, 180, endpoint=False)
@@ -452,6 +455,7 @@ def test_gyro_drift_recovered_by_grid_and_gradient(seed, drift):
     assert float(after) > float(before)
 
 
+@pytest.mark.slow
 def test_gyro_drift_from_several_access_points_sums_their_sharpness():
     azimuths = jnp.linspace(-jnp.pi, jnp.pi, 180, endpoint=False)
     drift = 0.06
@@ -510,6 +514,7 @@ def test_jit_matches_eager(azimuths):
     )
 
 
+@pytest.mark.slow
 def test_vmap_over_access_points(azimuths):
     aps = jnp.asarray([[8.0, 5.0], [-6.0, 3.0], [1.0, -9.0]])
     blocked = jnp.asarray([False, False, True])
@@ -567,6 +572,7 @@ def test_vmap_over_access_points(azimuths):
         np.testing.assert_allclose(profiles[i], single, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_soft_argmax_gradients_match_finite_differences():
     with jax.enable_x64(True):
         azimuths = jnp.linspace(-jnp.pi, jnp.pi, 90, endpoint=False, dtype=jnp.float64)
@@ -625,6 +631,7 @@ def numpy_peak_power(h, orientations, radius, wavelength):
     return -result.fun
 
 
+@pytest.mark.slow
 def test_sharpness_gradient_is_the_peak_value_gradient():
     """d S / d drift on a coarse grid (peak refined, then held fixed) against finite
     differences of the continuous peak value, maximised by SciPy in NumPy."""

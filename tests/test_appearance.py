@@ -61,6 +61,7 @@ def shift_heading(columns: float) -> float:
 # --------------------------------------------------------------------------- features
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("segments", [6, 8, 12])
 @pytest.mark.parametrize("shift", [0, 1, 7, 48, 95, -5, 200])
 def test_resegmentation_equals_histogram_of_rotated_panorama(panorama, segments, shift):
@@ -73,6 +74,7 @@ def test_resegmentation_equals_histogram_of_rotated_panorama(panorama, segments,
     np.testing.assert_allclose(got, turned, rtol=1e-5, atol=2e-6 * scale)
 
 
+@pytest.mark.slow
 def test_resegmentation_is_exact_in_float64(panorama):
     with jax.enable_x64(True):
         image = jnp.asarray(panorama, jnp.float64)
@@ -83,6 +85,7 @@ def test_resegmentation_is_exact_in_float64(panorama):
             np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-11)
 
 
+@pytest.mark.slow
 def test_fractional_shift_interpolates_linearly(panorama):
     columns = column_histograms(panorama, BINS)
     for shift, fraction in ((4, 0.25), (31, 0.5), (90, 0.9)):
@@ -94,6 +97,7 @@ def test_fractional_shift_interpolates_linearly(panorama):
         )
 
 
+@pytest.mark.slow
 def test_segments_conserve_the_total_and_batch_over_headings(panorama):
     columns = column_histograms(panorama, BINS)
     headings = jax.random.uniform(jax.random.key(2), (7,), minval=-10.0, maxval=10.0)
@@ -108,6 +112,7 @@ def test_segments_conserve_the_total_and_batch_over_headings(panorama):
         )
 
 
+@pytest.mark.slow
 def test_map_features_are_in_the_world_frame(scene, references, visual_map):
     poses, panoramas = references
     for r in (0, 5):
@@ -130,6 +135,7 @@ def test_map_features_are_in_the_world_frame(scene, references, visual_map):
 # --------------------------------------------------------------------------- the model
 
 
+@pytest.mark.slow
 def test_nearest_references_match_brute_force(visual_map):
     references = np.asarray(visual_map.poses[:, :2], np.float64)
     low, high = references.min(0) - 5.0, references.max(0) + 5.0  # the look-up grid
@@ -168,6 +174,7 @@ def _numpy_distance(query_panorama, pose_shift, reference_features, k, weights=N
     return float(np.sum(ranked * weights))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [3, 6])
 def test_log_likelihood_matches_brute_force(references, visual_map, panorama, k):
     rng = np.random.default_rng(4)
@@ -183,6 +190,7 @@ def test_log_likelihood_matches_brute_force(references, visual_map, panorama, k)
         np.testing.assert_allclose(got[i], -want / 0.2, rtol=2e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_segment_weights_weight_the_ranks(visual_map, panorama):
     pose = np.array([[10.0, 20.0, shift_heading(11)]])
     observation = column_histograms(panorama, BINS)
@@ -193,6 +201,7 @@ def test_segment_weights_weight_the_ranks(visual_map, panorama):
     np.testing.assert_allclose(model.distance(observation, pose, visual_map), [want], rtol=2e-4)
 
 
+@pytest.mark.slow
 def test_interpolation_special_cases_equal_the_nearest_model(visual_map, panorama):
     observation = column_histograms(panorama, BINS)
     rng = np.random.default_rng(5)
@@ -212,6 +221,7 @@ def test_interpolation_special_cases_equal_the_nearest_model(visual_map, panoram
     np.testing.assert_allclose(np.asarray(got)[clear], np.asarray(want)[clear], rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_interpolated_likelihood_is_continuous_in_position(visual_map, panorama):
     observation = column_histograms(panorama, BINS)
     path = np.stack([np.linspace(2.0, 58.0, 2000), np.full(2000, 13.0), np.full(2000, 0.4)], axis=1)
@@ -223,6 +233,7 @@ def test_interpolated_likelihood_is_continuous_in_position(visual_map, panorama)
     assert jumps_smooth.max() < 0.02
 
 
+@pytest.mark.slow
 def test_true_pose_is_the_most_likely(scene, visual_map):
     """A query rendered at a reference place, turned by whole columns, is most likely at
     the true heading among 12 and at its own place among all references."""
@@ -240,6 +251,7 @@ def test_true_pose_is_the_most_likely(scene, visual_map):
         assert int(np.argmax(model.log_likelihood(query, everywhere, visual_map))) == r
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences(references, panorama):
     poses, panoramas = references
     with jax.enable_x64(True):
@@ -292,6 +304,7 @@ def test_gradients_match_finite_differences(references, panorama):
                 assert bool(jnp.all(grad_pose[:, :2] != 0))
 
 
+@pytest.mark.slow
 def test_jit_vmap_and_filter_step(references, visual_map):
     poses, panoramas = references
     observations = jax.jit(jax.vmap(lambda p: column_histograms(p, BINS)))(panoramas[:4])
@@ -322,6 +335,7 @@ def test_jit_vmap_and_filter_step(references, visual_map):
 # --------------------------------------------------------------------------- rotation
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["chi_square", "correlation"])
 def test_estimate_rotation_recovers_a_known_rotation(scene, references, panorama, method):
     reference = column_histograms(panorama, BINS)
@@ -351,6 +365,7 @@ def test_estimate_rotation_recovers_a_known_rotation(scene, references, panorama
     assert abs(math.remainder(got - turn, TWO_PI)) <= TWO_PI / W
 
 
+@pytest.mark.slow
 def test_soft_rotation_is_differentiable(panorama):
     reference = column_histograms(panorama, BINS)
     query = column_histograms(rotate_panorama(panorama, shift_heading(10)), BINS)

@@ -50,6 +50,7 @@ def test_map_batched_equals_vmap(inputs, method, batch_size):
     _assert_equal(out, expected)
 
 
+@pytest.mark.slow
 def test_vectorized_unjitted_and_inside_jit(inputs):
     x, weights, keys, expected = inputs
     chunk = jax.jit(jax.vmap(item, in_axes=(0, None, 0)))

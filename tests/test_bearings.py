@@ -39,6 +39,7 @@ def angle_error(a, b):
     return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi)
 
 
+@pytest.mark.slow
 def test_exact_bearings_give_the_pose(poses, batched_fix):
     alpha = bearings_from_pose(jnp.asarray(poses), ANCHORS)  # [B, K]
     fix = batched_fix(alpha, jnp.ones(alpha.shape, bool))
@@ -51,6 +52,7 @@ def test_exact_bearings_give_the_pose(poses, batched_fix):
     np.testing.assert_allclose(np.asarray(seen), [-math.pi / 2], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_noisy_fix_matches_scipy_least_squares(poses, batched_fix):
     rng = np.random.default_rng(1)
     alpha = np.asarray(bearings_from_pose(jnp.asarray(poses[:12]), ANCHORS))
@@ -69,6 +71,7 @@ def test_noisy_fix_matches_scipy_least_squares(poses, batched_fix):
         assert float(fix.rms_residual[b]) == pytest.approx(rms, rel=1e-2, abs=1e-5)
 
 
+@pytest.mark.slow
 def test_mask_drops_bearings_and_too_few_is_flagged(poses, batched_fix):
     alpha = bearings_from_pose(jnp.asarray(poses[:4]), ANCHORS)
     garbage = alpha.at[:, 1].set(2.5)  # a wrong bearing, masked out
@@ -92,6 +95,7 @@ def test_mask_drops_bearings_and_too_few_is_flagged(poses, batched_fix):
         bearing_pose_fix(alpha[0], ANCHORS[:, :1])
 
 
+@pytest.mark.slow
 def test_candidates_pick_the_direct_paths(poses):
     rng = np.random.default_rng(2)
     alpha = np.asarray(bearings_from_pose(jnp.asarray(poses[:16]), ANCHORS))
@@ -148,6 +152,7 @@ def brute_force_log_likelihood(model, peaks, particles, anchors):
     return out
 
 
+@pytest.mark.slow
 def test_aoa_likelihood_matches_brute_force_and_differentiates():
     rng = np.random.default_rng(3)
     with jax.enable_x64(True):
@@ -211,6 +216,7 @@ def test_aoa_model_bad_inputs():
         model.log_likelihood(bad, jnp.zeros((3, 3)), ANCHORS)
 
 
+@pytest.mark.slow
 def test_aoa_fixes_fuse_with_odometry_in_the_filter():
     """Drifting odometry alone wanders off; with AoA peaks (one in five an outlier) the
     particle filter tracks the device."""
@@ -246,6 +252,7 @@ def test_aoa_fixes_fuse_with_odometry_in_the_filter():
     assert np.mean(error) < 0.3 and error[-1] < 0.5, error
 
 
+@pytest.mark.slow
 def test_outlier_cost_leaves_out_an_anchor_without_a_right_peak(poses):
     rng = np.random.default_rng(5)
     alpha = np.asarray(bearings_from_pose(jnp.asarray(poses[:16]), ANCHORS))

@@ -23,6 +23,7 @@ def inputs(data_dir):
     return intel.load_inputs()
 
 
+@pytest.mark.slow
 def test_bench_baselines_match_jax(inputs, tmp_path):
     grid, log = inputs
     g = baselines.GridArrays.from_grid(grid)

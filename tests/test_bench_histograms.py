@@ -31,6 +31,7 @@ def _rate(cell, unit):
     return float(number)
 
 
+@pytest.mark.slow
 def test_quick_run_structure(quick_results, markdown_rows):
     r = quick_results
     q = bench.QUICK
@@ -87,6 +88,7 @@ def test_quick_run_structure(quick_results, markdown_rows):
     assert [row["met"] for row in rows] == ["n/a"] * len(rows)  # no target at quick sizes
 
 
+@pytest.mark.slow
 def test_quick_run_features_agree(quick_results):
     color = quick_results["color_extraction"]
     assert color["raw"]["exactly_equal"]

@@ -42,6 +42,7 @@ def test_numpy_huber_fixes_are_jaxlocs_steps(data):
     assert np.median(np.linalg.norm(got - truth, axis=-1)) < 0.1
 
 
+@pytest.mark.slow
 def test_quick_run_reports_its_keys():
     sizes = bench_ranges.RangeSizes(
         fixes=40, scipy_fixes=5, iterations=5, repetitions=1, network_nodes=20

@@ -46,6 +46,7 @@ def test_numpy_score_volume_matches_jaxloc(yaw, gather):
         baselines.np_scan_score_volume(*args, gather="rows")
 
 
+@pytest.mark.slow
 def test_quick_run_reports_its_keys():
     sizes = bench_scan_matching.ScanMatchingSizes(
         pairs=3,

@@ -47,6 +47,7 @@ HEADLINE = {
 }
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_metrics_and_plot(tmp_path):
     cfg = compose_config(TINY)
     out = Outputs(str(tmp_path))
@@ -202,6 +203,7 @@ def test_unknown_key_names_the_known_ones():
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_sampling_errors_become_config_errors(tmp_path):
     # No point of a 5 x 4 m room is 3 m from every wall: the sampler's ValueError, one line.
     cfg = compose_config([*TINY, "experiment.indoor.clearance=3.0"])

@@ -246,6 +246,7 @@ def test_bad_config_values_give_one_line(override, message):
 # ------------------------------------------------------------------ pose
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pose", [(4.2, 7.1, 0.3), (10.5, 2.0, -0.55), (6.0, 6.0, 3.0)])
 def test_pose_solver_recovers_an_exact_pose(pose):
     x, y, heading = pose
@@ -275,6 +276,7 @@ def test_pose_solver_needs_three_beacons():
 # ------------------------------------------------------------------ the experiment
 
 
+@pytest.mark.slow
 def test_experiment_end_to_end_on_two_development_files(tmp_path, ble_dir):
     cfg = config(
         f"data_root={os.path.dirname(ble_dir)}",

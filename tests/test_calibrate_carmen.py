@@ -171,6 +171,7 @@ def test_default_config_is_valid_and_keeps_the_roles_apart():
     } | set(calibrate_carmen.THROUGH_FILTER)
 
 
+@pytest.mark.slow
 def test_a_window_longer_than_a_training_log_stops_before_any_fit(tmp_path, data_dir):
     cfg = compose_config([*TINY, "experiment.filter_fit.window=5000", f"data_root={data_dir}"])
     out = Outputs(str(tmp_path))
@@ -182,6 +183,7 @@ def test_a_window_longer_than_a_training_log_stops_before_any_fit(tmp_path, data
     )
 
 
+@pytest.mark.slow
 def test_tiny_end_to_end_run(tmp_path, data_dir):
     cfg = compose_config([*TINY, f"data_root={data_dir}"])
     out = Outputs(str(tmp_path))

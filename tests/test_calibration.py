@@ -93,6 +93,7 @@ def beam_data():
     return grid, true, poses, scans
 
 
+@pytest.mark.slow
 def test_measurement_nll_is_the_sensor_likelihood(beam_data):
     grid, true, poses, scans = beam_data
     value = jax.jit(measurement_nll)(true, scans, poses, grid)
@@ -113,6 +114,7 @@ def test_measurement_nll_is_the_sensor_likelihood(beam_data):
         measurement_nll(true, scans, poses[:5], grid)
 
 
+@pytest.mark.slow
 def test_gradient_descent_recovers_the_beam_model(beam_data):
     grid, true, poses, scans = beam_data
     start = BeamModel.create(0.4, 0.3, 0.1, 0.2, sigma_hit=0.3, lambda_short=1.5, max_range=8.0)
@@ -128,6 +130,7 @@ def test_gradient_descent_recovers_the_beam_model(beam_data):
     assert result.final_loss <= float(measurement_nll(true, scans, poses, grid)) + 1e-4
 
 
+@pytest.mark.slow
 def test_negative_log_evidence_is_the_filters_evidence():
     from jaxloc.filters import particle_filter, run
 

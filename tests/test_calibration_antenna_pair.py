@@ -66,6 +66,7 @@ def test_loss_matches_numpy_and_vanishes_at_the_truth():
     assert float(loss(antenna_pair.pair_params(SEPARATION, OFFSET + 0.3), data)) > 0.04
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_differences():
     with jax.enable_x64(True):
         relative, orientations, true_aoa, _ = _noiseless(1)

@@ -60,6 +60,7 @@ def test_candidate_poses_compose_the_noise_in_the_pose_frame():
     np.testing.assert_allclose(turn, 0.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_candidate_nll_of_frames_is_the_per_frame_normalised_likelihood():
     data = drives()
     sensor = PositionSensor(jnp.float32(math.log(0.3)))
@@ -74,6 +75,7 @@ def test_candidate_nll_of_frames_is_the_per_frame_normalised_likelihood():
     assert loss == pytest.approx(float(np.mean(terms)), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_drives_tracking_loss_is_the_mean_of_the_per_drive_losses():
     data, key = drives(), jax.random.key(3)
     sensor = PositionSensor(jnp.float32(math.log(0.3)))
@@ -89,6 +91,7 @@ def test_drives_tracking_loss_is_the_mean_of_the_per_drive_losses():
     assert loss == pytest.approx(float(np.mean(per_drive)), rel=1e-4)
 
 
+@pytest.mark.slow
 def test_loss_over_keys_is_the_mean_and_standard_error():
     data = drives()
     sensor = PositionSensor(jnp.float32(math.log(0.3)))
@@ -103,6 +106,7 @@ def test_loss_over_keys_is_the_mean_and_standard_error():
     assert one == (pytest.approx(values[0]), 0.0)
 
 
+@pytest.mark.slow
 def test_fit_on_drives_lowers_the_likelihood_loss_and_scores_both_models():
     data, key = drives(sensor_sigma=0.3), jax.random.key(5)
     start = PositionSensor(jnp.float32(math.log(3.0)))  # far too flat

@@ -80,6 +80,7 @@ def tracking_problem():
     return motion, sensors, tour.truth[:steps], tour.increments[:steps], scans, world.grid
 
 
+@pytest.mark.slow
 def test_track_parameter_sets_equals_single_runs(tracking_problem):
     motion, sensors, truth, increments, scans, grid = tracking_problem
     keys = jax.random.split(jax.random.key(7), 2)
@@ -104,6 +105,7 @@ def test_track_parameter_sets_equals_single_runs(tracking_problem):
     assert not np.array_equal(paired[0, 0], paired[0, 1])
 
 
+@pytest.mark.slow
 def test_track_parameter_sets_compiles_once_per_configuration(tracking_problem):
     motion, sensors, truth, increments, scans, grid = tracking_problem
     keys = jax.random.split(jax.random.key(7), 2)

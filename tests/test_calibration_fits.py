@@ -41,6 +41,7 @@ def beams():
     return true, (ranges, expected, mask)
 
 
+@pytest.mark.slow
 def test_beam_nlls_is_the_masked_mean_log_density(beams):
     true, (ranges, expected, mask) = beams
     start = BeamModel.create(0.4, 0.2, 0.2, 0.2, sigma_hit=0.4, lambda_short=3.0, max_range=8.0)
@@ -55,6 +56,7 @@ def test_beam_nlls_is_the_masked_mean_log_density(beams):
     )
 
 
+@pytest.mark.slow
 def test_fit_beam_intrinsics_is_fit_and_em_on_the_same_beams(beams):
     true, data = beams
     start = BeamModel.create(0.4, 0.2, 0.2, 0.2, sigma_hit=0.4, lambda_short=3.0, max_range=8.0)
@@ -117,6 +119,7 @@ def straight_run():
     return controls, poses[:, :2] + 0.05, poses
 
 
+@pytest.mark.slow
 def test_run_evidence_loss_is_the_mean_over_the_documented_keys(straight_run):
     controls, observations, poses = straight_run
     motion = OdometryMotionModel.create(alphas=(0.1, 0.05, 0.1, 0.05))
@@ -137,6 +140,7 @@ def test_run_evidence_loss_is_the_mean_over_the_documented_keys(straight_run):
     assert np.any(np.asarray(grads.raw_alphas) != 0.0)
 
 
+@pytest.mark.slow
 def test_run_tracking_loss_is_the_tracking_loss_from_the_start_pose(straight_run):
     controls, observations, poses = straight_run
     motion = OdometryMotionModel.create(alphas=(0.1, 0.05, 0.1, 0.05))
@@ -185,6 +189,7 @@ def box_logs():
 SETTINGS = {"init_std": (0.05, 0.05, 0.02), "window": 4, "num_particles": 16}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "learn, objective, noise",
     [("tempered", "tracking", (0.0, 1.0)), ("motion", "evidence", 0.0)],
@@ -244,6 +249,7 @@ def test_fit_through_filter_is_windows_and_fit_by_hand(box_logs, learn, objectiv
         assert float(model.sigma) == pytest.approx(float(direct.params.sensor.sigma))
 
 
+@pytest.mark.slow
 def test_fit_through_filter_errors_are_one_line(box_logs):
     logs, motion, field = box_logs
     args = (logs, motion, field, *SETTINGS.values(), optax.adam(0.1), 1)

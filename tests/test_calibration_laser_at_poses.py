@@ -38,6 +38,7 @@ def logs():
     return out
 
 
+@pytest.mark.slow
 def test_fit_field_at_poses_is_fit_from_the_untempered_start(logs):
     field = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0, temperature=0.4)
     result, record = calibration.fit_field_at_poses(field, logs, optax.adam(0.02), 15)
@@ -56,6 +57,7 @@ def test_fit_field_at_poses_is_fit_from_the_untempered_start(logs):
     assert (record["iterations"], record["skipped_steps"]) == (15, 0)
 
 
+@pytest.mark.slow
 def test_fit_laser_at_poses_is_both_fits_by_hand(logs):
     start = BeamModel.create(max_range=8.0)
     beam_data = calibration.beam_training_data(start, logs)
@@ -85,6 +87,7 @@ def test_fit_laser_at_poses_is_both_fits_by_hand(logs):
     assert float(fits.field.params.temperature) == 1.0
 
 
+@pytest.mark.slow
 def test_records_copy_the_fit_results(logs):
     field = LikelihoodFieldModel.create(sigma=0.3, max_range=8.0)
     start = calibration.uncached(field)

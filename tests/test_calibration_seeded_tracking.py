@@ -36,6 +36,7 @@ def corridor():
     return pf, grid, start, jnp.tile(step, (8, 1)), scans, truth
 
 
+@pytest.mark.slow
 def test_track_seeds_is_run_tracking_per_key_combined(corridor):
     pf, grid, start, controls, scans, truth = corridor
     keys = [jax.random.key(s) for s in (3, 4, 5)]

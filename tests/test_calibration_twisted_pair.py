@@ -29,6 +29,7 @@ def report():
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_the_true_pair_is_learned(report):
     assert report["start"] == {"separation_m": 0.075, "phase_offset_rad": 0.3}
     assert report["true"] == {"separation_m": SCENE.separation, "phase_offset_rad": 0.7}
@@ -46,6 +47,7 @@ def test_the_true_pair_is_learned(report):
     assert (report["steps"], report["num_trials"], report["num_eval_trials"]) == (120, 4, 4)
 
 
+@pytest.mark.slow
 def test_loss_at_true_values_equals_numpy(report):
     """``L = 1 - mean_{t,a} Re[e^{-j delta} mean_i h^_i e^{-j k r cos(alpha_0 - phi_i)}]
     / mean_i |h^_i|`` on the same training twists (the first half of ``split(key)``)."""

@@ -108,6 +108,7 @@ def test_evenly_spaced_is_the_stated_rounding():
         assert pick.tolist() == expected and pick.size <= most and pick[0] == 0
 
 
+@pytest.mark.slow
 def test_beam_training_data_is_the_ray_cast_per_scan(world):
     grid, logs, _, _ = world
     beam = BeamModel.create(0.8, 0.1, 0.05, 0.05, sigma_hit=0.2, lambda_short=0.5, max_range=5.0)
@@ -131,6 +132,7 @@ def test_beam_training_data_is_the_ray_cast_per_scan(world):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_pooled_measurement_nll_weights_the_logs_by_their_scans(world):
     grid, logs, _, sensor = world
     pairs = tuple((log.observations, log.poses, grid) for log in logs)
@@ -161,6 +163,7 @@ def test_corrupt_controls_draws_the_motion_model_step_by_step(world):
     assert out.shape == (5, 3) and not np.allclose(np.asarray(out), np.asarray(controls))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("objective", ["evidence", "tracking"])
 def test_windowed_filter_loss_is_the_filter_on_the_drawn_windows(world, objective):
     _, logs, motion, sensor = world
@@ -181,6 +184,7 @@ def test_windowed_filter_loss_is_the_filter_on_the_drawn_windows(world, objectiv
     assert refs[0] != refs[1]
 
 
+@pytest.mark.slow
 def test_windowed_filter_loss_with_corrupted_odometry_and_a_learned_motion(world):
     _, logs, motion, sensor = world
     key, resampler = jax.random.key(11), StopGradient()
@@ -221,6 +225,7 @@ def test_windowed_filter_loss_with_corrupted_odometry_and_a_learned_motion(world
     assert np.all(np.isfinite(np.asarray(grad.raw_alphas))) and np.any(grad.raw_alphas != 0.0)
 
 
+@pytest.mark.slow
 def test_fit_through_the_filter_windows(world):
     _, logs, motion, sensor = world
     windows = filter_windows(

@@ -92,6 +92,7 @@ def short_intel(monkeypatch):
     monkeypatch.setattr(carmen, "load_carmen", load)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["laser", "fused"])
 def test_laser_sources_track_a_slice_with_faults(data_dir, short_intel, tmp_path, source):
     cfg = _carmen(
@@ -120,6 +121,7 @@ def test_laser_sources_track_a_slice_with_faults(data_dir, short_intel, tmp_path
     assert np.isfinite(metrics["position_rmse_m"]) and 0 <= metrics["diverged_fraction"] <= 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["laser", "fused"])
 def test_laser_priors_are_the_library_calls(data_dir, short_intel, source):
     """carmen_motion against the library calls it stands for: dropout, the laser odometry
@@ -178,6 +180,7 @@ def test_laser_priors_are_the_library_calls(data_dir, short_intel, source):
     assert moved.stats["laser_wide_window_steps"] == int(np.asarray(found.wide)[1:].sum()) > 0
 
 
+@pytest.mark.slow
 def test_unknown_source_is_one_line_before_any_work(data_dir, monkeypatch, tmp_path):
     def fail(*_):
         raise AssertionError("the log was loaded")

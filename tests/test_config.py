@@ -19,6 +19,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 NAMES = sorted(schema.EXPERIMENTS)
 
 
+@pytest.mark.slow
 def test_every_experiment_is_registered_and_composes():
     yamls = {p.stem for p in (ROOT / "configs" / "experiment").glob("*.yaml")}
     assert set(NAMES) == yamls
@@ -174,6 +175,7 @@ def test_experiment_modules_do_not_import_the_entry_point():
             assert "from experiments import run" not in text, path
 
 
+@pytest.mark.slow
 def test_command_line_error_is_one_line():
     env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
     done = subprocess.run(

@@ -7,6 +7,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 CRASHING = """
@@ -49,6 +51,7 @@ def _makefile_options() -> list[str]:
     return ["--dist", dist, "--reruns", reruns, "--only-rerun", only]
 
 
+@pytest.mark.slow
 def test_a_crashed_test_is_rerun_and_a_failed_one_is_not(tmp_path):
     (tmp_path / "test_crash.py").write_text(CRASHING)
     (tmp_path / "pytest.ini").write_text("[pytest]\n")

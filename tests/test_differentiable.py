@@ -57,6 +57,7 @@ def test_stop_gradient_forward_is_plain(scheme):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
+@pytest.mark.slow
 def test_stop_gradient_gradient_is_unbiased():
     """E[grad sum_j w~_j f(x_{a_j})] = grad sum_i w_i f_i (score-function identity)."""
     f = jnp.asarray(np.random.default_rng(5).normal(size=N), jnp.float32)
@@ -134,11 +135,13 @@ def _finite_difference_check(resampler, seed):
         return np.asarray(g_theta)
 
 
+@pytest.mark.slow
 def test_soft_gradient_matches_finite_differences():
     g_theta = _finite_difference_check(differentiable.Soft(0.5), seed=10)
     assert np.any(g_theta != 0.0)  # the weights carry gradient
 
 
+@pytest.mark.slow
 def test_stop_gradient_matches_finite_differences_in_the_particles():
     # The forward value does not depend on theta locally (ancestors are fixed), so
     # finite differences see only the particle path; the score term shows only in
@@ -156,6 +159,7 @@ def test_stop_gradient_matches_finite_differences_in_the_particles():
         np.testing.assert_allclose(float(analytic), float(numeric), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_gumbel_gradient_matches_finite_differences():
     _finite_difference_check(differentiable.GumbelSoftmax(0.5, angle_dims=()), seed=20)
 
@@ -225,6 +229,7 @@ def sequence():
     return controls, observations, particles
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(RESAMPLERS))
 def test_filter_with_each_resampler_under_jit_vmap_and_grad(name, sequence):
     controls, observations, particles = sequence
@@ -242,6 +247,7 @@ def test_filter_with_each_resampler_under_jit_vmap_and_grad(name, sequence):
     assert bool(np.all(np.asarray(infos.resampled)))
 
 
+@pytest.mark.slow
 def test_stop_gradient_filter_run_is_bitwise_plain(sequence):
     controls, observations, particles = sequence
     results = []
@@ -283,6 +289,7 @@ def test_as_resampler_names_and_errors():
 # ------------------------------------------------------------------ against the Kalman filter
 
 
+@pytest.mark.slow
 def test_stop_gradient_matches_the_kalman_gradient_in_mean():
     grads, exact = evidence_gradients(differentiable.StopGradient(), 256, 400)
     standard_error = grads.std(ddof=1) / np.sqrt(len(grads))
@@ -293,6 +300,7 @@ def test_stop_gradient_matches_the_kalman_gradient_in_mean():
     assert abs(plain.mean() - exact) > 3 * plain_se, (plain.mean(), exact, plain_se)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "resampler, bias",
     [

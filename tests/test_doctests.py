@@ -12,9 +12,8 @@ ignored, when ``../shared/data`` is there; it is skipped when it is not (a failu
 ``CI=true``, as every test that needs the data).
 
 The examples of :data:`SLOW` (whole pipelines: a simulated world, a fit through the
-filter; each compiles for more than about 3 s on a fresh compilation cache, about four
-minutes together) run under ``CI=true`` or with ``JAXLOC_SLOW_DOCTESTS=1``; the others
-(about a minute) run always.
+filter; each takes more than about 3 s, mostly compiling, about five minutes together)
+are marked ``slow``: ``make test-slow`` runs them, ``make test`` the others.
 """
 
 from __future__ import annotations
@@ -22,7 +21,6 @@ from __future__ import annotations
 import doctest
 import importlib
 import io
-import os
 import pkgutil
 
 import jax
@@ -42,9 +40,11 @@ SLOW = frozenset(
         "jaxloc.calibration.fit",
         "jaxloc.calibration.laser",
         "jaxloc.calibration.laser.fit_beam_intrinsics",
+        "jaxloc.calibration.losses.candidate_nll",
         "jaxloc.calibration.run_losses",
         "jaxloc.calibration.seeded_tracking",
         "jaxloc.calibration.supervised",
+        "jaxloc.calibration.supervised._pooled_nll",
         "jaxloc.calibration.supervised.pooled_measurement_nll",
         "jaxloc.calibration.through_filter",
         "jaxloc.calibration.twisted_pair",
@@ -52,16 +52,25 @@ SLOW = frozenset(
         "jaxloc.features.aoa",
         "jaxloc.features.twist_aoa",
         "jaxloc.filters.drive_means",
+        "jaxloc.filters.gradient_bias",
         "jaxloc.filters.independent",
         "jaxloc.filters.localization",
+        "jaxloc.filters.particle_filter",
+        "jaxloc.filters.runner",
         "jaxloc.filters.tracking",
+        "jaxloc.motion.fused.FusedMotionModel",
         "jaxloc.sensors.appearance",
+        "jaxloc.sensors.beam.BeamModel",
+        "jaxloc.sensors.tempered",
         "jaxloc.sensors.wall_texture",
         "jaxloc.sim.corridor_drives",
+        "jaxloc.sim.corridor_rig",
         "jaxloc.sim.laser_camera",
         "jaxloc.sim.laser_world",
+        "jaxloc.sim.panorama",
         "jaxloc.sim.panorama_surveys",
         "jaxloc.sim.place_recognition",
+        "jaxloc.sim.rf",
         "jaxloc.sim.rig_drives",
         "jaxloc.sim.tours",
         "jaxloc.sim.twist_trials",
@@ -70,16 +79,15 @@ SLOW = frozenset(
         "jaxloc.sim.views.revisit_features",
         "jaxloc.solvers",
         "jaxloc.solvers.compass_pose",
+        "jaxloc.solvers.compass_pose.pose_fix_summary",
+        "jaxloc.solvers.grid_matching",
         "jaxloc.solvers.laser_odometry",
+        "jaxloc.solvers.network",
         "jaxloc.solvers.scan_matching",
         "jaxloc.solvers.scan_matching.local_score_grid",
         "jaxloc.solvers.twist_pose",
         "jaxloc.vision.camera",
     ]
-)
-RUN_SLOW = any(
-    os.environ.get(name, "").strip().lower() in ("true", "1")
-    for name in ("CI", "JAXLOC_SLOW_DOCTESTS")
 )
 
 
@@ -111,10 +119,14 @@ def test_the_examples_are_found_and_slow_names_exist():
     assert SLOW <= {test.name for test in DOCSTRINGS}
 
 
-@pytest.mark.parametrize("test", DOCSTRINGS, ids=lambda test: test.name)
+@pytest.mark.parametrize(
+    "test",
+    [
+        pytest.param(test, id=test.name, marks=[pytest.mark.slow] if test.name in SLOW else [])
+        for test in DOCSTRINGS
+    ],
+)
 def test_docstring_examples(test, tmp_path, monkeypatch, request):
-    if test.name in SLOW and not RUN_SLOW:
-        pytest.skip("a slow example: runs under CI=true or JAXLOC_SLOW_DOCTESTS=1")
     if _needs_data(test):
         request.getfixturevalue("data_dir")  # skips, or fails under CI=true, without it
         for example in test.examples:

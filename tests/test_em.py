@@ -44,6 +44,7 @@ def data():
     return _simulate(jax.random.key(0), 20_000)
 
 
+@pytest.mark.slow
 def test_em_recovers_parameters(data):
     true, z, z_star = data
     result = EM(_initial(2.0), z, z_star, num_iterations=200, tol=1e-6)
@@ -118,6 +119,7 @@ def _numpy_em_step(w, sigma, lam, z, z_star, mask, z_max, width):
     return new_w, new_sigma, new_lam, -np.log(density)[mask].mean()
 
 
+@pytest.mark.slow
 def test_one_iteration_matches_numpy_reference():
     model = BeamModel.create(
         z_hit=0.6, z_short=0.2, z_max=0.1, z_rand=0.1, sigma_hit=0.3, lambda_short=0.7,
@@ -149,6 +151,7 @@ def test_one_iteration_matches_numpy_reference():
     assert int(result.iterations) == 1
 
 
+@pytest.mark.slow
 def test_beam_nll_matches_model_density_and_mask(data):
     true, z, z_star = data
     expected = -float(jnp.mean(true.beam_log_density(z, z_star)))
@@ -163,6 +166,7 @@ def test_beam_nll_matches_model_density_and_mask(data):
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g))
 
 
+@pytest.mark.slow
 def test_beam_nll_gradient_matches_finite_differences():
     with jax.enable_x64(True):
         base, z, z_star = _simulate(jax.random.key(4), 500, lambda_short=0.8)
@@ -191,6 +195,7 @@ def test_beam_nll_gradient_matches_finite_differences():
             )
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_over_datasets():
     keys = jax.random.split(jax.random.key(5), 3)
     sets = [
@@ -216,6 +221,7 @@ def test_jit_and_vmap_over_datasets():
         )
 
 
+@pytest.mark.slow
 def test_zero_weight_component_stays_finite(data):
     _, z, z_star = data
     # A start with z_max = 0 (logit -30) and data with no max readings: no -inf logits.

@@ -71,6 +71,7 @@ def test_bad_recovery_and_kld_values_raise():
         common.build_filter(cfg, *common.build_models(cfg))
 
 
+@pytest.mark.slow
 def test_global_filters_report_the_heaviest_mode_and_share_one_program():
     """The global-localization filter's estimate is the library's heaviest-cluster
     estimator (mean of the heaviest mode, covariance about it); two filters built from
@@ -100,6 +101,7 @@ def test_missing_data_root_raises(tmp_path):
         common.data_root(config(f"data_root={tmp_path / 'nowhere'}"))
 
 
+@pytest.mark.slow
 def test_default_experiment_writes_all_outputs(tmp_path):
     cfg = config(
         "num_particles=300",
@@ -179,6 +181,7 @@ CALIBRATE_BEAM_KEYS = {
 }
 
 
+@pytest.mark.slow
 def test_calibrate_beam_experiment_small(tmp_path):
     from experiments import calibration
 

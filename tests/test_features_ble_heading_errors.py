@@ -61,6 +61,7 @@ def test_aoa_errors_are_wrapped_differences_to_the_truth():
         assert np.all(np.abs(errors[b]["bartlett"]) > 0.0)
 
 
+@pytest.mark.slow
 def test_pose_fix_summary_reports_solve_pose_against_the_truth():
     beacons = ble_uca.beacon_positions([1, 2, 4, 5])
     measured = wrap(bearing(np.array([[4.0, 7.0]]), beacons) - 0.4)

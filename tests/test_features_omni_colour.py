@@ -51,6 +51,7 @@ def test_mask_is_the_annulus_off_the_superstructure(camera):
     np.testing.assert_array_equal(small, features.omni_mask(camera))
 
 
+@pytest.mark.slow
 def test_histograms_count_the_masked_bytes(camera, panoramas):
     mask = features.omni_mask(camera, inner_radius=8.0)
     raw, chromaticity = features.omni_colour_histograms(panoramas[0], camera, mask, 16)

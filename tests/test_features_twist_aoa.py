@@ -37,6 +37,7 @@ def test_azimuth_grid():
         azimuth_grid(0.0)
 
 
+@pytest.mark.slow
 def test_sar_peaks_equal_a_loop_over_access_points():
     draw, relative = _twist(jax.random.key(0), 0.0)
     angles, values, valid = jax.jit(sar_peaks, static_argnums=(2, 3, 5, 6))(
@@ -55,6 +56,7 @@ def test_sar_peaks_equal_a_loop_over_access_points():
             np.testing.assert_allclose(got, want, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("drift", [0.0, 0.08])
 def test_drift_and_top_peaks_on_noiseless_twists(drift):
     """One path, no noise: the drift estimate is the true drift, and the top peak of the

@@ -99,6 +99,7 @@ def batched_linear_filter():
     return build
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("resampler, threshold", [("systematic", 1.0), ("multinomial", 0.5)])
 def test_log_evidence_unbiased_and_mean_matches_kalman(batched_linear_filter, resampler, threshold):
     run_many = batched_linear_filter(resampler, threshold)
@@ -144,6 +145,7 @@ def test_degenerate_step_is_flagged_and_recovers():
     assert bool(jnp.all(jnp.isfinite(info.mean)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bad", [jnp.nan, jnp.inf])
 def test_a_non_finite_control_never_reaches_the_state(bad):
     """One NaN / inf odometry increment: that step leaves the particles unmoved, weighs
@@ -169,6 +171,7 @@ def test_a_non_finite_control_never_reaches_the_state(bad):
     np.testing.assert_allclose(np.asarray(infos.mean), np.stack(expected), rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_estimates_and_heaviest_cluster():
     rng = np.random.default_rng(0)
     mode_a = rng.normal([0, 0, 3.1], [0.1, 0.1, 0.05], (300, 3))
@@ -185,6 +188,7 @@ def test_estimates_and_heaviest_cluster():
     assert cov.shape == (3, 3) and float(cov[2, 2]) < 0.05
 
 
+@pytest.mark.slow
 def test_kld_sample_size_matches_fox_formula_and_live_count():
     k = 50
     z = 2.3263478740408408  # normal quantile for delta = 0.01
@@ -231,6 +235,7 @@ def corridor_grid():
     return maps.OccupancyGrid.create(data, 0.1)
 
 
+@pytest.mark.slow
 def test_kld_filter_keeps_live_mask_consistent(corridor_grid):
     pf = particle_filter(
         NoMotion(), TableSensor(), "systematic", 1.0, kld=KLDSampling(min_particles=20)
@@ -245,6 +250,7 @@ def test_kld_filter_keeps_live_mask_consistent(corridor_grid):
     np.testing.assert_allclose(np.exp(np.asarray(state.log_weights)[live]).sum(), 1.0, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_augmented_mcl_injects_after_a_likelihood_drop(corridor_grid):
     recovery = AugmentedMCL(alpha_slow=0.01, alpha_fast=0.5, max_injection=1.0)
     pf = particle_filter(NoMotion(), TableSensor(), "systematic", 1.0, recovery=recovery)
@@ -277,6 +283,7 @@ def test_bad_filter_config_raises():
         particle_filter(NoMotion(), TableSensor()).init(jax.random.key(0), jnp.zeros((0, 3)))
 
 
+@pytest.mark.slow
 def test_step_jit_equals_eager_vmaps_and_does_not_retrace(corridor_grid):
     from jaxloc.motion import OdometryMotionModel
     from jaxloc.sensors import LikelihoodFieldModel, select_beams
@@ -346,6 +353,7 @@ def _assert_trees_equal(actual, expected):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(e))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk_size", [1, 3, 7, 12])
 def test_run_chunked_equals_run_for_every_chunk_size(table_filter, chunk_size):
     pf, state, us, ys = table_filter
@@ -358,6 +366,7 @@ def test_run_chunked_equals_run_for_every_chunk_size(table_filter, chunk_size):
     assert isinstance(result.infos.mean, np.ndarray) and result.infos.mean.shape == (7, 1)
 
 
+@pytest.mark.slow
 def test_run_chunked_traces_the_models_as_arguments(table_filter):
     pf, state, us, ys = table_filter
     key = jax.random.key(12)
@@ -380,6 +389,7 @@ def test_run_chunked_traces_the_models_as_arguments(table_filter):
     assert not any("tensor<100xf32>" in line for line in constants)
 
 
+@pytest.mark.slow
 def test_batched_filter_runs_chunked_like_run(table_filter):
     pf, state, us, ys = table_filter
     batched = filters.batch_filter(pf)

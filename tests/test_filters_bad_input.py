@@ -226,6 +226,7 @@ def jitted_run():
     return jax.jit(filters.run)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bad", [NAN, INF])
 def test_a_non_finite_observation_skips_the_update_and_is_flagged(jitted_run, bad):
     pf = particle_filter(Drift(), GaussianRange(), "systematic", 0.5)
@@ -312,6 +313,7 @@ def laser_problem():
     return grid, scans, controls, particles
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sensor_name", ["likelihood_field_bilinear", "beam"])
 def test_a_nan_scan_never_reaches_the_state(jitted_run, laser_problem, sensor_name):
     """A NaN in every range of one scan: the means stay finite, the log-evidence too;
@@ -372,6 +374,7 @@ def test_a_mean_only_estimator_gets_the_covariance_about_its_mean():
     np.testing.assert_allclose(np.asarray(info.covariance), expected, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_heaviest_cluster_estimator():
     rng = np.random.default_rng(0)
     mode_a = rng.normal([0, 0, 3.1], [0.1, 0.1, 0.05], (30, 3))
@@ -633,6 +636,7 @@ def test_bad_shapes_and_keys_raise_a_value_error_naming_the_argument(function, m
         function()
 
 
+@pytest.mark.slow
 def test_the_checks_pass_under_vmap_batch_filter_and_legacy_keys(jitted_run):
     """A batch of 2 through vmap(step), batch_filter and run: each member equals its own
     unbatched call, with typed keys and with legacy uint32 keys."""

@@ -51,6 +51,7 @@ START = jnp.array([0.0, 1.0, 0.5])
 STD = (0.3, 0.2, 0.1)
 
 
+@pytest.mark.slow
 def test_each_drive_is_mean_trajectory_from_a_world_frame_cloud():
     runs = drives(2)
     keys = list(jax.random.split(jax.random.key(3), 2))
@@ -68,6 +69,7 @@ def test_each_drive_is_mean_trajectory_from_a_world_frame_cloud():
     assert not np.allclose(means[0], means[1])  # two drives, two answers
 
 
+@pytest.mark.slow
 def test_the_x_estimate_follows_the_kalman_filter():
     ((controls, observations),) = drives(1)
     got = filters.mean_trajectories(PF, [jax.random.key(5)], START, 8000, STD,

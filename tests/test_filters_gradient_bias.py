@@ -88,6 +88,7 @@ def test_gaussian_moments_match_numpy():
     np.testing.assert_allclose(np.asarray(covariance), expected_covariance, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_each_gradient_is_the_documented_run_differentiated():
     motion, sensor, observations = problem = linear_gaussian_problem(6, seed=1)
     grads, exact = evidence_gradients(StopGradient(), 32, 3, seed=9, problem=problem)
@@ -108,6 +109,7 @@ def test_each_gradient_is_the_documented_run_differentiated():
     assert exact == kalman_evidence_gradient(problem)
 
 
+@pytest.mark.slow
 def test_stop_gradient_estimate_is_near_the_kalman_gradient():
     grads, exact = evidence_gradients(StopGradient(), 256, 24, seed=5)
     assert grads.shape == (24,) and grads.dtype == np.float64

@@ -40,6 +40,7 @@ def _single(pf, key, state, controls, observations):
     return jax.jit(filters.run_with_keys)(pf, step_keys, state, controls, observations)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk_size", [1, 4, T, 100])
 def test_runs_equal_single_runs_whatever_the_chunk_size(problem, chunk_size):
     pf, keys, states, controls, observations = problem
@@ -58,6 +59,7 @@ def test_runs_equal_single_runs_whatever_the_chunk_size(problem, chunk_size):
         )
 
 
+@pytest.mark.slow
 def test_chunk_size_does_not_change_a_bit(problem):
     pf, keys, states, controls, observations = problem
     one, many = (

@@ -38,6 +38,7 @@ def loop(pf, key, state, increments, observations, world):
     return state, jnp.stack(means)
 
 
+@pytest.mark.slow
 def test_run_tracking_equals_the_step_loop_and_follows_the_sensor():
     truth, increments, observations = drive()
     pf, key = make_filter(), jax.random.key(4)
@@ -56,6 +57,7 @@ def test_run_tracking_equals_the_step_loop_and_follows_the_sensor():
     np.testing.assert_array_equal(whole.infos.mean, tracked.infos.mean)
 
 
+@pytest.mark.slow
 def test_run_global_localization_equals_the_per_member_loop():
     truth, increments, observations = drive()
     grid = sim.corridor_grid(10.0, 4.0, 0.1)

@@ -7,6 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from flax import struct
 
 from jaxloc import filters
@@ -67,6 +68,7 @@ def test_the_means_follow_the_kalman_filter():
     np.testing.assert_allclose(np.asarray(means)[:, 0], kalman_means(ys, us), atol=0.05)
 
 
+@pytest.mark.slow
 def test_equals_run_and_compiles_once_per_filter_structure():
     pf, particles, controls, observations, _, _ = problem()
     key = jax.random.key(3)

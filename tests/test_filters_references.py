@@ -103,6 +103,7 @@ _run_with_keys = jax.jit(filters.run_with_keys)
 # ---------------------------------------------------------------- batches against runs
 
 
+@pytest.mark.slow
 def test_batch_filter_members_equal_their_runs_alone(pf):
     controls, observations, particles = _inputs(1, batch=(B,))
     observations = observations[0]  # shared by the batch
@@ -120,6 +121,7 @@ def test_batch_filter_members_equal_their_runs_alone(pf):
         _assert_trees_equal(jax.tree_util.tree_map(lambda x, b=b: x[:, b], infos), alone[1])
 
 
+@pytest.mark.slow
 def test_vmap_of_run_equals_the_unbatched_runs(pf):
     controls, observations, particles = _inputs(2, batch=(B,))
     keys = jax.random.split(jax.random.key(6), B)
@@ -136,6 +138,7 @@ def test_vmap_of_run_equals_the_unbatched_runs(pf):
 # ---------------------------------------------------------------- valid mask and states
 
 
+@pytest.mark.slow
 def test_run_valid_mask_and_states_equal_a_loop_of_steps(pf):
     controls, observations, particles = _inputs(3)
     valid = jnp.array([True, True, False, True, False, True, True])
@@ -160,6 +163,7 @@ def test_run_valid_mask_and_states_equal_a_loop_of_steps(pf):
     assert _run(pf, key, pf.init(KEY, particles), controls, observations)[2] is None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk_size, snapshot_every, steps", [(3, 2, [3, 6, 7]), (2, 4, [2, 4])])
 def test_run_chunked_pads_masks_and_snapshots(pf, chunk_size, snapshot_every, steps):
     controls, observations, particles = _inputs(4)
@@ -219,6 +223,7 @@ def test_step_mean_and_covariance_against_numpy():
     )
 
 
+@pytest.mark.slow
 def test_weighted_pose_moments_equal_weighted_mean_and_covariance():
     _, _, particles = _inputs(6)
     rng = np.random.default_rng(6)
@@ -254,6 +259,7 @@ def test_weighted_pose_moments_equal_weighted_mean_and_covariance():
     )
 
 
+@pytest.mark.slow
 def test_a_whole_step_in_float64():
     from jaxloc.motion import OdometryMotionModel
     from jaxloc.sensors import LikelihoodFieldModel, select_beams
@@ -297,6 +303,7 @@ def test_a_whole_step_in_float64():
 # ---------------------------------------------------------------- KLD sampling
 
 
+@pytest.mark.slow
 def test_kld_with_soft_resampling_keeps_a_renormalised_live_prefix():
     resampler = Soft(0.5)
     kld = KLDSampling(min_particles=20)
@@ -338,6 +345,7 @@ def test_kld_with_soft_resampling_keeps_a_renormalised_live_prefix():
     )
 
 
+@pytest.mark.slow
 def test_augmented_mcl_runs_in_float64():
     from jaxloc.filters import AugmentedMCL
 

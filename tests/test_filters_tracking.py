@@ -51,6 +51,7 @@ def make_filter(sigma=0.1):
     return filters.particle_filter(motion, PositionSensor(jnp.float32(sigma)), "systematic", 0.5)
 
 
+@pytest.mark.slow
 def test_equals_the_per_drive_loop_of_run():
     truth, increments, observations = drives()
     pf, keys = make_filter(), jax.random.split(jax.random.key(3), B)
@@ -64,6 +65,7 @@ def test_equals_the_per_drive_loop_of_run():
         np.testing.assert_allclose(means[b], infos.mean, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_follows_an_accurate_position_sensor():
     truth, increments, observations = drives()
     keys = jax.random.split(jax.random.key(4), B)
@@ -74,6 +76,7 @@ def test_follows_an_accurate_position_sensor():
     assert errors.mean() < 0.1  # the sensor's noise is 0.05 m per axis
 
 
+@pytest.mark.slow
 def test_one_compilation_for_models_of_one_structure():
     truth, increments, observations = drives()
     keys = jax.random.split(jax.random.key(5), B)
@@ -88,6 +91,7 @@ def test_one_compilation_for_models_of_one_structure():
     assert not np.allclose(first, second)  # the parameters are arguments, not constants
 
 
+@pytest.mark.slow
 def test_conditions_share_the_keys_starts_and_controls_of_their_drive():
     truth, increments, observations = drives()
     keys = jax.random.split(jax.random.key(7), B)

@@ -115,6 +115,7 @@ def test_gradients_finite_everywhere():
         assert np.all(np.isfinite(jax.grad(loss)(p)))
 
 
+@pytest.mark.slow
 def test_atan2_against_float64_numpy_special_values_and_derivative():
     rng = np.random.default_rng(0)
     n = 200_000

@@ -235,6 +235,7 @@ def test_identical_grids_cmad_zero_and_recovered(world):
         np.testing.assert_allclose(float(match.score), best, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("metric", ["ncc", "cmad"])
 def test_recovers_pose_from_raycast_scan(metric):
     """A scan cast in a 4 m room with boxes, rasterised, is matched back to its pose."""
@@ -383,6 +384,7 @@ def test_from_occupancy_values():
     assert float(grid.outside) == 0.5 and grid.resolution == RES
 
 
+@pytest.mark.slow
 def test_jit_matches_eager_and_vmap_over_scans(world):
     rng = np.random.default_rng(5)
     points = jnp.asarray(rng.uniform(-0.5, 0.5, size=(3, 30, 2)), jnp.float32)
@@ -404,6 +406,7 @@ def test_jit_matches_eager_and_vmap_over_scans(world):
     assert eager.scores.dtype == jnp.float32 and eager.pose.dtype == jnp.float32
 
 
+@pytest.mark.slow
 def test_chunked_volume_matches_one_shot(world, local, monkeypatch):
     """A volume too large to gather at once goes a few headings at a time, unchanged."""
     from jaxloc.solvers import grid_matching

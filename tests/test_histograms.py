@@ -226,6 +226,7 @@ def test_chromaticity_and_gain_invariance(rng, uint8_image, mask):
     np.testing.assert_array_equal(np.asarray(normalize_counts(jnp.zeros((2, 4)))), 0.0)
 
 
+@pytest.mark.slow
 def test_soft_color_histogram_is_linear_interpolation(rng, mask):
     image = rng.random((H, W, 3)).astype(np.float32)
     bins = 16
@@ -342,6 +343,7 @@ def numpy_orientation_histogram(gx, gy, bins, segments, mask=None, soft=False):
     return np.stack(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("border", ["reflect_101", "wrap_columns"])
 def test_orientation_histogram_matches_numpy_reference(gray, mask, border):
     if border == "reflect_101":
@@ -359,6 +361,7 @@ def test_orientation_histogram_matches_numpy_reference(gray, mask, border):
         np.testing.assert_allclose(np.asarray(soft), soft_ref, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_orientation_histogram_inputs_and_rotation(gray):
     # A rotation by one strip rolls the histogram by one segment (wrapping border).
     hist = np.asarray(gradient_orientation_histogram(gray))
@@ -385,6 +388,7 @@ def test_orientation_histogram_inputs_and_rotation(gray):
     assert flat[0, 0] == pytest.approx(flat.sum())
 
 
+@pytest.mark.slow
 def test_soft_orientation_histogram_gradients():
     with jax.enable_x64(True):
         rng = np.random.default_rng(6)
@@ -478,6 +482,7 @@ def test_distance_gradients_are_finite_and_correct(histogram_pair, distance):
         assert analytic == pytest.approx(numeric, rel=1e-7)
 
 
+@pytest.mark.slow
 def test_segment_distances_and_smallest_k(rng):
     query = rng.random((6, 16)).astype(np.float32)
     database = rng.random((4, 6, 16)).astype(np.float32)
@@ -615,6 +620,7 @@ def test_bad_input_raises(uint8_image, gray):
         jax.jit(lambda h: soft_color_histogram(image, bandwidth=h))(1.0)
 
 
+@pytest.mark.slow
 def test_batched_histograms_keep_their_gradients():
     """vmap loops the scatter (sequential batching); grad of vmap and vmap of grad must
     still equal the per-image gradients."""

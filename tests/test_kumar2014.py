@@ -46,6 +46,7 @@ KEYS = (
 )
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_metrics_and_plots(tmp_path):
     cfg = compose_config(TINY)
     out = Outputs(str(tmp_path))

@@ -86,6 +86,7 @@ def run():
     return jax.jit(lambda o, r, w, m: o.match_log(r, ANGLES, w, m))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("num_previous", [1, 3])
 def test_recovers_known_motions_from_simulated_scans(run, num_previous):
     truth, ranges, wheel = simulated_log()
@@ -106,6 +107,7 @@ def test_recovers_known_motions_from_simulated_scans(run, num_previous):
     assert np.all(np.sqrt(covariances[:, [0, 1], [0, 1]]) < 2 * RES)
 
 
+@pytest.mark.slow
 def test_equals_a_loop_of_single_matches_against_local_grids(run):
     """The scan's carried history against grids rebuilt from scratch at every step: the
     last K scans at the poses chained from the increments found so far."""
@@ -190,6 +192,7 @@ def test_scans_below_the_valid_fraction_give_no_match(run):
     )
 
 
+@pytest.mark.slow
 def test_vmap_over_logs_equals_per_log_calls(run):
     config = odometry()
     _, ranges, wheel = simulated_log()
@@ -212,6 +215,7 @@ def test_vmap_over_logs_equals_per_log_calls(run):
             )
 
 
+@pytest.mark.slow
 def test_without_odometry_every_scan_is_searched_around_zero_motion():
     # Motions inside the wide window: recovered with no wheel odometry at all.
     truth, ranges, _ = simulated_log()
@@ -221,6 +225,7 @@ def test_without_odometry_every_scan_is_searched_around_zero_motion():
     assert error[:, 0].max() <= math.sqrt(2) * RES and error[:, 1].max() <= 1.5 * STEP, error
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("margin", [0.0, 1.0])
 def test_search_both_keeps_the_better_scoring_match_per_scan(margin):
     """``search="both"`` against the two searches run separately and merged by hand, and
@@ -254,6 +259,7 @@ def test_search_both_keeps_the_better_scoring_match_per_scan(margin):
         config.match_log(ranges, ANGLES, search="x")
 
 
+@pytest.mark.slow
 def test_widened_adds_the_floor_to_wide_window_matches_only():
     _, ranges, wheel = simulated_log()
     found = jax.jit(odometry().match_log)(ranges, ANGLES, wheel, MISSING)
@@ -295,6 +301,7 @@ def test_bad_arguments_raise_one_line_errors(call, message):
     assert "\n" not in str(error.value)
 
 
+@pytest.mark.slow
 def test_intel_scan_pairs_match_the_corrected_poses(data_subdir):
     """40 consecutive pairs of the development log intel: the laser increments beat the
     wheel odometry's against the corrected poses."""

@@ -229,6 +229,7 @@ def pf_vs_kalman():
     }
 
 
+@pytest.mark.slow
 def test_particle_filter_log_evidence_matches_kalman(pf_vs_kalman):
     _, _, kf_log_z = pf_vs_kalman["kf"]
     log_z, _, _ = pf_vs_kalman["pf"]
@@ -349,6 +350,7 @@ def np_landmark_log_likelihood(ranges, particles, landmarks, std, mask):
     return np.sum(np.where(mask[None, :], log_density, 0.0), axis=-1)
 
 
+@pytest.mark.slow
 def test_landmark_log_likelihood_matches_numpy():
     model = LandmarkRangeModel.create(range_std=0.3)
     rng = np.random.default_rng(0)
@@ -388,6 +390,7 @@ def test_landmark_log_likelihood_matches_numpy():
     assert landmark_distances(on_landmark, LANDMARKS)[0, 0] == 0.0
 
 
+@pytest.mark.slow
 def test_landmark_log_likelihood_derivatives_match_finite_differences():
     """The written-out derivative rule (custom_jvp) against central differences in
     float64, for every input, in reverse and forward mode, with a masked range and a
@@ -438,6 +441,7 @@ def test_landmark_log_likelihood_derivatives_match_finite_differences():
         assert np.all(np.isfinite(np.asarray(grad)))
 
 
+@pytest.mark.slow
 def test_landmark_log_likelihood_unrolled_and_array_forms_agree(monkeypatch):
     """Small maps sum landmark by landmark, large ones as one [N, L] array. In float64
     both primal forms give the same value, and automatic differentiation of each (the
@@ -510,6 +514,7 @@ def test_landmark_model_rejects_bad_inputs():
         model.log_likelihood(jnp.zeros(4), jnp.zeros((5, 1)), LANDMARKS)
 
 
+@pytest.mark.slow
 def test_landmark_particle_filter_tracks_the_robot():
     """Odometry motion + landmark ranges in the filter (world = landmarks)."""
     num_steps, num = 30, 500

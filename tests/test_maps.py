@@ -754,6 +754,7 @@ def test_cases_cover_the_public_functions(small_world):
     assert public - {"OccupancyGrid"} <= covered
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", CASES)
 def test_jit_equals_eager_vmaps_and_does_not_retrace(small_world, name):
     grid = small_world
@@ -774,6 +775,7 @@ def test_jit_equals_eager_vmaps_and_does_not_retrace(small_world, name):
     )
 
 
+@pytest.mark.slow
 def test_vmap_over_grids():
     """Simulated worlds: grids built under vmap, then ray casting, sampling and look-ups
     vmapped over them."""

@@ -331,6 +331,7 @@ def laser_references():
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["field", "table", "beam"])
 def test_well_formed_laser_input_works_under_jit_and_vmap(laser_references, name):
     batch, models, reference = laser_references
@@ -343,6 +344,7 @@ def test_well_formed_laser_input_works_under_jit_and_vmap(laser_references, name
         np.testing.assert_allclose(reference["table"], reference["field"], rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_well_formed_motion_input_works_under_jit_and_vmap():
     keys = jax.random.split(KEY, 3)
     controls = jnp.stack([CONTROL, 2 * CONTROL, -CONTROL])

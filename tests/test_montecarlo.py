@@ -100,6 +100,7 @@ def study(tmp_path_factory):
     return {devices: root / f"devices{devices}" for devices in processes}
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_device_count(study):
     four, one = (json.load(open(study[d] / "metrics.json")) for d in (4, 1))
     assert four["num_devices"] == 4 and four["sharded_devices"] == 4
@@ -120,6 +121,7 @@ def test_results_do_not_depend_on_the_device_count(study):
     assert len({tuple(t[0]) for t in a["truth"]}) == 6
 
 
+@pytest.mark.slow
 def test_montecarlo_experiment_end_to_end(study):
     run_dir = study[1]
     files = set(os.listdir(run_dir))
@@ -189,6 +191,7 @@ def test_bad_values_raise_one_line(override, message):
     assert str(info.value).startswith(message) and "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_bad_models_raise_one_line(tmp_path):
     from experiments.common import Outputs
 
@@ -202,6 +205,7 @@ def test_bad_models_raise_one_line(tmp_path):
     out.discard()
 
 
+@pytest.mark.slow
 def test_runs_zero_from_the_command_line_is_one_line(tmp_path):
     process = subprocess.run(
         [

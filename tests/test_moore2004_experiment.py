@@ -22,6 +22,7 @@ SMALL = [
 ]
 
 
+@pytest.mark.slow
 def test_a_small_study_writes_metrics_and_the_figure(tmp_path):
     cfg = compose_config(SMALL)
     result = run_experiment(cfg, str(tmp_path))

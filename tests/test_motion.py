@@ -32,6 +32,7 @@ def sample_and_score():
     return f
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "control",
     [(0.5, 0.1, 0.3), (-0.4, 0.05, -0.2), (1.0, 0.0, 0.0)],
@@ -55,6 +56,7 @@ def test_odometry_sample_and_log_prob_agree(odometry, sample_and_score, control)
     assert abs(float(along.std()) / float(stds[1]) - 1.0) < 0.05
 
 
+@pytest.mark.slow
 def test_odometry_log_prob_is_maximal_at_the_commanded_move(odometry):
     control = jnp.array([0.6, 0.2, 0.4])
     start = jnp.zeros((1, 3))
@@ -65,6 +67,7 @@ def test_odometry_log_prob_is_maximal_at_the_commanded_move(odometry):
     assert bool(jnp.all(lp_off < lp_exact))
 
 
+@pytest.mark.slow
 def test_odometry_in_place_rotation_is_finite(odometry):
     control = jnp.array([0.0, 0.0, 0.5])
     start = jnp.zeros((1000, 3))
@@ -75,6 +78,7 @@ def test_odometry_in_place_rotation_is_finite(odometry):
     assert bool(jnp.all(jnp.isfinite(grad.raw_alphas)))
 
 
+@pytest.mark.slow
 def test_odometry_gradient_matches_finite_differences(odometry):
     control = jnp.array([0.5, 0.1, 0.3])
     start = jnp.zeros((2000, 3))
@@ -112,6 +116,7 @@ def test_velocity_sample_and_log_prob_agree(sample_and_score, control):
     np.testing.assert_allclose(increment[:, :2].mean(0), [dx, dy], atol=0.01)
 
 
+@pytest.mark.slow
 def test_motion_models_jit_vmap_and_no_retrace(odometry):
     traces = []
 

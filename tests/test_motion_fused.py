@@ -178,6 +178,7 @@ def test_gaussian_step_spread_is_the_step_covariance():
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("missing", [False, True])
 def test_base_fraction_mixes_the_base_model_into_gaussian_steps(missing):
     """``base_fraction=a``: each particle of a Gaussian step is either the plain model's
@@ -228,6 +229,7 @@ def test_other_steps_are_the_base_models_exactly(missing):
     )
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_over_steps():
     steps = jax.tree.map(lambda a, b: jnp.stack([a, b]), _step(True), _step(False))
     poses = jnp.zeros((7, 3))

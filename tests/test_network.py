@@ -39,6 +39,7 @@ def exact_network():
     return _network(0, 0.0)
 
 
+@pytest.mark.slow
 def test_exact_ranges_localize_every_node_to_the_truth(exact_network, localize, errors_of):
     truth, distances, measured = exact_network
     plan = network.plan_network(distances, measured, d_min=0.05)
@@ -48,6 +49,7 @@ def test_exact_ranges_localize_every_node_to_the_truth(exact_network, localize, 
     np.testing.assert_allclose(errors, 0.0, atol=2e-4)
 
 
+@pytest.mark.slow
 def test_every_cluster_frame_is_registered_with_reflections_among_them(exact_network, localize):
     truth, distances, measured = exact_network
     plan = network.plan_network(distances, measured, d_min=0.05)
@@ -133,6 +135,7 @@ def test_plain_trilateration_accepts_quads_the_robustness_test_rejects():
     assert robust < every
 
 
+@pytest.mark.slow
 def test_stacked_plans_under_vmap_equal_each_network_alone(exact_network, localize):
     truth, distances, measured = exact_network
     alone = network.plan_network(distances, measured, d_min=0.05)
@@ -200,6 +203,7 @@ def test_aligned_errors_match_orthogonal_procrustes(errors_of):
     np.testing.assert_array_equal(found[~mask], 0.0)
 
 
+@pytest.mark.slow
 def test_a_network_without_robust_quads_localizes_nothing_and_stays_finite(localize):
     truth, distances, measured = _network(2, 0.05, side=30.0, max_range=4.0)
     plan = network.plan_network(distances, measured, d_min=5.0)

@@ -53,6 +53,7 @@ AWAY_FROM_THE_END_WALLS = [
 ]
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_metrics_and_plot(tmp_path):
     cfg = compose_config([*TINY, *AWAY_FROM_THE_END_WALLS])
     assert EXPERIMENTS["olszewski"].runner is olszewski.olszewski_experiment

@@ -104,6 +104,7 @@ def test_default_iterations_are_close_to_marginals(default):
     assert np.abs(plan.sum(axis=1) - w).sum() < DEFAULT_ROW_L1
 
 
+@pytest.mark.slow
 def test_barycentric_map_matches_convex_combination_and_ancestors(converged):
     x, log_w = _cloud(2)
     out = converged.resample(x, log_w)
@@ -142,6 +143,7 @@ def test_heading_cost_wraps_at_pi(default):
     assert np.all(gap_to_pi < 0.2)
 
 
+@pytest.mark.slow
 def test_small_epsilon_approaches_monotone_transport():
     n = 32
     rng = np.random.default_rng(4)
@@ -170,6 +172,7 @@ def test_small_epsilon_approaches_monotone_transport():
     np.testing.assert_allclose(y, exact, atol=0.1)  # blur ~ sqrt(eps) std
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_match_single_calls(default):
     clouds = [_cloud(s) for s in (5, 6, 7)]
     xs = jnp.stack([c[0] for c in clouds])
@@ -204,6 +207,7 @@ def test_bad_arguments_raise():
         as_resampler("ot", epsilon=-1.0)
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences():
     n = 6
     rng = np.random.default_rng(8)
@@ -236,6 +240,7 @@ def test_gradients_match_finite_differences():
             np.testing.assert_allclose(grad_lw[i], numeric, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_dead_particles_give_finite_values_and_gradients(default):
     x, log_w = _cloud(9)
     x = x.at[3].set(jnp.nan)  # a dead particle's position is never used
@@ -272,6 +277,7 @@ class _RangeToOrigin:
         return -0.5 * (distance - observation) ** 2 / 0.3**2
 
 
+@pytest.mark.slow
 def test_through_the_particle_filter_and_as_resampler():
     resampler = as_resampler("ot", epsilon=0.2)
     assert isinstance(resampler, OptimalTransport) and resampler.epsilon == 0.2

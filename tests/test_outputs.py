@@ -165,6 +165,7 @@ def test_jax_backend_line_is_not_logged():
         root.setLevel(level)
 
 
+@pytest.mark.slow
 def test_command_line_failure_leaves_no_folder(tmp_path):
     run_dir = tmp_path / "run"
     command = [sys.executable, "-m", "experiments.run", "experiment=carmen"]

@@ -93,6 +93,7 @@ def _pip_from_wheelhouse(command: list, requirements: list[str]) -> None:
         _check(offline)
 
 
+@pytest.mark.slow
 @pytest.mark.packaging
 def test_wheel_installs_and_imports_with_only_the_core_dependencies(tmp_path):
     # Build from a copy of the checkout, so the build leaves nothing (build/, egg-info)

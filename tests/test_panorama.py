@@ -186,6 +186,7 @@ def test_turning_left_by_k_columns_rolls_the_panorama_left(campus):
     assert not np.allclose(base, np.roll(base, -1, axis=1))
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_equal_single_calls(campus):
     world = campus.world
     xy = pn.sample_free_positions(jax.random.key(3), campus, 5, clearance=1.0)
@@ -294,6 +295,7 @@ def test_noise():
 # --------------------------------------------------------------------------- builders
 
 
+@pytest.mark.slow
 def test_building_world_regions_and_free_positions(campus):
     assert campus.region_boxes.shape == (2, 4)
     np.testing.assert_array_equal(pn.region_of(campus, campus.region_centres), [0, 1])
@@ -315,6 +317,7 @@ def test_building_world_regions_and_free_positions(campus):
     assert len(grid) > 50 and np.all(np.asarray(pn.free_space_mask(campus, grid)))
 
 
+@pytest.mark.slow
 def test_room_world_regions_are_rooms():
     scene = pn.room_world(jax.random.key(2), num_rooms=6, rooms_per_row=3)
     assert scene.region_boxes.shape == (6, 4)

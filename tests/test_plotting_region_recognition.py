@@ -37,6 +37,7 @@ def test_groups_follow_the_label_order_and_skip_missing_conditions():
     assert jeffrey == {"s": {"raw": rows[9], "normalized": rows[11]}}
 
 
+@pytest.mark.slow
 def test_pair_panels_and_the_figure(tmp_path, monkeypatch):
     camera = OmniCamera.create(11.5, 11.5, 2.0, 11.0, 24, 24, 6, 48)
     rng = np.random.default_rng(0)

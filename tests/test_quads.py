@@ -71,6 +71,7 @@ def _canonical(points):
     return local
 
 
+@pytest.mark.slow
 def test_quad_coordinates_are_the_quad_in_its_own_frame():
     rng = np.random.default_rng(2)
     coordinates = jax.jit(quads.quad_coordinates)

@@ -25,6 +25,7 @@ def test_normal_equals_jax_random_normal(seed, shape):
     _same(normal_jit(key, shape), expected)
 
 
+@pytest.mark.slow
 def test_vmap_over_keys_raw_keys_and_float64():
     keys = jax.random.split(jax.random.key(3), 6)
     _same(
@@ -93,6 +94,7 @@ def _likelihood_field_run(motion):
     return jax.jit(run)(jax.random.key(9))
 
 
+@pytest.mark.slow
 def test_filter_with_jaxloc_draws_equals_jax_random_to_the_bit(monkeypatch):
     """A jitted likelihood-field filter run whose odometry noise comes from
     jaxloc.random.normal (the default) gives the log-evidence and estimates of the same

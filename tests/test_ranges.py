@@ -63,6 +63,7 @@ def test_two_ranges_that_do_not_meet_are_flagged_on_the_line():
     assert not bool(same.valid) and np.all(np.isfinite(same.solutions))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dim", [2, 3])
 def test_linear_multilateration_is_exact_and_its_normal_equations(dim):
     rng = np.random.default_rng(dim)
@@ -158,6 +159,7 @@ def test_gdop_analytic_values():
     assert np.isinf(float(rg.gdop(line, [1.0, 0.0])))
 
 
+@pytest.mark.slow
 def test_jit_vmap_over_epochs_equals_the_loop():
     rng = np.random.default_rng(3)
     truths = rng.uniform(1, 9, (5, 2))
@@ -170,6 +172,7 @@ def test_jit_vmap_over_epochs_equals_the_loop():
     assert np.all(np.abs(batched.position - truths) < 0.1)
 
 
+@pytest.mark.slow
 def test_the_fix_is_differentiable_in_the_ranges():
     """grad of the fix against the implicit-function derivative at the optimum:
     J^T r = 0, so dx/dd = (J^T J + sum_k r_k (I - u_k u_k^T) / |x - a_k|)^-1 J^T."""
@@ -189,6 +192,7 @@ def test_the_fix_is_differentiable_in_the_ranges():
     np.testing.assert_allclose(jacobian, want, rtol=1e-6, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_missing_ranges_are_left_out():
     truth = np.array([4.0, 3.5])
     measured = _ranges(truth, SCATTER) + np.array([0.03, -0.02, 0.05, -0.04, 0.01, 0.02])

@@ -20,6 +20,7 @@ def test_the_readme_has_its_two_examples():
     assert "load_carmen" in blocks[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("index", [0, 1], ids=["quickstart", "carmen"])
 def test_readme_example_runs(index, monkeypatch, capsys, request):
     code = _blocks()[index]

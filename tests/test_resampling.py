@@ -135,6 +135,7 @@ def count_samples():
     return counts, weights, _theoretical_variances(weights, SMALL_M)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SCHEMES)
 def test_expected_offspring_counts_are_m_times_weights(count_samples, name):
     counts, weights, variances = count_samples
@@ -197,6 +198,7 @@ log_weight_vectors = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(deadline=None, max_examples=25)
 @given(log_weights=log_weight_vectors, seed=st.integers(0, 2**31 - 1))
 def test_properties_on_random_weights(log_weights, seed):
@@ -337,6 +339,7 @@ def million_half_dead():
     return log_weights
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SCHEMES)
 def test_million_particles_half_minus_inf(million_half_dead, name):
     log_weights = million_half_dead

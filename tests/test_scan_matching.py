@@ -390,6 +390,7 @@ def test_featureless_scans_give_no_match_and_no_nan(room, jitted, case):
             assert np.all(np.isfinite(np.asarray(getattr(match, field)))), (name, field)
 
 
+@pytest.mark.slow
 def test_empty_scan_gives_no_match(room):
     prior = jnp.array([3.0, 1.5, 0.1])
     for match in (
@@ -515,6 +516,7 @@ def analytic_score_grid(segments, dtype=jnp.float32):
     return ScoreGrid(cells.astype(dtype), jnp.asarray(ORIGIN, dtype), outside.astype(dtype), RES)
 
 
+@pytest.mark.slow
 def test_refinement_reaches_sub_cell_accuracy(jitted):
     grid = analytic_score_grid(ROOM)
     matcher = MATCHER.replace(refine_steps=8)
@@ -544,6 +546,7 @@ def test_refinement_reaches_sub_cell_accuracy(jitted):
     assert refined_errors.mean(axis=0)[0] < 0.5 * discrete_errors.mean(axis=0)[0]
 
 
+@pytest.mark.slow
 def test_refinement_gradient_matches_finite_differences():
     matcher = MATCHER.replace(refine_steps=4)
     truth = TRUTHS[0]
@@ -613,6 +616,7 @@ def test_scan_to_scan_match_recovers_the_motion(jitted, motion):
         assert np.all(np.abs(error[:2]) <= RES + 1e-4) and abs(error[2]) <= STEP + 1e-4, error
 
 
+@pytest.mark.slow
 def test_intel_scans_match_the_corrected_poses(data_subdir):
     log_path, map_path = io.carmen_paths("intel", data_subdir("carmen"))
     log = io.load_carmen(log_path)

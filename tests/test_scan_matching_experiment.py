@@ -28,6 +28,7 @@ KEYS = {
 }
 
 
+@pytest.mark.slow
 def test_intel_slice_writes_metrics_and_the_figure(data_dir, tmp_path):
     cfg = compose_config(
         [

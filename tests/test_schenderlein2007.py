@@ -56,6 +56,7 @@ def errors_against(truth, poses):
     return position, heading
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_metrics_and_plots(tmp_path):
     out = Outputs(str(tmp_path))
     result = schenderlein2007_experiment(config(*TINY), out)

@@ -35,6 +35,7 @@ def beam_model():
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("z_star", [0.3, 2.0, 5.0, 7.9])
 def test_beam_density_integrates_to_one(beam_model, z_star):
     density = lambda z: float(
@@ -62,6 +63,7 @@ def test_beam_components_match_textbook_formulas(beam_model):
     )
 
 
+@pytest.mark.slow
 def test_beam_sampling_matches_density(beam_model):
     z_star = jnp.full((200_000,), 3.0)
     z = np.asarray(beam_model.sample_ranges(jax.random.key(0), z_star))
@@ -99,6 +101,7 @@ def numpy_likelihood_field(
     return out
 
 
+@pytest.mark.slow
 def test_likelihood_field_matches_numpy_reference(room):
     model = LikelihoodFieldModel.create(z_hit=0.8, z_rand=0.2, sigma=0.2, max_range=10.0)
     rng = np.random.default_rng(0)
@@ -133,6 +136,7 @@ def test_likelihood_field_matches_numpy_reference(room):
     np.testing.assert_allclose(np.asarray(cached), np.asarray(got), rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_likelihood_field_honours_origin_yaw():
     data = np.zeros((30, 50), np.int8)
     data[10:14, 20:24] = 100
@@ -152,6 +156,7 @@ def test_likelihood_field_honours_origin_yaw():
     np.testing.assert_allclose(model.log_likelihood(scan, poses, yawed), via_lookup, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_likelihood_field_derivative_rule_matches_autodiff_and_differences(room):
     """``scan_log_density`` has a written-out derivative rule (one pass, ``[N]``
     residuals). In float64 its value, forward and reverse derivatives equal automatic
@@ -233,6 +238,7 @@ def test_likelihood_field_derivative_rule_matches_autodiff_and_differences(room)
                 )
 
 
+@pytest.mark.slow
 def test_true_pose_scores_best(room, beam_model):
     angles = jnp.linspace(-np.pi / 2, np.pi / 2, 61)
     truth = jnp.array([[2.0, 0.5, 0.3]])
@@ -250,6 +256,7 @@ def test_true_pose_scores_best(room, beam_model):
         assert int(jnp.argmax(scores)) == 0
 
 
+@pytest.mark.slow
 def test_select_beams_policy():
     ranges = jnp.array([1.0, jnp.nan, 0.01, jnp.inf, 2.0, 30.0, 3.0, 4.0, 5.0, -1.0])
     angles = jnp.arange(10, dtype=jnp.float32)
@@ -267,6 +274,7 @@ def test_select_beams_policy():
     assert batch.ranges.shape == (2, 3)
 
 
+@pytest.mark.slow
 def test_models_jit_vmap_grad_and_no_retrace(room, beam_model):
     lf = LikelihoodFieldModel.create(max_range=8.0, interpolation="bilinear")
     angles = jnp.linspace(-1.5, 1.5, 11)

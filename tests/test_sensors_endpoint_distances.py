@@ -12,6 +12,7 @@ from jaxloc import maps
 from jaxloc.sensors import LaserScan, mean_endpoint_distances
 
 
+@pytest.mark.slow
 def test_distance_to_a_straight_wall():
     data = np.zeros((60, 80), np.int8)
     data[:, 60] = 100  # the wall's cells span x in [6.0, 6.1) m

@@ -31,6 +31,7 @@ def brute_force_errors(reference_poses, reference_columns, queries, truth, windo
     return np.asarray(errors)
 
 
+@pytest.mark.slow
 def test_heading_errors_equal_a_brute_force_search():
     rng = np.random.default_rng(0)
     xy = np.stack(np.meshgrid(np.arange(4) * 2.0, np.arange(3) * 2.0), -1).reshape(-1, 2)

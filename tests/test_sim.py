@@ -18,6 +18,7 @@ def worlds():
     return make(jax.random.split(jax.random.key(0), 3))
 
 
+@pytest.mark.slow
 def test_worlds_differ_by_key_and_single_equals_batched(worlds):
     data = np.asarray(worlds.grid.data)
     assert data.shape[0] == 3 and not np.array_equal(data[0], data[1])
@@ -34,6 +35,7 @@ def test_worlds_differ_by_key_and_single_equals_batched(worlds):
     np.testing.assert_allclose(np.asarray(worlds.grid.distance[2]), expected, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_tours_stay_in_free_space(worlds):
     trajectory = jax.jit(sim.waypoint_trajectory, static_argnums=1)
     for b in range(3):
@@ -48,6 +50,7 @@ def test_tours_stay_in_free_space(worlds):
         assert np.all(steps <= 0.05 + 1e-4)
 
 
+@pytest.mark.slow
 def test_noisy_odometry_has_the_model_statistics():
     model = OdometryMotionModel.create(alphas=(0.05, 0.05, 0.05, 0.05))
     poses = jnp.stack([jnp.arange(20001) * 0.1, jnp.zeros(20001), jnp.zeros(20001)], axis=1)
@@ -62,6 +65,7 @@ def test_noisy_odometry_has_the_model_statistics():
     assert abs(heading_change.std() / expected - 1) < 0.03
 
 
+@pytest.mark.slow
 def test_scans_follow_the_ray_cast_for_a_pure_hit_model(worlds):
     grid = jax.tree_util.tree_map(lambda x: x[0], worlds.grid)
     model = BeamModel.create(

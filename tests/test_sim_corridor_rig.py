@@ -25,6 +25,7 @@ def rig():
     )
 
 
+@pytest.mark.slow
 def test_the_laser_casts_in_the_corridor_grid_and_finds_both_long_walls(rig):
     grid = sim.corridor_grid(LENGTH, WIDTH, 0.02, margin=0.2)
     np.testing.assert_array_equal(np.asarray(rig.grid.data), np.asarray(grid.data))

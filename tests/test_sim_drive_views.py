@@ -11,6 +11,7 @@ from jaxloc import sim
 HEIGHT, WIDTH = 8, 32
 
 
+@pytest.mark.slow
 def test_drive_views_are_one_render_per_pose():
     scene = sim.building_world(jax.random.key(0), region_size=20.0, buildings_per_region=2)
     poses = jnp.asarray(

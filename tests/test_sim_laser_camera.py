@@ -19,6 +19,7 @@ LENGTH, WIDTH = 8.0, 2.0
 WINDOW = WallWindow(width_m=1.6, num_columns=32)
 
 
+@pytest.mark.slow
 def test_weaving_drive_follows_its_waypoints_at_constant_speed():
     poses = np.asarray(sim.weaving_drive(1.5, 4.3, (0.6, 1.4), num_weaves=1, speed=0.5, dt=0.4))
     leg = math.hypot(1.4, 0.4)  # waypoints (1.5, 1.0) -> (2.9, 1.4) -> (4.3, 1.0)
@@ -53,6 +54,7 @@ def corridor():
     return scene, rig, poses
 
 
+@pytest.mark.slow
 def test_noise_free_panoramas_are_the_grey_renders(corridor):
     scene, rig, poses = corridor
     images = rig.panoramas(jax.random.key(0), poses)
@@ -64,6 +66,7 @@ def test_noise_free_panoramas_are_the_grey_renders(corridor):
     assert 0.005 < float(jnp.std(images - clean)) < 0.03  # noise_std = 0.02, clipped
 
 
+@pytest.mark.slow
 def test_wall_lines_find_both_long_walls(corridor):
     _, rig, poses = corridor
     lines = rig.wall_lines(jax.random.key(2), poses)
@@ -77,6 +80,7 @@ def test_wall_lines_find_both_long_walls(corridor):
             assert np.min(np.abs(offsets - distance)) < 0.02
 
 
+@pytest.mark.slow
 def test_observe_and_texture_map_chain_the_library_functions(corridor):
     scene, rig, poses = corridor
     key = jax.random.key(3)
@@ -98,6 +102,7 @@ def test_observe_and_texture_map_chain_the_library_functions(corridor):
     assert world.strip.shape[2] == math.ceil(LENGTH / WINDOW.spacing)
 
 
+@pytest.mark.slow
 def test_displacement_trial_recovers_the_displacement_on_textured_walls(corridor):
     _, rig, _ = corridor
     trial = sim.displacement_trial(

@@ -53,6 +53,7 @@ def _length(waypoints):
     return float(np.sum(np.linalg.norm(np.diff(np.asarray(waypoints, np.float64), axis=0), axis=1)))
 
 
+@pytest.mark.slow
 def test_build_indoor_world_is_the_generator_compiled_once(world):
     eager = sim.indoor_world(jax.random.key(0), **OPTIONS)
     np.testing.assert_array_equal(world.grid.data, eager.grid.data)
@@ -76,6 +77,7 @@ def test_tour_length_and_steps_per_lap(world):
     assert sim.steps_per_lap(world.waypoints, 1e3, 1.0) == 1  # at least one step
 
 
+@pytest.mark.slow
 def test_simulate_laser_tour_follows_the_tour(world, models):
     quiet, beam = models
     angles = sim.laser_beam_angles(31)
@@ -94,6 +96,7 @@ def test_simulate_laser_tour_follows_the_tour(world, models):
     np.testing.assert_array_equal(tour.ranges, beam.sample_ranges(key_scan, expected))
 
 
+@pytest.mark.slow
 def test_loop_trajectories_drive_the_tour_both_ways(world):
     laps = 3
     trajectories, per_lap = sim.loop_trajectories(world.waypoints, laps, SPEED, DT)
@@ -119,6 +122,7 @@ def test_loop_tour_rejects_no_steps(world):
         sim.loop_tour(world.waypoints, 0, SPEED, DT)
 
 
+@pytest.mark.slow
 def test_simulate_loop_run_is_a_window_of_the_loop(world, models):
     quiet, beam = models
     num_steps, angles = 12, sim.laser_beam_angles(15)

@@ -35,6 +35,7 @@ def test_the_limits_themselves_are_allowed():
     assert rig.outer_radius == 16.0 and rig.superstructure.any()
 
 
+@pytest.mark.slow
 def test_noisy_views_is_render_then_camera_noise():
     scene = sim.building_world(jax.random.key(0), num_regions=2, regions_per_row=2)
     poses = sim.sample_region_poses(jax.random.key(1), scene, 3, 1.0)[0]  # [6, 3]
@@ -50,6 +51,7 @@ def test_noisy_views_is_render_then_camera_noise():
     np.testing.assert_allclose(np.asarray(clean), np.asarray(panoramas), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_revisit_views_are_the_query_views_and_their_records():
     scene = sim.building_world(jax.random.key(0), num_regions=2, regions_per_row=2)
     poses = sim.sample_region_poses(jax.random.key(1), scene, 2, 1.0)[0]  # [4, 3]

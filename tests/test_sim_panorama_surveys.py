@@ -33,6 +33,7 @@ def test_lattice_reference_poses_are_the_free_lattice_at_uniform_headings(scene)
         sim.lattice_reference_poses(key, scene, -1.0, 0.5)
 
 
+@pytest.mark.slow
 def test_unchanged_lighting_leaves_a_view_as_it_is(scene):
     condition = sim.unchanged_lighting(4)
     assert condition.gain.shape == (4,) and condition.cast.shape == (4, 3)
@@ -45,6 +46,7 @@ def test_unchanged_lighting_leaves_a_view_as_it_is(scene):
     np.testing.assert_allclose(same[0], panoramas, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_paired_levels_are_revisit_features_with_the_same_keys(scene):
     poses = jnp.asarray([[[2.0, 3.0, 0.0], [3.0, 3.0, 0.5]], [[4.0, 2.0, 1.0], [4.0, 3.0, 1.5]]])
     panoramas = sim.render_panoramas(scene.world, poses.reshape(-1, 3), 8, 32).reshape(

@@ -60,6 +60,7 @@ def test_render_views_equals_one_render_of_all_poses(scene, poses):
     np.testing.assert_allclose(np.asarray(chunked), np.asarray(whole), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_revisit_query_views_match_the_calls_they_compose(scene, poses):
     key = jax.random.key(3)
     changes = sim.revisit_ablation(FULL, strengths=(0.5,))
@@ -91,6 +92,7 @@ def test_revisit_query_views_match_the_calls_they_compose(scene, poses):
     assert not np.any(np.asarray(found["sun_and_lighting"].hidden_fraction))
 
 
+@pytest.mark.slow
 def test_revisit_query_views_render_each_sun_position_once(scene, poses, monkeypatch):
     from jaxloc.sim import place_recognition
 
@@ -110,6 +112,7 @@ def test_revisit_query_views_render_each_sun_position_once(scene, poses, monkeyp
     assert len(shifts) == 2 and shifts[0] != shifts[1]
 
 
+@pytest.mark.slow
 def test_revisit_record_lists_settings_and_draws(scene, poses):
     views = sim.random_revisit_views(
         jax.random.key(2), sim.render_panoramas(scene.world, poses, **RENDER), 1.0, True, 0.5,
@@ -144,6 +147,7 @@ def test_nearest_reference_matches_brute_force():
         sim.nearest_reference(poses, regions, poses[0], 5)
 
 
+@pytest.mark.slow
 def test_omni_rig_agrees_with_the_camera_mask_and_renderer(scene, poses):
     wedges = [[180.0, 20.0], [70.0, 4.0]]
     rig = sim.OmniRig.create(32, 15.0, 2.0, 8, 32, 50.0, 20.0, wedges)

@@ -24,6 +24,7 @@ def setting():
     return rig, poses
 
 
+@pytest.mark.slow
 def test_each_drive_is_drifting_odometry_and_the_rig_observations(setting):
     rig, poses = setting
     key = jax.random.key(7)

@@ -96,6 +96,7 @@ def test_random_tour_without_a_crossing_raises(scene):
         sim.random_tour(np.random.default_rng(0), blocked, 10.0, 0.5)
 
 
+@pytest.mark.slow
 def test_drifting_odometry_is_the_noise_then_the_drift():
     truth = sim.waypoint_trajectory(jnp.array([[0.0, 0.0], [6.0, 0.0], [6.0, 4.0]]), 40, 1.0, 0.5)
     key = jax.random.key(7)
@@ -107,6 +108,7 @@ def test_drifting_odometry_is_the_noise_then_the_drift():
     np.testing.assert_allclose(drifted[:, 2], expected, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_lane_drives_stack_independent_seeded_drives(lanes):
     key = jax.random.key(1)
     truth, increments = sim.lane_drives(key, (5, 0), lanes, 3, 30, 1.0, 0.5, 0.6, MOTION, 0.02)

@@ -34,6 +34,7 @@ def _wrapped(x):
     return np.angle(np.exp(1j * np.asarray(x)))
 
 
+@pytest.mark.slow
 def test_pair_channels_follow_the_phase_model():
     """One path, no noise or wobble: ``h^_i = |g|^2 exp(j k r cos(alpha_0 - phi_i))`` once
     the phase offset (0.7 rad) is removed (up to the APs' near-field curvature, about
@@ -52,6 +53,7 @@ def clean_trials():
     return run_twist_trials(jax.random.key(1), CLEAN, EST, 3, EXTENT, 0.08, 1, batch_size=2)
 
 
+@pytest.mark.slow
 def test_trials_on_clean_twists_find_the_truth(clean_trials):
     result = clean_trials
     assert result["sar"]["aoa_error"].shape == (3, 5)
@@ -69,6 +71,7 @@ def test_trials_on_clean_twists_find_the_truth(clean_trials):
     assert not np.any(result["blocked"])
 
 
+@pytest.mark.slow
 def test_batched_trials_equal_a_loop_over_devices(clean_trials):
     keys = jax.random.split(jax.random.key(1), 4)[:3]  # padded to 2 batches of 2
     one = jax.jit(twist_trial, static_argnums=(3, 4, 5))
@@ -127,6 +130,7 @@ def test_summary_matches_numpy_percentiles():
     )
 
 
+@pytest.mark.slow
 def test_drift_comparison_on_clean_twists():
     result = compare_drift_estimators(
         jax.random.key(2), CLEAN, EST, [0.0, 0.08], num_trials=3, batch_size=2,
@@ -140,6 +144,7 @@ def test_drift_comparison_on_clean_twists():
     assert all(result["ms_per_twist"][m] > 0 for m in DRIFT_METHODS)
 
 
+@pytest.mark.slow
 def test_calibration_twists_hold_the_phase_model():
     relative, gyro, true_aoa, still = calibration_twists(jax.random.key(3), CLEAN, 2, EXTENT, 1)
     assert relative.shape == (2, 5, 64) and gyro.shape == (2, 64)

@@ -54,6 +54,7 @@ def test_create_refuses_bad_values_with_one_line(changes, message):
     assert str(info.value).startswith(message) and "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_shapes_seeding_and_static_hashing():
     scene = _scene()
     assert hash(scene) == hash(_scene())  # a static jit argument
@@ -73,6 +74,7 @@ def test_shapes_seeding_and_static_hashing():
     assert batch.twisting.shape == (5, 4, N, 3)
 
 
+@pytest.mark.slow
 def test_truth_and_position_against_numpy():
     scene = _scene(margin=2.0)
     for seed in range(4):
@@ -110,6 +112,7 @@ def test_channels_follow_the_far_field_pair_model():
             assert np.max(np.abs(np.angle(baseline * np.conj(model)))) < 0.05
 
 
+@pytest.mark.slow
 def test_gyroscope_drift_and_blocked_paths():
     drift = 0.1
     draw = simulate(jax.random.key(3), _scene(), 2.0, drift, 1)
@@ -123,6 +126,7 @@ def test_gyroscope_drift_and_blocked_paths():
     np.testing.assert_allclose(np.abs(blocked.twisting), 0.2, atol=1e-5)  # the direct path alone
 
 
+@pytest.mark.slow
 def test_a_changed_scene_is_a_new_static_configuration():
     import dataclasses
 

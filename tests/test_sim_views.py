@@ -51,6 +51,7 @@ def test_turn_sun_rotates_only_the_sun(scene):
     np.testing.assert_array_equal(np.asarray(turned.segments), np.asarray(world.segments))
 
 
+@pytest.mark.slow
 def test_revisit_view_composes_lighting_people_and_noise(panoramas):
     panorama, key = panoramas[0], jax.random.key(4)
     condition = sim.sample_lighting(jax.random.key(5), 0.8)
@@ -78,6 +79,7 @@ def test_random_revisit_view_draws_and_reports(panoramas):
     assert float(no_cast.hidden_fraction) == float(crowded.hidden_fraction)
 
 
+@pytest.mark.slow
 def test_batched_views_equal_per_view_calls(panoramas):
     key = jax.random.key(8)
     keys = jax.random.split(key, panoramas.shape[0])
@@ -98,6 +100,7 @@ def test_batched_views_equal_per_view_calls(panoramas):
     assert summary["queries_with_people"] == float(np.mean(hidden > 0))
 
 
+@pytest.mark.slow
 def test_revisit_features_equal_the_per_frame_pipeline(panoramas):
     drives = panoramas.reshape(2, 5, 12, 48, 3)
     keys = jax.random.split(jax.random.key(9), (2, 5))

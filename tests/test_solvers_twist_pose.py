@@ -33,6 +33,7 @@ def _fix(key):
     return draw, relative, sar
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_sar_fix_recovers_the_device_pose(seed):
     draw, relative, sar = _fix(jax.random.key(seed))
@@ -53,6 +54,7 @@ def test_sar_fix_recovers_the_device_pose(seed):
     np.testing.assert_allclose(sar.top_fix.pose, top.pose, atol=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pose", [(12.0, 9.0, 0.4), (30.0, 15.0, -2.5)])
 def test_static_pair_fix_from_exact_angles(pose):
     """A pair along +x measures ``theta = pi/2 - alpha`` (from its normal); the mirrors are

@@ -31,6 +31,7 @@ def room():
     return grid, scan, particles
 
 
+@pytest.mark.slow
 def test_tempered_equals_the_static_temperature(room):
     grid, scan, particles = room
     model = LikelihoodFieldModel.create(sigma=0.1, max_range=8.0, temperature=0.3)
@@ -61,6 +62,7 @@ def test_gradient_in_log_temperature_is_analytic(room):
     assert np.isfinite(float(grad.sensor.log_sigma))
 
 
+@pytest.mark.slow
 def test_fit_learns_the_temperature_through_the_filter(room):
     grid, scan, particles = room
     from jaxloc.motion import OdometryMotionModel

@@ -189,6 +189,7 @@ def test_wall_image_wraps_in_bearing_and_follows_rotation():
     np.testing.assert_allclose(from_uint8.image, from_float.image, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_wall_image_gradients_match_finite_differences():
     """Piecewise-linear in (angle, distance, centre): central differences inside a piece."""
     with jax.enable_x64(True):
@@ -221,6 +222,7 @@ def test_wall_image_gradients_match_finite_differences():
         )
 
 
+@pytest.mark.slow
 def test_rendered_wall_images_shift_by_the_step(rendered):
     """Walls seen 0.3 m apart: image 2 equals image 1 moved 6 columns, and a window
     centred 0.3 m back reproduces image 1 pixel for pixel (up to resampling)."""
@@ -389,6 +391,7 @@ def test_texture_strength():
     assert float(nothing) == 0.0
 
 
+@pytest.mark.slow
 def test_textureless_and_invisible_walls_are_flagged(rendered):
     distances = pair_distances()
     pairs = rendered[0.0]

@@ -191,6 +191,7 @@ def test_localize_regions_batches(data, database, batch_size):
     np.testing.assert_array_equal(batch.candidates, reference.candidates)
 
 
+@pytest.mark.slow
 def test_soft_region_distances_bounds_limit_and_gradients(data, database):
     features, regions, queries, _ = data
     hard = np.asarray(region_distances(queries[2], database))

@@ -216,6 +216,7 @@ def central_difference(function, value, step):
     return (function(value + step) - function(value - step)) / (2 * step)
 
 
+@pytest.mark.slow
 def test_unwarp_gradient_matches_finite_differences(camera):
     with jax.enable_x64(True):
         camera64 = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), camera)

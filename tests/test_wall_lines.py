@@ -127,6 +127,7 @@ def corridor_results(fit_batch, corridor_scans):
     return jax.tree_util.tree_map(lambda x: x.reshape(shape + x.shape[1:]), lines)
 
 
+@pytest.mark.slow
 def test_corridor_heading_and_offset_accuracy(corridor_results):
     """The paper's claim at a realistic noise: heading error < 0.3 deg, offset < 1 cm."""
     worst_heading, worst_offset, worst_end = 0.0, 0.0, 0.0
@@ -172,6 +173,7 @@ def test_corridor_heading_and_offset_accuracy(corridor_results):
     assert (corridor_results.valid.sum(axis=-1) == 3).all()
 
 
+@pytest.mark.slow
 def test_outputs_follow_the_convention(corridor_results):
     lines = corridor_results
     valid = lines.valid
@@ -291,6 +293,7 @@ def test_fitted_lines_are_least_squares_on_their_inliers(corridor_scans, corrido
     assert checked >= 100
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_match_single_calls(fit, fit_batch):
     rng = np.random.default_rng(11)
     beams = beam_angles(180.0)
@@ -317,6 +320,7 @@ def test_jit_and_vmap_match_single_calls(fit, fit_batch):
     assert not bool(batched.valid[2].any())
 
 
+@pytest.mark.slow
 def test_too_few_points_are_invalid_without_nan(fit, hough):
     beams = jnp.asarray(beam_angles(180.0), jnp.float32)
     rng = np.random.default_rng(4)
@@ -346,6 +350,7 @@ def test_too_few_points_are_invalid_without_nan(fit, hough):
     assert not bool(peaks.valid.any()) and np.isfinite(np.asarray(peaks.angle)).all()
 
 
+@pytest.mark.slow
 def test_clutter_and_bad_readings_do_not_break_the_fit(fit_batch):
     rng = np.random.default_rng(21)
     beams = beam_angles(180.0)
@@ -494,6 +499,7 @@ def test_normalize_lines_convention():
     )
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences(fit):
     """(a, c) are differentiable in the ranges with the inliers held fixed."""
     rng = np.random.default_rng(13)

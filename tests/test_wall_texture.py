@@ -156,6 +156,7 @@ def test_texture_peaks_at_the_true_along_wall_position(setup):
     np.testing.assert_allclose(lines, lines[0], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_no_measurement_is_uniform_and_never_nan(setup):
     rng, world, z, model = setup
     poses = _particles(rng)
@@ -170,6 +171,7 @@ def test_no_measurement_is_uniform_and_never_nan(setup):
     np.testing.assert_array_equal(both_off.log_likelihood(z, poses, world), 0.0)
 
 
+@pytest.mark.slow
 def test_jit_vmap_and_gradients(setup):
     rng, world, z, model = setup
     poses = _particles(rng)
@@ -211,6 +213,7 @@ def test_create_rejects_bad_values():
         WallTextureModel.create(texture_outlier=1.0)
 
 
+@pytest.mark.slow
 def test_rendered_corridor_strips_and_observation():
     scene = sim.corridor_world(jax.random.key(1), length=8.0)
     walls = np.asarray(scene.world.segments[:4])
