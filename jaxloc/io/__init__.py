@@ -1,4 +1,5 @@
-"""Boundary loaders and writers: CARMEN logs, the Wean Hall map and logs, TUM trajectories.
+"""Boundary loaders and writers: CARMEN logs, the Wean Hall map and logs, TUM trajectories,
+libRSF's UWB datasets.
 
 These run outside ``jit`` and return NumPy arrays (float32 for data, float64 for
 timestamps); every loader takes an explicit path (the shared datasets live in
@@ -28,6 +29,14 @@ from jaxloc.io.carmen import (
     load_carmen,
     relative_poses,
 )
+from jaxloc.io.librsf import (
+    LibrsfLog,
+    RangeRecords,
+    WheelOdometry,
+    librsf_twists,
+    load_librsf,
+    load_librsf_truth,
+)
 from jaxloc.io.tum import (
     TimestampWarning,
     quaternion_to_yaw,
@@ -56,6 +65,12 @@ __all__ = [
     "honest_increments",
     "load_carmen",
     "relative_poses",
+    "LibrsfLog",
+    "RangeRecords",
+    "WheelOdometry",
+    "librsf_twists",
+    "load_librsf",
+    "load_librsf_truth",
     "read_tum",
     "TimestampWarning",
     "write_tum",
