@@ -12,7 +12,7 @@ ignored, when ``../shared/data`` is there; it is skipped when it is not (a failu
 ``CI=true``, as every test that needs the data).
 
 The examples of :data:`SLOW` (whole pipelines: a simulated world, a fit through the
-filter; each takes more than about 3 s, mostly compiling, about five minutes together)
+filter; each takes more than about 3 s, mostly compiling)
 are marked ``slow``: ``make test-slow`` runs them, ``make test`` the others.
 """
 

@@ -76,14 +76,15 @@ class LibrsfLog(NamedTuple):
     odometry: WheelOdometry
 
 
-def _range_records(rows: list[list[str]], id_column: int) -> RangeRecords:
+def _range_records(rows: list[list[str]]) -> RangeRecords:
+    """``range2`` / ``pseudorange2`` columns: t, range, var, x, y, then the anchor's id."""
     values = np.array([[float(x) for x in row[:5]] for row in rows], np.float64).reshape(-1, 5)
     return RangeRecords(
         times=values[:, 0],
         ranges=values[:, 1].astype(np.float32),
         variances=values[:, 2].astype(np.float32),
         anchors=values[:, 3:5].astype(np.float32),
-        anchor_ids=np.array([row[id_column] for row in rows], dtype=str),
+        anchor_ids=np.array([row[5] for row in rows], dtype=str),
     )
 
 
@@ -134,8 +135,8 @@ def load_librsf(path: str | os.PathLike) -> LibrsfLog:
         [[float(x) for x in row[:8]] for row in records["odom2diff"]], np.float64
     ).reshape(-1, 8)
     return LibrsfLog(
-        ranges=_range_records(records["range2"], id_column=5),
-        pseudoranges=_range_records(records["pseudorange2"], id_column=5),
+        ranges=_range_records(records["range2"]),
+        pseudoranges=_range_records(records["pseudorange2"]),
         odometry=WheelOdometry(
             times=odometry[:, 0],
             speeds=odometry[:, 1:4].astype(np.float32),
