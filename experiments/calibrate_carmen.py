@@ -186,23 +186,12 @@ def filter_fit(cfg: DictConfig, set_name: str, logs: tuple, motion, lf_start):
         raise ConfigError(f"motion must be the odometry model to learn {set_name}")
     with config_errors(f"experiment.filter_fit ({set_name})"):
         learned, result = calibration.fit_through_filter(
-            logs,
-            motion,
-            lf_start,
-            cfg.filter.init_std,
-            ff.window,
-            ff.num_particles,
-            _adam(ff.learning_rate),
-            ff.steps,
-            key=jax.random.key(int(cfg.seed) + 17),
-            objective=objective,
-            learn=learn,
-            soft_alpha=ff.soft_alpha,
-            odometry_noise=levels,
-            worst_log=worst_log,
-            progress=bool(cfg.progress),
+            logs, motion, lf_start, cfg.filter.init_std, ff.window, ff.num_particles,
+            _adam(ff.learning_rate), ff.steps, key=jax.random.key(int(cfg.seed) + 17),
+            objective=objective, learn=learn, soft_alpha=ff.soft_alpha, odometry_noise=levels,
+            worst_log=worst_log, progress=bool(cfg.progress),
             description=f"{set_name} through the filter",
-        )
+        )  # fmt: skip
     return learned, {
         "loss": objective,
         **result.record(),
@@ -228,18 +217,11 @@ def track_log(cfg: DictConfig, name: str, models: dict, motions: dict) -> dict:
         pf = build_filter(cfg, motion, prepare_sensor(model, grid))
         seeds = exp.beam_eval_seeds if isinstance(model, BeamModel) else exp.eval_seeds
         results[set_name] = calibration.track_seeds(
-            pf,
-            [jax.random.key(int(cfg.seed) + seed) for seed in range(seeds)],
-            log.poses[0],
-            _num_particles(cfg, model),
-            list(cfg.filter.init_std),
-            controls,
-            scans,
-            grid,
-            log.poses[:steps],
-            tracked_below=float(exp.tracked_below),
+            pf, [jax.random.key(int(cfg.seed) + seed) for seed in range(seeds)], log.poses[0],
+            _num_particles(cfg, model), list(cfg.filter.init_std), controls, scans, grid,
+            log.poses[:steps], tracked_below=float(exp.tracked_below),
             **chunk_options(cfg, f"{name} {set_name}"),
-        )
+        )  # fmt: skip
     return results
 
 
@@ -277,16 +259,10 @@ def calibrate_carmen_experiment(cfg: DictConfig, out: Outputs) -> dict:
     data = training_data(cfg, logs, start_beam, lf_start)
     data_time = time.perf_counter() - begin
     fits = calibration.fit_laser_at_poses(
-        start_beam,
-        data["beam"],
-        lf_start,
-        data["lf"],
-        _adam(exp.gd_learning_rate),
-        exp.gd_steps,
-        em_iterations=exp.em_iterations,
-        em_tol=exp.em_tol,
+        start_beam, data["beam"], lf_start, data["lf"], _adam(exp.gd_learning_rate),
+        exp.gd_steps, em_iterations=exp.em_iterations, em_tol=exp.em_tol,
         progress=bool(cfg.progress),
-    )
+    )  # fmt: skip
     models = {  # the tracking temperature put back on every fit
         "default": lf_start,
         "em_beam": fits.beam.em.model.replace(temperature=exp.temperature),

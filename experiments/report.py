@@ -1,40 +1,11 @@
 """Numbers in the docs, written from the runs' ``metrics.json``: ``python -m experiments.report``.
 
 Every measured number in ``README.md`` and ``papers/*/README.md`` sits in a *report
-block*, an HTML comment (invisible on GitHub) that says where the number comes from,
-followed by the text this command writes and a closing ``<!-- /report -->``:
-
-* a value: ``<!-- report olszewski:corridor_rmse_m.laser .3f -->0.462<!-- /report -->``
-  (``RUN:KEY``, then a format spec; an optional scale before it, ``*1000 .1f`` for mm);
-* a table::
-
-      <!-- report table
-      run: olszewski
-      label: distance to wall
-      rows:
-        0.5 m: displacement.by_distance.0.5
-        1.0 m: displacement.by_distance.1.0
-      columns:
-        RMS accepted (m): rms_accepted_m | .3f
-        accepted: accepted_fraction | .0%
-      -->
-      | distance to wall | RMS accepted (m) | accepted |
-      ...
-      <!-- /report -->
-
-  The comment is YAML. A cell reads ``ROW.COLUMN``; a row or column key may name its
-  own run, ``RUN:KEY``. A column holding ``{row}`` is a template the row's text fills
-  in, run name included: with rows ``intel: intel``, the column
-  ``dropout_{row}_walk:position_rmse_m`` reads run ``dropout_intel_walk``. A column
-  is ``KEY | FORMAT | *SCALE`` (format and scale optional). ``null`` prints as ``-``, a
-  list as its items joined by commas.
-
-Runs are named in ``papers/*/runs.yaml`` (``NAME: [override, ...]``, the arguments of
-``python -m experiments.run``; a name is unique across the files); the ``metrics.json``
-of each is kept, committed, as ``papers/results/NAME.json``, so every number in the docs
-can be traced to a file and ``tests/test_report.py`` fails when a doc and the results
-disagree. Keys are dotted
-paths; a key that itself holds a dot (``by_distance.0.5``) is found too.
+block*, an HTML comment naming the run and the metric, followed by the text this command
+writes and a closing ``<!-- /report -->``; ``papers/README.md`` describes the blocks.
+Runs are named in ``papers/*/runs.yaml``; the ``metrics.json`` of each is kept as
+``papers/results/NAME.json``, and ``tests/test_report.py`` fails when a doc and the
+results disagree.
 
 Commands::
 

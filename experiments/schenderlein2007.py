@@ -336,20 +336,14 @@ def schenderlein2007_experiment(cfg: DictConfig, out: Outputs) -> dict:
     stage.bar.close()
     path_lengths = np.sum(np.linalg.norm(np.diff(np.asarray(truth)[..., :2], axis=1), axis=-1), 1)
     result.update(
-        world="building_world (outdoor campus)",
+        world="building_world (outdoor campus)", num_references=int(visual_map.num_references),
         area_m=[float(v) for v in np.ptp(np.asarray(scene.region_boxes).reshape(-1, 2), axis=0)],
-        num_references=int(visual_map.num_references),
-        reference_spacing_m=exp.map.spacing,
-        runs=runs,
-        steps=steps,
-        run_length_m=float(path_lengths.mean()),
-        num_particles=cfg.num_particles,
-        occlusions=occlusions,
+        reference_spacing_m=exp.map.spacing, runs=runs, steps=steps, occlusions=occlusions,
+        run_length_m=float(path_lengths.mean()), num_particles=cfg.num_particles,
         paper_gps_odometry_position_error_m=PAPER_GPS_ODOMETRY_ERROR_M,
-        lost_run_threshold_m=LOST_RUN_M,
-        stage_wall_time_s=stage.times,
+        lost_run_threshold_m=LOST_RUN_M, stage_wall_time_s=stage.times,
         wall_time_s=time.perf_counter() - began,
-    )
+    )  # fmt: skip
     return result
 
 

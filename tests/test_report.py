@@ -2,8 +2,11 @@
 
 import json
 import os
+import re
+import textwrap
 
 import pytest
+import yaml
 
 from experiments import report
 
@@ -199,3 +202,20 @@ def test_references_name_every_run_a_doc_reads_templates_filled_in():
         "<!-- report table\nrows: {a: x, b: y}\ncolumns: {c: 'run_{row}:k'}\n-->\n<!-- /report -->"
     )
     assert report.references(templated) == {"run_x", "run_y"}
+
+
+def test_the_block_examples_of_papers_readme_render_from_the_kept_results():
+    """The format that papers/README.md documents is the one ``write`` reads."""
+    with open(os.path.join(report.ROOT, "papers", "README.md")) as handle:
+        text = handle.read()
+    value = re.search(r"`<!-- report (\S+ \S+) -->`", text).group(1)
+    table = re.search(r"```\n +<!-- report table\n(.*?) +-->\n +```", text, re.S).group(1)
+    table = textwrap.dedent(table)
+    results = report.Results(os.path.join(report.ROOT, report.RESULTS_DIR))
+    with open(os.path.join(report.ROOT, report.RESULTS_DIR, "olszewski.json")) as handle:
+        kept = json.load(handle)
+    assert value == "olszewski:corridor_rmse_m.laser .3f"
+    assert report.render_value(value, results) == f"{kept['corridor_rmse_m']['laser']:.3f}"
+    rendered = report.render_table(yaml.safe_load(table), results)
+    assert rendered.count("\n|") == 4  # header, rule and the two rows
+    assert "papers/README.md" not in report.documents()  # its examples are not blocks
