@@ -103,3 +103,13 @@ from jaxloc.sensors.visual_heading import (  # noqa: E402
 )
 
 __all__ += ["nearest_reference_heading_errors", "nearest_reference_headings"]
+
+# UWB ranges (bias, scale, outliers; several tags on the body) and clock-offset pseudoranges.
+from jaxloc.sensors.uwb import (  # noqa: E402
+    PseudorangeModel,
+    UwbRangeModel,
+    UwbRanges,
+    tag_anchor_distances,
+)
+
+__all__ += ["PseudorangeModel", "UwbRangeModel", "UwbRanges", "tag_anchor_distances"]
