@@ -42,6 +42,7 @@ from experiments import (  # noqa: F401  (imported to register their experiments
     olszewski,
     scan_matching,
     schenderlein2007,
+    uwb,
 )
 from experiments.common import Outputs
 from experiments.config import EXPERIMENTS, ConfigError, check_config, config_error_message

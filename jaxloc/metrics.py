@@ -1029,3 +1029,50 @@ def network_error_summary(errors: Float[Array, "B N"], localized: Bool[Array, "B
 
 
 __all__ += ["network_error_summary"]
+
+
+def position_error_summary(estimates, truth) -> dict:
+    """RMSE, median and 90th percentile of the planar position errors
+    ``||p^_t - p_t||`` over the epochs with a truth (finite ``truth``) and an estimate
+    (finite ``estimates``; the others are counted as ``num_missing``), host side.
+
+    Args:
+        estimates: ``[T, D]``, ``D >= 2`` (poses or positions); NaN: no estimate.
+        truth: ``[T, 2]`` (NaN rows: no truth at that epoch).
+
+    Returns:
+        ``{"position_rmse_m", "position_median_m", "position_p90_m", "num_epochs",
+        "num_missing"}``; the statistics are ``None`` when no epoch has both.
+
+    Example:
+        >>> summary = position_error_summary([[0.0, 0.0], [0.0, 0.3], [9.0, 9.0], [np.nan] * 2],
+        ...                                  [[0.0, 0.4], [0.0, 0.0], [np.nan] * 2, [1.0, 1.0]])
+        >>> [round(value, 4) for value in summary.values()]   # RMSE, median, p90, counts
+        [0.3536, 0.35, 0.39, 2, 1]
+    """
+    estimates, truth = np.asarray(estimates, np.float64), np.asarray(truth, np.float64)
+    if estimates.ndim != 2 or estimates.shape[1] < 2 or truth.shape != (len(estimates), 2):
+        raise ValueError(
+            f"estimates must be [T, D >= 2] and truth [T, 2], got {estimates.shape} and "
+            f"{truth.shape}"
+        )
+    has_truth = np.all(np.isfinite(truth), axis=1)
+    has_estimate = np.all(np.isfinite(estimates[:, :2]), axis=1)
+    scored = has_truth & has_estimate
+    errors = np.linalg.norm(estimates[scored, :2] - truth[scored], axis=1)
+    statistics = [float(np.sqrt(np.mean(errors**2))), float(np.median(errors)),
+                  error_percentile(errors, 90)] if errors.size else [math.nan] * 3  # fmt: skip
+    return {
+        **dict(
+            zip(
+                ("position_rmse_m", "position_median_m", "position_p90_m"),
+                map(finite_or_none, statistics),
+                strict=True,
+            )
+        ),  # fmt: skip
+        "num_epochs": int(errors.size),
+        "num_missing": int(np.sum(has_truth & ~has_estimate)),
+    }
+
+
+__all__ += ["position_error_summary"]

@@ -1171,3 +1171,51 @@ def plot_network_fixes(path: str, panels: dict, unit: str = "cm") -> None:
 
 
 __all__ += ["plot_network_fixes"]
+
+
+def plot_range_run(path: str, truth, estimates: dict, anchors, title: str = "") -> None:
+    """A ranging run: the estimated paths over the true one and the anchors (left), and
+    each method's CDF of the position error over the epochs with a truth (right).
+
+    Args:
+        path: the PNG to write.
+        truth: ``[T, 2]`` true positions (NaN where none).
+        estimates: ``{label: [T, D >= 2]}``.
+        anchors: ``[L, D >= 2]`` drawn as triangles.
+        title: the figure's title.
+
+    Example:
+        >>> import os
+        >>> truth = np.stack([np.linspace(0, 2, 30), np.sin(np.linspace(0, 3, 30))], 1)
+        >>> anchors = np.array([[0.0, -1.0], [2.0, -1.0], [2.0, 2.0], [0.0, 2.0]])
+        >>> plot_range_run("range_run.png", truth, {"fix": truth + 0.05}, anchors)
+        >>> os.path.exists("range_run.png")
+        True
+    """
+    truth, anchors = np.asarray(truth, np.float64), np.asarray(anchors, np.float64)
+    fig, (ax, cdf) = plt.subplots(1, 2, figsize=(12, 5))
+    ax.plot(anchors[:, 0], anchors[:, 1], "k^", ms=8, label="anchors")
+    ax.plot(truth[:, 0], truth[:, 1], "k.-", lw=1.0, ms=2, label="truth")
+    has_truth = np.all(np.isfinite(truth), axis=1)
+    for label, poses in estimates.items():
+        poses = np.asarray(poses, np.float64)
+        (line,) = ax.plot(poses[:, 0], poses[:, 1], lw=0.8, label=label)
+        errors = np.sort(np.linalg.norm(poses[has_truth, :2] - truth[has_truth], axis=1))
+        share = np.arange(1, errors.size + 1) / max(errors.size, 1)
+        cdf.plot(errors, share, color=line.get_color(),
+                 label=f"{label} (median {np.median(errors):.3f} m)")  # fmt: skip
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8)
+    cdf.set_xscale("log")
+    cdf.set_xlabel("position error (m)")
+    cdf.set_ylabel("CDF over epochs")
+    cdf.grid(True, which="both", alpha=0.3)
+    cdf.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    save_figure(fig, path)
+
+
+__all__ += ["plot_range_run"]

@@ -85,7 +85,7 @@ def test_overrides_keep_working():
             ["experiment.name=nonsense"],
             "unknown experiment 'nonsense'; known: blaer2002, ble_aoa, calibrate_beam, "
             "calibrate_carmen, carmen, carmen_global, default, gradient_bias, kumar2014, "
-            "montecarlo, moore2004, olszewski, scan_matching, schenderlein2007, wean",
+            "montecarlo, moore2004, olszewski, scan_matching, schenderlein2007, uwb, wean",
         ),
         (["experiment.name=carmen"], "experiment 'carmen': its section is not typed by"),
     ],

@@ -27,7 +27,8 @@ def test_a_written_file_reads_back(tmp_path):
     assert list(log.ranges.anchor_ids) == ["107", "109"]
     assert log.pseudoranges.times.dtype == np.float64
     np.testing.assert_array_equal(log.pseudoranges.times, [1693918993.96])
-    np.testing.assert_array_equal(log.pseudoranges.ranges, np.float32([245861.5]))
+    np.testing.assert_array_equal(log.pseudoranges.ranges, [245861.5])
+    assert log.pseudoranges.ranges.dtype == np.float64  # clock offsets reach 1e7 m
     assert list(log.pseudoranges.anchor_ids) == ["00:11:CE:01:65:2D"]
     np.testing.assert_array_equal(log.odometry.speeds, np.float32([[0.2, 0.3, 0.0]]))
     np.testing.assert_array_equal(log.odometry.half_track, np.float32([0.0785]))

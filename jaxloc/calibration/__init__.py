@@ -172,3 +172,12 @@ __all__ += ["LaserFits", "fit_field_at_poses", "fit_laser_at_poses", "track_seed
 from jaxloc.calibration.reports import parameter_values  # noqa: E402
 
 __all__ += ["parameter_values"]
+
+# Range-model parameters (UWB offset, scale, noise, outliers) at known poses.
+from jaxloc.calibration.ranges import (  # noqa: E402
+    RANGE_MODEL_PARAMETERS,
+    fit_range_model,
+    range_model_nll,
+)
+
+__all__ += ["RANGE_MODEL_PARAMETERS", "fit_range_model", "range_model_nll"]

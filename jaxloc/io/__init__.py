@@ -1,5 +1,5 @@
 """Boundary loaders and writers: CARMEN logs, the Wean Hall map and logs, TUM trajectories,
-libRSF's UWB datasets.
+libRSF's and LIAS's UWB datasets.
 
 These run outside ``jit`` and return NumPy arrays (float32 for data, float64 for
 timestamps); every loader takes an explicit path (the shared datasets live in
@@ -29,10 +29,28 @@ from jaxloc.io.carmen import (
     load_carmen,
     relative_poses,
 )
+from jaxloc.io.lias import (
+    LIAS_ANCHORS,
+    LIAS_SPLITS,
+    LIAS_STATIC_POSES,
+    LIAS_TAG_HEIGHT,
+    LIAS_TAGS,
+    LiasRanges,
+    LiasTruth,
+    body_x_heading,
+    lias_link_distances,
+    lias_paths,
+    lias_tag_positions,
+    load_lias_mocap,
+    load_lias_ranges,
+)
 from jaxloc.io.librsf import (
+    LIBRSF_KINDS,
     LibrsfLog,
+    RangeEpochs,
     RangeRecords,
     WheelOdometry,
+    librsf_epochs,
     librsf_twists,
     load_librsf,
     load_librsf_truth,
@@ -43,6 +61,13 @@ from jaxloc.io.tum import (
     read_tum,
     write_tum,
     yaw_to_quaternion,
+)
+from jaxloc.io.uwb_runs import (
+    UWB_DATASETS,
+    UWB_SPLITS,
+    UwbRun,
+    lias_static_poses,
+    load_uwb_runs,
 )
 from jaxloc.io.wean import (
     WEAN_NO_RETURN_CM,
@@ -65,12 +90,33 @@ __all__ = [
     "honest_increments",
     "load_carmen",
     "relative_poses",
+    "LIBRSF_KINDS",
     "LibrsfLog",
+    "RangeEpochs",
     "RangeRecords",
     "WheelOdometry",
+    "librsf_epochs",
     "librsf_twists",
     "load_librsf",
     "load_librsf_truth",
+    "LIAS_ANCHORS",
+    "LIAS_SPLITS",
+    "LIAS_STATIC_POSES",
+    "LIAS_TAG_HEIGHT",
+    "LIAS_TAGS",
+    "LiasRanges",
+    "LiasTruth",
+    "body_x_heading",
+    "lias_link_distances",
+    "lias_paths",
+    "lias_tag_positions",
+    "load_lias_mocap",
+    "load_lias_ranges",
+    "UWB_DATASETS",
+    "UWB_SPLITS",
+    "UwbRun",
+    "lias_static_poses",
+    "load_uwb_runs",
     "read_tum",
     "TimestampWarning",
     "write_tum",

@@ -39,7 +39,8 @@ class RangeRecords(NamedTuple):
 
     Attributes:
         times: ``[R]`` float64 seconds.
-        ranges: ``[R]`` metres.
+        ranges: ``[R]`` metres: float32 ranges, float64 pseudoranges (their clock
+            offsets reach 10^7 m, where float32 keeps whole metres only).
         variances: ``[R]`` the file's variances, m^2.
         anchors: ``[R, 2]`` the anchor's position, metres.
         anchor_ids: ``[R]`` the anchor's identifier as written (an id or a MAC address).
@@ -76,12 +77,12 @@ class LibrsfLog(NamedTuple):
     odometry: WheelOdometry
 
 
-def _range_records(rows: list[list[str]]) -> RangeRecords:
+def _range_records(rows: list[list[str]], dtype=np.float32) -> RangeRecords:
     """``range2`` / ``pseudorange2`` columns: t, range, var, x, y, then the anchor's id."""
     values = np.array([[float(x) for x in row[:5]] for row in rows], np.float64).reshape(-1, 5)
     return RangeRecords(
         times=values[:, 0],
-        ranges=values[:, 1].astype(np.float32),
+        ranges=values[:, 1].astype(dtype),
         variances=values[:, 2].astype(np.float32),
         anchors=values[:, 3:5].astype(np.float32),
         anchor_ids=np.array([row[5] for row in rows], dtype=str),
@@ -136,7 +137,7 @@ def load_librsf(path: str | os.PathLike) -> LibrsfLog:
     ).reshape(-1, 8)
     return LibrsfLog(
         ranges=_range_records(records["range2"]),
-        pseudoranges=_range_records(records["pseudorange2"]),
+        pseudoranges=_range_records(records["pseudorange2"], np.float64),
         odometry=WheelOdometry(
             times=odometry[:, 0],
             speeds=odometry[:, 1:4].astype(np.float32),
@@ -177,3 +178,90 @@ def librsf_twists(odometry: WheelOdometry) -> Float[np.ndarray, "O 2"]:
     if np.any(b <= 0):
         raise ValueError("odom2diff's wheelbase term b must be > 0")
     return np.stack([(c1 + c2) / 2, (c2 - c1) / (2 * b)], axis=-1).astype(np.float32)
+
+
+class RangeEpochs(NamedTuple):
+    """Ranges (and odometry) on one time grid, ready for a filter or a smoother.
+
+    Attributes:
+        times: ``[T]`` float64 seconds, one per epoch.
+        ranges: ``[T, L, 1]`` float32, metres; NaN where an anchor was not ranged.
+            Pseudoranges less ``common``.
+        anchors: ``[L, 2]`` float32, in the order of ``anchor_ids``.
+        anchor_ids: ``[L]`` sorted identifiers.
+        twists: ``[T, 2]`` ``(v, omega)`` of :func:`librsf_twists` at each epoch
+            (zeros without odometry).
+        common: ``[T]`` float64: what was taken off each epoch's ranges (pseudoranges:
+            their smallest, a clock offset the models do not need; ranges: 0).
+    """
+
+    times: Float[np.ndarray, " T"]
+    ranges: Float[np.ndarray, "T L 1"]
+    anchors: Float[np.ndarray, "L 2"]
+    anchor_ids: np.ndarray
+    twists: Float[np.ndarray, "T 2"]
+    common: Float[np.ndarray, " T"]
+
+
+LIBRSF_KINDS = ("range", "pseudorange")
+"""The record kinds :func:`librsf_epochs` arranges."""
+
+
+def librsf_epochs(log: LibrsfLog, kind: str = "range", tolerance: float = 1e-3) -> RangeEpochs:
+    """The log's ranges (``kind="range"``) or pseudoranges on one time grid: the
+    odometry's epochs for ranges of a log with odometry, else the records' own times
+    (a second record to one anchor at one time opens a second epoch at that time); one
+    row per epoch and one column per anchor.
+
+    Raises:
+        ValueError: an unknown ``kind``, no such records, a range more than
+            ``tolerance`` seconds from every epoch, two ranges to one anchor in an epoch,
+            or an anchor id at two positions.
+    """
+    if kind not in LIBRSF_KINDS:
+        raise ValueError(f"kind must be one of {', '.join(LIBRSF_KINDS)}, got {kind!r}")
+    records = log.ranges if kind == "range" else log.pseudoranges
+    if records.ranges.size == 0:
+        raise ValueError(f"librsf_epochs: the log holds no {kind}2 records")
+    has_odometry = kind == "range" and log.odometry.times.size > 0
+    ids = np.unique(records.anchor_ids)
+    anchors = np.zeros((len(ids), 2), np.float32)
+    for index, name in enumerate(ids):
+        positions = np.unique(records.anchors[records.anchor_ids == name], axis=0)
+        if len(positions) != 1:
+            raise ValueError(f"librsf_epochs: anchor {name} is at {len(positions)} positions")
+        anchors[index] = positions[0]
+    if has_odometry:
+        times = log.odometry.times
+        right = np.clip(np.searchsorted(times, records.times), 0, len(times) - 1)
+        left = np.maximum(right - 1, 0)
+        closer = np.abs(times[left] - records.times) <= np.abs(times[right] - records.times)
+        nearest = np.where(closer, left, right)
+        off = np.abs(times[nearest] - records.times) > tolerance
+        if np.any(off):
+            first = int(np.argmax(off))
+            raise ValueError(
+                f"librsf_epochs: the range at t={records.times[first]:.6f} s is more than "
+                f"{tolerance} s from every epoch"
+            )
+    else:  # the records' own times; an anchor seen again at one time starts a new epoch
+        counts: dict = {}
+        rounds = np.zeros(len(records.times), np.int64)
+        for index, key in enumerate(zip(records.times, records.anchor_ids, strict=True)):
+            rounds[index] = counts.get(key, 0)
+            counts[key] = rounds[index] + 1
+        keys, nearest = np.unique(np.stack([records.times, rounds], 1), axis=0, return_inverse=True)
+        times, nearest = keys[:, 0], nearest.ravel()
+    columns = np.searchsorted(ids, records.anchor_ids)
+    if len({(t, c) for t, c in zip(nearest, columns, strict=True)}) != len(nearest):
+        raise ValueError("librsf_epochs: two ranges to one anchor in one epoch")
+    values = records.ranges.astype(np.float64)
+    common = np.zeros(len(times))
+    if kind == "pseudorange":
+        common = np.full(len(times), np.inf)
+        np.minimum.at(common, nearest, values)
+        common[~np.isfinite(common)] = 0.0
+    ranges = np.full((len(times), len(ids), 1), np.nan, np.float32)
+    ranges[nearest, columns, 0] = values - common[nearest]
+    twists = librsf_twists(log.odometry) if has_odometry else np.zeros((len(times), 2), np.float32)
+    return RangeEpochs(times, ranges, anchors, ids, twists, common)

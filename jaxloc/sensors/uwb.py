@@ -141,7 +141,7 @@ def _check_particles(particles, tags):
         raise ValueError(
             f"particles must be [N, 2] positions or [N, 3] poses, got {particles.shape}"
         )
-    if particles.shape[1] == 2 and tags is not None and bool(np.any(np.asarray(tags)[:, :2] != 0)):
+    if tags is not None and particles.shape[1] == 2 and np.any(np.asarray(tags)[:, :2] != 0):
         raise ValueError("tags off the body origin need poses [N, 3] with a heading, got positions")
 
 
@@ -156,9 +156,10 @@ def _link_array(name, value):
 class UwbRangeModel:
     """The UWB range mixture of the module docstring; build with :meth:`create`.
 
-    Fields (all learnable pytree leaves): ``offset`` ``b`` and ``log_scale`` ``log s``
+    Fields (learnable pytree leaves): ``offset`` ``b`` and ``log_scale`` ``log s``
     (scalars, ``[L]`` per anchor or ``[L, K]`` per link), ``log_std`` and
-    ``outlier_logit`` (scalars), ``tags [K, 3]`` and optional ``anchors``. Static:
+    ``outlier_logit`` (scalars), optional ``anchors``. Static: ``tags`` (the body-frame
+    offsets as a ``K``-tuple of ``(t_x, t_y, t_z)``, geometry, not parameters) and
     ``max_range`` (the outlier's support, metres).
     """
 
@@ -166,8 +167,8 @@ class UwbRangeModel:
     log_scale: Float[Array, "..."]
     log_std: Float[Array, ""]
     outlier_logit: Float[Array, ""]
-    tags: Float[Array, "K 3"]
     anchors: Float[Array, "L A"] | None = None
+    tags: tuple = struct.field(pytree_node=False, default=((0.0, 0.0, 0.0),))
     max_range: float = struct.field(pytree_node=False, default=30.0)
 
     @classmethod
@@ -217,7 +218,7 @@ class UwbRangeModel:
         return cls(
             jnp.asarray(offsets, dtype), jnp.asarray(np.log(scales), dtype),
             jnp.asarray(math.log(std), dtype), jnp.asarray(math.log(w / (1 - w)), dtype),
-            jnp.asarray(tag_array, dtype), stored, r_max,
+            stored, tuple(tuple(float(v) for v in row) for row in tag_array), r_max,
         )  # fmt: skip
 
     @property
@@ -251,11 +252,25 @@ class UwbRangeModel:
         particles = jnp.asarray(particles)
         _check_particles(particles, self.tags)
         anchors = _anchors(self.anchors, world).astype(particles.dtype)
-        distances = tag_anchor_distances(particles, anchors, self.tags.astype(particles.dtype))
+        tags = jnp.asarray(self.tags, particles.dtype)
+        distances = tag_anchor_distances(particles, anchors, tags)
         shape = distances.shape[1:]
         scale = self._links(jnp.exp(self.log_scale), shape, particles.dtype)
         offset = self._links(self.offset, shape, particles.dtype)
         return scale * distances + offset
+
+    def correct(self, ranges: Float[Array, "... L K"]) -> Float[Array, "... L K"]:
+        """``(z - b) / s``: ranges with the model's offset and scale taken out, for a
+        solver that models neither (``[..., L, K]``, ``[L]`` or ``[L, K]`` offsets)."""
+        ranges = jnp.asarray(ranges)
+        shape = ranges.shape[-2:]
+        offset = self._links(self.offset, shape, ranges.dtype)
+        scale = self._links(jnp.exp(self.log_scale), shape, ranges.dtype)
+        if offset.ndim:  # [1, L, K or 1] -> one leading 1 per leading axis of the ranges
+            lead = (1,) * (ranges.ndim - 2)
+            offset = offset.reshape(lead + offset.shape[1:])
+            scale = scale.reshape(lead + scale.shape[1:])
+        return (ranges - offset) / scale
 
     def link_log_likelihood(
         self, observation, particles: Float[Array, "N D"], world=None

@@ -2,7 +2,8 @@
 (:mod:`jaxloc.solvers.lines`), pose fixes from bearings (angles of arrival) to known
 anchors (:mod:`jaxloc.solvers.bearings`; compass-convention azimuths in
 :mod:`jaxloc.solvers.compass_pose`), position fixes from ranges to anchors
-(:mod:`jaxloc.solvers.ranges`) and the kernels of robust-quadrilateral network
+(:mod:`jaxloc.solvers.ranges`), whole trajectories from ranges and odometry
+(:mod:`jaxloc.solvers.trajectory`) and the kernels of robust-quadrilateral network
 localization (:mod:`jaxloc.solvers.quads`, and the whole network's in
 :mod:`jaxloc.solvers.network`), correlative scan matching of a laser scan against a
 map or earlier scans (:mod:`jaxloc.solvers.scan_matching`), NCC and CMAD matching of a
@@ -29,6 +30,7 @@ from jaxloc.solvers import (
     quads,
     ranges,
     scan_matching,
+    trajectory,
     twist_pose,
 )
 from jaxloc.solvers.bearings import (  # noqa: F401
@@ -125,6 +127,17 @@ from jaxloc.solvers.scan_matching import (  # noqa: F401
     score_pyramid,
 )
 
+# Whole trajectories from ranges and odometry (batch and windowed), multi-tag pose fixes.
+from jaxloc.solvers.trajectory import (  # noqa: F401
+    RangeTrajectory,
+    arc_increments,
+    latest_ranges,
+    range_trajectory,
+    snapshot_fixes,
+    tag_pose_fix,
+    windowed_range_trajectory,
+)
+
 # Pose of a twisted two-antenna device from SAR peaks, and the static-pair baseline.
 from jaxloc.solvers.twist_pose import SarPoseFix, sar_pose_fix, static_pair_pose_fix  # noqa: F401
 
@@ -133,6 +146,7 @@ __all__ = [
     *lines.__all__,
     *twist_pose.__all__,
     *ranges.__all__,
+    *trajectory.__all__,
     *quads.__all__,
     *network.__all__,
     *scan_matching.__all__,
