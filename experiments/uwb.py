@@ -24,6 +24,8 @@ scale (no truth). Setup, numbers and discussion: ``papers/uwb/README.md``.
 ``default_method`` (chosen on the development split); ``methods``, the same keys per
 method; ``reference`` (an independent estimator's numbers, where the dataset's README
 gives them); per run the same under ``runs``; ``calibration`` (the fitted values);
+``residual_at_truth_m`` (median and 90th percentile of the corrected ranges' distance
+from the geometry at the true poses: the noise the models face);
 sizes and wall times. Plot ``uwb.png``.
 """
 
@@ -51,7 +53,7 @@ from experiments.config import (
 )
 from jaxloc import calibration, filters, io, metrics, plotting, solvers
 from jaxloc.motion import VelocityMotionModel
-from jaxloc.sensors import PseudorangeModel, UwbRangeModel
+from jaxloc.sensors import PseudorangeModel, UwbRangeModel, range_residuals
 
 __all__ = ["METHODS", "REFERENCE", "UwbConfig", "UwbExperiment", "uwb_experiment"]
 
@@ -273,6 +275,7 @@ def uwb_experiment(cfg: DictConfig, out: Outputs) -> dict:
         estimates[name]["smoother"] = _smooth(settings, run, estimates[name]["pf"], ranges)
     times["smoother_s"] = time.perf_counter() - tick
 
+    residuals = np.concatenate([_residuals(run, corrected[name]) for name, run in runs.items()])
     truth = np.concatenate([r.truth for r in runs.values()])
     methods = {m: metrics.position_error_summary(
         np.concatenate([estimates[n][m] for n in runs]), truth) for m in METHODS}  # fmt: skip
@@ -291,6 +294,10 @@ def uwb_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "runs": per_run,
         "reference": REFERENCE.get((dataset, split), {}),
         "calibration": fitted_values,
+        "residual_at_truth_m": {  # corrected ranges (pseudoranges: less the epoch's mean)
+            "median_abs": float(np.median(np.abs(residuals))),
+            "p90_abs": float(np.percentile(np.abs(residuals), 90)),
+        },
         "dataset": dataset,
         "split": split,
         "num_runs": len(runs),
@@ -298,6 +305,16 @@ def uwb_experiment(cfg: DictConfig, out: Outputs) -> dict:
         "num_particles": int(cfg.num_particles),
         "wall_time_s": times,
     }
+
+
+def _residuals(run, ranges) -> np.ndarray:
+    """The finite :func:`jaxloc.sensors.range_residuals` at the run's true poses."""
+    poses = run.truth_poses
+    known = np.all(np.isfinite(poses), axis=1)
+    residuals = range_residuals(ranges[known], poses[known], run.anchors, run.tags,
+                                clock=run.kind == "pseudorange")  # fmt: skip
+    residuals = np.asarray(residuals).ravel()
+    return residuals[np.isfinite(residuals)]
 
 
 def _values(model) -> dict:

@@ -62,6 +62,7 @@ SLOW = frozenset(
         "jaxloc.sensors.appearance",
         "jaxloc.sensors.beam.BeamModel",
         "jaxloc.sensors.tempered",
+        "jaxloc.sensors.uwb",
         "jaxloc.sensors.wall_texture",
         "jaxloc.sim.corridor_drives",
         "jaxloc.sim.corridor_rig",

@@ -23,8 +23,8 @@ def reference_distances(poses, anchors, tags):
         rotation = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
         for k, tag in enumerate(tags):
             position = np.array([x, y]) + rotation @ tag[:2]
-            for l, anchor in enumerate(anchors):
-                out[n, l, k] = math.dist([*position, tag[2]], anchor)
+            for a, anchor in enumerate(anchors):
+                out[n, a, k] = math.dist([*position, tag[2]], anchor)
     return out
 
 
@@ -64,8 +64,9 @@ def test_log_likelihood_matches_the_numpy_mixture(model, log_likelihood):
     mask = rng.random((4, 3)) > 0.3
     z_nan = np.where(mask, z, np.nan)
     scale = np.array([1.02, 1.04, 0.99, 1.01])[:, None]
-    expected = reference_log_likelihood(z, mask, POSES, ANCHORS, TAGS,
-                                        np.asarray(model.offset), scale, 0.08, 0.1, 20.0)  # fmt: skip
+    offset = np.asarray(model.offset)
+    expected = reference_log_likelihood(z, mask, POSES, ANCHORS, TAGS, offset, scale, 0.08, 0.1,
+                                        20.0)  # fmt: skip
     got = log_likelihood(model, jnp.asarray(z_nan, jnp.float32), jnp.asarray(POSES, jnp.float32))
     np.testing.assert_allclose(got, expected, rtol=2e-5)
     masked = UwbRanges(jnp.asarray(z, jnp.float32), jnp.asarray(mask))
@@ -138,7 +139,8 @@ def test_samples_follow_the_model():
                                  max_range=10.0, tags=TAGS)  # fmt: skip
     keys = jax.random.split(jax.random.key(3), 4000)
     pose = jnp.asarray(POSES[0], jnp.float32)
-    draws = np.asarray(jax.jit(jax.vmap(lambda k: model.sample(k, pose, ANCHORS)))(keys))  # [S, 4, 3]
+    draw = jax.jit(jax.vmap(lambda k: model.sample(k, pose, ANCHORS)))
+    draws = np.asarray(draw(keys))  # [S, 4, 3]
     expected = 1.05 * reference_distances(POSES[:1], ANCHORS, TAGS)[0] + 0.2
     inliers = np.abs(draws - expected) < 0.3
     assert abs(1 - inliers.mean() - 0.1) < 0.015  # the outlier fraction (a few in-band)
@@ -184,8 +186,11 @@ def test_pseudorange_prefers_the_true_position_and_differentiates():
     grid = jnp.stack(jnp.meshgrid(jnp.linspace(0, 3, 31), jnp.linspace(0, 3, 31)), -1)
     scores = jax.jit(model.log_likelihood)(z, grid.reshape(-1, 2), anchors)
     np.testing.assert_allclose(grid.reshape(-1, 2)[jnp.argmax(scores)], truth, atol=1e-6)
-    grad = jax.grad(lambda s: jnp.sum(model.replace(log_std=s).log_likelihood(z, truth[None],
-                                                                             anchors)))(model.log_std)  # fmt: skip
+
+    def total(log_std):
+        return jnp.sum(model.replace(log_std=log_std).log_likelihood(z, truth[None], anchors))
+
+    grad = jax.grad(total)(model.log_std)
     assert np.isfinite(grad)
 
 

@@ -157,6 +157,7 @@ def test_tag_pose_fix_recovers_an_exact_pose_and_flags_too_few_tags():
     assert not bool(valid)
 
 
+@pytest.mark.slow
 def test_snapshot_fixes_hold_the_last_fix_and_start_without_one(drive):
     truth, anchors, _, _ = drive
     z = distances(truth, anchors, np.zeros((1, 3)))
@@ -173,6 +174,7 @@ def test_snapshot_fixes_hold_the_last_fix_and_start_without_one(drive):
     np.testing.assert_allclose(exact[:, :2], truth[:, :2], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_pseudorange_snapshots_solve_each_epochs_clock(drive):
     truth, anchors, _, _ = drive
     clocks = np.array([[3.0], [-1.0], [7.5], [0.2], [2.2]])[:, :, None]
@@ -183,6 +185,7 @@ def test_pseudorange_snapshots_solve_each_epochs_clock(drive):
     np.testing.assert_allclose(poses[:, :2], truth[:, :2], atol=1e-3)
 
 
+@pytest.mark.slow
 def test_windows_agree_with_the_whole_run_and_vmap_over_runs(drive):
     truth, anchors, z, u = drive
     args = (jnp.asarray(truth + 0.05, jnp.float32), jnp.asarray(z, jnp.float32),
@@ -217,6 +220,7 @@ def test_bad_input_is_named(drive, kwargs, message):
         solvers.range_trajectory(**arguments)
 
 
+@pytest.mark.slow
 def test_per_step_random_walk_noise_weights_the_steps(drive):
     """sigma_u per step: the same solution as three numbers when every step has them, and
     the windows slice it like the increments."""

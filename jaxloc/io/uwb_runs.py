@@ -16,6 +16,7 @@ velocities where the robot has odometry, and the true planar position at each ep
   times (positions linearly; the heading of the body x axis, unwrapped).
 
 Example:
+    >>> from jaxloc.io import default_data_root
     >>> runs = load_uwb_runs("librsf", "dev", default_data_root())  # doctest: +SKIP
     >>> runs["Indoor_UWB"].ranges.shape  # doctest: +SKIP
     (233, 4, 1)

@@ -109,7 +109,9 @@ from jaxloc.sensors.uwb import (  # noqa: E402
     PseudorangeModel,
     UwbRangeModel,
     UwbRanges,
+    range_residuals,
     tag_anchor_distances,
 )
 
-__all__ += ["PseudorangeModel", "UwbRangeModel", "UwbRanges", "tag_anchor_distances"]
+__all__ += ["PseudorangeModel", "UwbRangeModel", "UwbRanges", "range_residuals"]
+__all__ += ["tag_anchor_distances"]

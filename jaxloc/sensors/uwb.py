@@ -381,3 +381,34 @@ class PseudorangeModel:
         dof = jnp.maximum(n - 1.0, 0.0)
         value = -0.5 * spread - dof * (log_std + _HALF_LOG_2PI) - 0.5 * jnp.log(jnp.maximum(n, 1.0))
         return jnp.where(n > 1, value, 0.0)
+
+
+def range_residuals(
+    ranges: Float[Array, "T L K"],
+    poses: Float[Array, "T D"],
+    anchors: Float[Array, "L A"],
+    tags: Float[Array, "K 3"] | None = None,
+    clock: bool = False,
+) -> Float[Array, "T L K"]:
+    """``z_tlk - d_lk(x_t)``: how far each range is from the geometry at known poses
+    (NaN where a range is missing). With ``clock`` (pseudoranges) each epoch's mean
+    residual is taken out: what is left is what no common clock offset explains.
+
+    Example:
+        >>> anchors = jnp.array([[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
+        >>> z = jnp.array([[[5.1], [3.0], [4.0]]]) + 100.0     # a 100 m clock offset
+        >>> r = range_residuals(z, jnp.array([[4.0, 3.0]]), anchors, clock=True)
+        >>> [round(float(v), 3) for v in r.ravel()]
+        [0.067, -0.033, -0.033]
+    """
+    poses = jnp.asarray(poses)
+    tags = jnp.zeros((1, 3), poses.dtype) if tags is None else jnp.asarray(tags, poses.dtype)
+    _check_particles(poses, tags)
+    distances = tag_anchor_distances(poses, jnp.asarray(anchors, poses.dtype), tags)
+    residuals = jnp.asarray(ranges, poses.dtype) - distances
+    if clock:
+        residuals = residuals - jnp.nanmean(residuals, axis=(1, 2), keepdims=True)
+    return residuals
+
+
+__all__ += ["range_residuals"]
