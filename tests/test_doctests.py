@@ -86,6 +86,7 @@ SLOW = frozenset(
         "jaxloc.solvers.network",
         "jaxloc.solvers.scan_matching",
         "jaxloc.solvers.scan_matching.local_score_grid",
+        "jaxloc.solvers.trajectory",
         "jaxloc.solvers.twist_pose",
         "jaxloc.vision.camera",
     ]

@@ -156,6 +156,7 @@ def test_inlier_probability_flags_the_outlier(model):
     assert p[3, 0] < 1e-6 and p[0, 0] > 0.9
 
 
+@pytest.mark.slow
 def test_pseudorange_likelihood_is_the_clock_integral():
     model = PseudorangeModel.create(range_std=0.3)
     anchors = ANCHORS[:, :2]
@@ -178,6 +179,7 @@ def test_pseudorange_likelihood_is_the_clock_integral():
     assert float(model.log_likelihood(one, jnp.asarray(position), anchors)[0]) == 0.0
 
 
+@pytest.mark.slow
 def test_pseudorange_prefers_the_true_position_and_differentiates():
     model = PseudorangeModel.create(range_std=0.1)
     anchors = jnp.asarray(ANCHORS[:, :2], jnp.float32)

@@ -46,6 +46,7 @@ def drive():
     return truth, anchors, z, u
 
 
+@pytest.mark.slow
 def test_the_smoother_equals_scipy_least_squares(drive):
     truth, anchors, z, u = drive
     sigma_r, sigma_u = 0.05, np.array([0.02, 0.02, 0.03])
@@ -71,6 +72,7 @@ def test_the_smoother_equals_scipy_least_squares(drive):
         np.testing.assert_allclose(fit.cost, reference.cost, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_one_epoch_with_tags_and_an_outlier_equals_scipy_huber():
     pose = np.array([2.0, 1.5, 0.7])
     z = distances(pose[None], ANCHORS, TAGS)[0] + np.random.default_rng(1).normal(0, 0.02, (4, 3))
@@ -92,6 +94,7 @@ def test_one_epoch_with_tags_and_an_outlier_equals_scipy_huber():
         assert float(fit.inlier_weights[0, 2, 1]) < 0.1 < float(fit.inlier_weights[0, 0, 0])
 
 
+@pytest.mark.slow
 def test_clock_elimination_equals_explicit_per_epoch_offsets(drive):
     truth, anchors, z, u = drive
     clocks = np.array([3.0, -1.0, 7.5, 0.2, 2.2])
@@ -144,6 +147,7 @@ def test_latest_ranges_equals_a_loop():
     np.testing.assert_allclose(got, expected.astype(np.float32))
 
 
+@pytest.mark.slow
 def test_tag_pose_fix_recovers_an_exact_pose_and_flags_too_few_tags():
     pose = np.array([1.8, 2.4, -2.5])
     z = jnp.asarray(distances(pose[None], ANCHORS, TAGS)[0], jnp.float32)
