@@ -52,6 +52,7 @@ from experiments.config import (
     rule,
 )
 from jaxloc import calibration, filters, io, metrics, plotting, solvers
+from jaxloc.batching import Stages, progress_bar
 from jaxloc.motion import VelocityMotionModel
 from jaxloc.sensors import PseudorangeModel, UwbRangeModel, range_residuals
 
@@ -236,7 +237,7 @@ def uwb_experiment(cfg: DictConfig, out: Outputs) -> dict:
     dataset, split = Dataset(cfg.dataset).value, Split(cfg.split).value
     section = "ranging" if (dataset, split) == ("librsf", "eval") else dataset
     settings, pseudo = cfg.experiment[section], None
-    began, times = time.perf_counter(), {"calibration_s": 0.0, "fixes_and_pf_s": 0.0}
+    began, times = time.perf_counter(), {}
     try:
         stride = int(settings.dev_stride if split == "dev" else settings.eval_stride)
         runs = io.load_uwb_runs(dataset, split, data_root(cfg), stride)
@@ -247,33 +248,35 @@ def uwb_experiment(cfg: DictConfig, out: Outputs) -> dict:
     estimates = {n: {m: np.zeros((len(r.times), 3)) for m in METHODS} for n, r in runs.items()}
     corrected = {name: np.array(run.ranges) for name, run in runs.items()}
     fitted_values, key, snap = [], jax.random.key(int(cfg.seed)), settings.snapshot
+    bar = progress_bar(2 * len(folds) + len(runs), f"uwb {dataset} {split}", bool(cfg.progress))
+    stage = Stages(bar)
     for index, (name, scored, training) in enumerate(folds):
-        run, tick = runs[name], time.perf_counter()
-        if run.kind == "pseudorange":
-            pseudo = pseudo or PseudorangeModel.create(range_std=settings.model.range_std)
-            model = pseudo
-        else:
-            model, fit = _fit(settings.model, training, run)
-            corrected[name][scored] = np.asarray(model.correct(run.ranges))[scored]
-            if fit is not None:
-                nll = {"start_nll": float(fit.losses[0]), "final_nll": float(fit.final_loss)}
-                fitted_values.append({"run": name, **nll, **_values(model)})
-        times["calibration_s"] += time.perf_counter() - tick
-        tick = time.perf_counter()
-        fixes, _ = solvers.snapshot_fixes(
-            jnp.asarray(corrected[name]), jnp.asarray(run.anchors), jnp.asarray(run.tags),
-            pseudoranges=run.kind == "pseudorange", max_age=snap.max_age,
-            loss=Loss(snap.loss).value, loss_scale=snap.loss_scale,
-        )  # fmt: skip
-        estimates[name]["snapshot"][scored] = np.asarray(fixes)[scored]
-        pf = _pf_estimates(cfg, settings, model, run, jax.random.fold_in(key, index))
-        estimates[name]["pf"][scored] = pf[scored]
-        times["fixes_and_pf_s"] += time.perf_counter() - tick
-    tick = time.perf_counter()
+        run = runs[name]
+        with stage("calibration_s"):
+            if run.kind == "pseudorange":
+                pseudo = pseudo or PseudorangeModel.create(range_std=settings.model.range_std)
+                model = pseudo
+            else:
+                model, fit = _fit(settings.model, training, run)
+                corrected[name][scored] = np.asarray(model.correct(run.ranges))[scored]
+                if fit is not None:
+                    nll = {"start_nll": float(fit.losses[0]), "final_nll": float(fit.final_loss)}
+                    fitted_values.append({"run": name, **nll, **_values(model)})
+        with stage("fixes_and_pf_s"):
+            fixes, _ = solvers.snapshot_fixes(
+                jnp.asarray(corrected[name]), jnp.asarray(run.anchors), jnp.asarray(run.tags),
+                pseudoranges=run.kind == "pseudorange", max_age=snap.max_age,
+                loss=Loss(snap.loss).value, loss_scale=snap.loss_scale,
+            )  # fmt: skip
+            estimates[name]["snapshot"][scored] = np.asarray(fixes)[scored]
+            pf = _pf_estimates(cfg, settings, model, run, jax.random.fold_in(key, index))
+            estimates[name]["pf"][scored] = pf[scored]
     for name, run in runs.items():  # raw ranges where the smoother solves for the bias
-        ranges = run.ranges if Bias(settings.smoother.bias).value != "none" else corrected[name]
-        estimates[name]["smoother"] = _smooth(settings, run, estimates[name]["pf"], ranges)
-    times["smoother_s"] = time.perf_counter() - tick
+        with stage("smoother_s"):
+            ranges = run.ranges if Bias(settings.smoother.bias).value != "none" else corrected[name]
+            estimates[name]["smoother"] = _smooth(settings, run, estimates[name]["pf"], ranges)
+    bar.close()
+    times.update(stage.times)
 
     residuals = np.concatenate([_residuals(run, corrected[name]) for name, run in runs.items()])
     truth = np.concatenate([r.truth for r in runs.values()])
