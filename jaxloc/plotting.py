@@ -1175,7 +1175,8 @@ __all__ += ["plot_network_fixes"]
 
 def plot_range_run(path: str, truth, estimates: dict, anchors, title: str = "") -> None:
     """A ranging run: the estimated paths over the true one and the anchors (left), and
-    each method's CDF of the position error over the epochs with a truth (right).
+    each method's CDF of the position error over the epochs with a truth (right; epochs
+    without an estimate, NaN, count in the total, so such a curve ends below 1).
 
     Args:
         path: the PNG to write.
@@ -1200,10 +1201,11 @@ def plot_range_run(path: str, truth, estimates: dict, anchors, title: str = "") 
     for label, poses in estimates.items():
         poses = np.asarray(poses, np.float64)
         (line,) = ax.plot(poses[:, 0], poses[:, 1], lw=0.8, label=label)
-        errors = np.sort(np.linalg.norm(poses[has_truth, :2] - truth[has_truth], axis=1))
-        share = np.arange(1, errors.size + 1) / max(errors.size, 1)
-        cdf.plot(errors, share, color=line.get_color(),
-                 label=f"{label} (median {np.median(errors):.3f} m)")  # fmt: skip
+        errors = np.linalg.norm(poses[has_truth, :2] - truth[has_truth], axis=1)
+        finite = np.sort(errors[np.isfinite(errors)])  # no estimate: the curve ends below 1
+        share = np.arange(1, finite.size + 1) / max(errors.size, 1)
+        median = f"{np.median(finite):.3f} m" if finite.size else "-"
+        cdf.plot(finite, share, color=line.get_color(), label=f"{label} (median {median})")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
