@@ -9,7 +9,7 @@ velocities where the robot has odometry, and the true planar position at each ep
 * ``librsf``, ``dev``: the Indoor_UWB log (4 anchors, one range per epoch, wheel
   odometry, truth at every epoch);
 * ``librsf``, ``eval``: Ranging_UWB, pseudoranges to 11 modules with a clock offset
-  per epoch, no odometry (truth every 5 s, matched by time);
+  per epoch, no odometry (the truth matched to the epochs by time);
 * ``lias``, ``dev``: the five static poses of 2022-08-14, one run each (8 anchors x 3
   tags, the pose from the dataset's table);
 * ``lias``, ``eval``: the dynamic (fast) run, the motion capture interpolated to the UWB
