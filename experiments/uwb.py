@@ -22,8 +22,8 @@ scale (no truth). Setup, numbers and discussion: ``papers/uwb/README.md``.
 
 ``metrics.json``: ``position_rmse_m``, ``position_median_m``, ``position_p90_m`` of
 ``default_method`` (chosen on the development split); ``methods``, the same keys per
-method; ``reference`` (an independent estimator's numbers, where the dataset's README
-gives them); per run the same under ``runs``; ``calibration`` (the fitted values);
+method; ``reference`` (an independent NumPy estimator's RMSE on the same data, where
+there is one); per run the same under ``runs``; ``calibration`` (the fitted values);
 ``residual_at_truth_m`` (median and 90th percentile of the corrected ranges' distance
 from the geometry at the true poses: the noise the models face);
 sizes and wall times. Plot ``uwb.png``.
@@ -59,7 +59,7 @@ from jaxloc.sensors import PseudorangeModel, UwbRangeModel, range_residuals
 __all__ = ["METHODS", "REFERENCE", "UwbConfig", "UwbExperiment", "uwb_experiment"]
 
 METHODS = ("snapshot", "pf", "smoother")
-REFERENCE = {  # an independent NumPy estimator (the datasets' READMEs), RMSE in metres
+REFERENCE = {  # an independent NumPy estimator on the same data, RMSE in metres
     ("librsf", "dev"): {"ekf_online_bias": 0.082, "batch_smoother": 0.051, "snapshot": 0.116},
     ("lias", "dev"): {"snapshot_static": 0.046},
     ("lias", "eval"): {"snapshot": 0.045},
