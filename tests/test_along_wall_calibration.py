@@ -86,6 +86,7 @@ def test_terms_loss_and_summary_match_numpy_loops(toy):
     assert summary["measured_fraction"] == pytest.approx(5 / 6)
 
 
+@pytest.mark.slow
 def test_loss_gradient_matches_finite_differences(toy):
     poses, frames, model = toy
     candidates, offsets = calibration.along_wall_candidates(poses, 1.0, 41)

@@ -171,6 +171,7 @@ def test_alias_is_chosen_by_the_manifold_fit():
 # ------------------------------------------------------------------ end to end
 
 
+@pytest.mark.slow
 def test_azimuth_end_to_end_on_a_development_file(ble_dir):
     settings = ble_aoa.settings_from_config(config().experiment)
     packets = ble_uca.load_ble_uca(os.path.join(ble_dir, "mapSmall_x2y2.csv"))

@@ -68,6 +68,7 @@ def test_histograms_count_the_masked_bytes(camera, panoramas):
         np.testing.assert_allclose(np.asarray(chromaticity[band]), counts / counts.sum(), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_batched_features_equal_single_calls(camera, panoramas):
     mask = features.omni_mask(camera)
     raw, chromaticity = features.omni_colour_features(panoramas, camera, mask, 32, batch_size=4)

@@ -78,6 +78,7 @@ def test_drift_and_top_peaks_on_noiseless_twists(drift):
     assert np.max(error) <= math.radians(2.0)
 
 
+@pytest.mark.slow
 def test_mirror_azimuths_are_the_front_back_pair_of_a_linear_pair():
     theta = jnp.linspace(-1.5, 1.5, 13)
     mirrors = mirror_azimuths(theta)

@@ -540,6 +540,7 @@ def test_weighted_sum_and_log_likelihood(rng):
 # jit, vmap and bad input.
 
 
+@pytest.mark.slow
 def test_jit_and_vmap_over_a_batch(rng, mask, gray):
     images = rng.random((4, H, W, 3)).astype(np.float32)
     hard = jax.jit(jax.vmap(lambda im: color_histogram(im, mask, bins=16, normalize=True)))

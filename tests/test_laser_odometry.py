@@ -149,6 +149,7 @@ def test_equals_a_loop_of_single_matches_against_local_grids(run):
     np.testing.assert_allclose(np.asarray(found.increments), np.array(increments), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_featureless_scans_give_no_match_and_no_nan(run):
     truth, ranges, wheel = simulated_log()
     ranges[2] = np.inf  # no return at all

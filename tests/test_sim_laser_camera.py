@@ -120,6 +120,7 @@ def test_displacement_trial_recovers_the_displacement_on_textured_walls(corridor
     assert np.max(np.abs(np.asarray(trial.error)[accepted])) < 0.1
 
 
+@pytest.mark.slow
 def test_displacement_trial_refuses_on_plain_walls(corridor):
     _, rig, _ = corridor
     plain = sim.corridor_world(jax.random.key(1), length=LENGTH, width=WIDTH, contrast=0.0)

@@ -53,6 +53,7 @@ def test_tempered_equals_the_static_temperature(room):
         Tempered.create(model, temperature=-1.0)
 
 
+@pytest.mark.slow
 def test_gradient_in_log_temperature_is_analytic(room):
     grid, scan, particles = room
     wrapped = Tempered.create(LikelihoodFieldModel.create(sigma=0.1, max_range=8.0), 0.4)
