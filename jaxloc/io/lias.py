@@ -100,7 +100,8 @@ LIAS_ANCHORS = _constant(
         [-3.4858, -0.0098, 1.0457],
     ]
 )
-"""``[8, 3]`` anchors 0..7 in the global frame, metres (README tables, 2022-08-14/15)."""
+"""``[8, 3]`` anchors 0..7 in the global frame, metres (the dataset's README tables,
+2022-08-14/15)."""
 
 LIAS_TAGS = _constant(
     [
@@ -109,15 +110,15 @@ LIAS_TAGS = _constant(
         [0.2034, 0.1451, -0.0008],
     ]
 )
-"""``[3, 3]`` tags t0..t2 in the trolley's body frame, metres (README tables)."""
+"""``[3, 3]`` tags t0..t2 in the trolley's body frame, metres (the dataset's README tables)."""
 
 LIAS_TAG_HEIGHT = 0.964
 """Height [m] of the tag frame's origin above the floor (the global z = 0).
 
-The README gives no height for the static poses; this is the rigid body's ``z`` in the
-README's motion-capture sample (0.96412 m, the same trolley). The tags sit ~8 cm below
-the anchors (z ~ 1.044 m), which changes a 2-7 m range by under 2 mm, so an error of a
-few centimetres here does not matter."""
+The dataset's README gives no height for the static poses; this is the rigid body's
+``z`` at the start of the dynamic run's motion capture (0.96412 m, the same trolley).
+The tags sit ~8 cm below the anchors (z ~ 1.044 m), which changes a 2-7 m range by under
+2 mm, so an error of a few centimetres here does not matter."""
 
 LIAS_STATIC_POSES: dict[str, tuple[float, float, float]] = {
     name: (x, y, math.radians(yaw_deg))
@@ -131,7 +132,7 @@ LIAS_STATIC_POSES: dict[str, tuple[float, float, float]] = {
 }
 """The ``deg_0`` static poses ``(x [m], y [m], yaw [rad])`` in the global frame.
 
-The README's table gives the yaw in **degrees** (column ``Yaw(°)``; the other
+The dataset's README table gives the yaw in **degrees** (column ``Yaw(°)``; the other
 orientations of each pose read ~60, ~120, ... 300), so pos3's ``1.375`` is 1.375 deg
 = 0.024 rad, not 1.375 rad; the range check on the static files confirms it."""
 

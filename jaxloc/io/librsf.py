@@ -180,6 +180,13 @@ def librsf_twists(odometry: WheelOdometry) -> Float[np.ndarray, "O 2"]:
     return np.stack([(c1 + c2) / 2, (c2 - c1) / (2 * b)], axis=-1).astype(np.float32)
 
 
+def nearest_times(grid: Float[np.ndarray, " G"], times: Float[np.ndarray, " T"]) -> np.ndarray:
+    """Index ``[T]`` of the nearest entry of the sorted ``grid`` to each of ``times``."""
+    right = np.clip(np.searchsorted(grid, times), 0, len(grid) - 1)
+    left = np.maximum(right - 1, 0)
+    return np.where(np.abs(grid[left] - times) <= np.abs(grid[right] - times), left, right)
+
+
 class RangeEpochs(NamedTuple):
     """Ranges (and odometry) on one time grid, ready for a filter or a smoother.
 
@@ -233,10 +240,7 @@ def librsf_epochs(log: LibrsfLog, kind: str = "range", tolerance: float = 1e-3) 
         anchors[index] = positions[0]
     if has_odometry:
         times = log.odometry.times
-        right = np.clip(np.searchsorted(times, records.times), 0, len(times) - 1)
-        left = np.maximum(right - 1, 0)
-        closer = np.abs(times[left] - records.times) <= np.abs(times[right] - records.times)
-        nearest = np.where(closer, left, right)
+        nearest = nearest_times(times, records.times)
         off = np.abs(times[nearest] - records.times) > tolerance
         if np.any(off):
             first = int(np.argmax(off))

@@ -72,8 +72,7 @@ class UwbRun(NamedTuple):
 
 def _truth_at(times, truth_times, truth, tolerance: float) -> np.ndarray:
     """``truth`` at ``times`` where a truth sample lies within ``tolerance`` s, else NaN."""
-    index = np.clip(np.searchsorted(truth_times, times), 1, len(truth_times) - 1)
-    index -= (times - truth_times[index - 1]) < (truth_times[index] - times)
+    index = librsf.nearest_times(truth_times, times)
     out = np.asarray(truth, np.float32)[index].copy()
     out[np.abs(truth_times[index] - times) > tolerance] = np.nan
     return out

@@ -272,20 +272,23 @@ class UwbRangeModel:
             scale = scale.reshape(lead + scale.shape[1:])
         return (ranges - offset) / scale
 
+    def _components(self, observation, particles, world):
+        """``(log (1 - w) N(z; s d + b, sigma^2), log w / r_max, mask)`` per particle and
+        link, ``[N, L, K]`` (the mask ``[1, L, K]``)."""
+        expected = self.expected_ranges(particles, world)
+        dtype = expected.dtype
+        ranges, mask = _observed(observation, expected.shape[1:], dtype)
+        log_std, logit = jnp.asarray(self.log_std, dtype), jnp.asarray(self.outlier_logit, dtype)
+        residual = (ranges[None] - expected) * jnp.exp(-log_std)
+        inlier = jax.nn.log_sigmoid(-logit) - 0.5 * residual * residual - log_std - _HALF_LOG_2PI
+        return inlier, jax.nn.log_sigmoid(logit) - math.log(self.max_range), mask[None]
+
     def link_log_likelihood(
         self, observation, particles: Float[Array, "N D"], world=None
     ) -> Float[Array, "N L K"]:
         """``log p(z_lk | x)`` per particle and link, ``0`` where a range is missing."""
-        expected = self.expected_ranges(particles, world)
-        dtype = expected.dtype
-        ranges, mask = _observed(observation, expected.shape[1:], dtype)
-        log_std = jnp.asarray(self.log_std, dtype)
-        residual = (ranges[None] - expected) * jnp.exp(-log_std)
-        inlier = -0.5 * residual * residual - log_std - _HALF_LOG_2PI
-        logit = jnp.asarray(self.outlier_logit, dtype)
-        log_w, log_1mw = jax.nn.log_sigmoid(logit), jax.nn.log_sigmoid(-logit)
-        mixed = jnp.logaddexp(log_1mw + inlier, log_w - math.log(self.max_range))
-        return jnp.where(mask[None], mixed, 0.0)
+        inlier, outlier, mask = self._components(observation, particles, world)
+        return jnp.where(mask, jnp.logaddexp(inlier, outlier), 0.0)
 
     def log_likelihood(
         self,
@@ -304,13 +307,10 @@ class UwbRangeModel:
         return jnp.sum(self.link_log_likelihood(observation, particles, world), axis=(1, 2))
 
     def inlier_probability(self, observation, particles, world=None) -> Float[Array, "N L K"]:
-        """The posterior probability that each observed range is not an outlier."""
-        expected = self.expected_ranges(particles, world)
-        ranges, mask = _observed(observation, expected.shape[1:], expected.dtype)
-        residual = (ranges[None] - expected) * jnp.exp(-self.log_std)
-        inlier = -0.5 * residual * residual - self.log_std - _HALF_LOG_2PI
-        log_odds = inlier + math.log(self.max_range) - self.outlier_logit
-        return jnp.where(mask[None], jax.nn.sigmoid(log_odds), 0.0)
+        """The posterior probability that each observed range is not an outlier (0 where
+        a range is missing), ``[N, L, K]``."""
+        inlier, outlier, mask = self._components(observation, particles, world)
+        return jnp.where(mask, jax.nn.sigmoid(inlier - outlier), 0.0)
 
     def sample(
         self, key: PRNGKeyArray, pose: Float[Array, "D"], world: Float[Array, "L A"] | None = None
@@ -405,7 +405,13 @@ def range_residuals(
     tags = jnp.zeros((1, 3), poses.dtype) if tags is None else jnp.asarray(tags, poses.dtype)
     _check_particles(poses, tags)
     distances = tag_anchor_distances(poses, jnp.asarray(anchors, poses.dtype), tags)
-    residuals = jnp.asarray(ranges, poses.dtype) - distances
+    ranges = jnp.asarray(ranges, poses.dtype)
+    if ranges.shape != distances.shape:
+        raise ValueError(
+            f"ranges must have shape [T, L, K] = {list(distances.shape)} (poses, anchors, "
+            f"tags), got {ranges.shape}"
+        )
+    residuals = ranges - distances
     if clock:
         residuals = residuals - jnp.nanmean(residuals, axis=(1, 2), keepdims=True)
     return residuals

@@ -402,7 +402,7 @@ def snapshot_fixes(
             raise ValueError("snapshot_fixes: pseudoranges need a single tag")
         fix = functools.partial(tag_pose_fix, anchors=anchors, tags=tags, range_std=range_std,
                                 loss=loss, loss_scale=loss_scale)  # fmt: skip
-        poses, valid = jax.vmap(lambda z: fix(z))(ranges)
+        poses, valid = jax.vmap(fix)(ranges)
     else:
         z = latest_ranges(ranges, max_age)[..., 0]  # [T, L]
         if anchors.shape[1] == 3:
